@@ -1,0 +1,473 @@
+"""Code generation: SymPy terms -> a numba module per shape (n, q, m, mdt).
+
+The generated module is built from small pieces, because one monolithic expression
+for L and its gradient does not scale (DEVELOPERS.md):
+
+* one kernel per barrier type (ellipse short/long side, segment short/long side,
+  corner vs walls), each a function of a single body's pose, differentiated by SymPy
+  with respect to (X, Y, TH) and reduced by CSE;
+* runtime loops over bodies and obstacles that call those kernels and accumulate the
+  body-local gradients;
+* the n-specific parts, unrolled and O(n): body positions (2), the chain rule from body
+  poses to the state (suffix sums, coefficients taken from SymPy's derivative of (2)),
+  the hitch barriers S_{2+i}, the kinematics (1) and the controllers (18);
+* the guarded explicit Runge-Kutta loop (``templates.RK_LOOP``), so one ``cache=True``
+  module holds everything the integrator calls.
+
+Obstacle data and every control parameter stay in the runtime vector ``p``
+(``layout.param_fields``), so a module serves every scenario of its shape.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+from . import layout, model, templates
+from .layout import Shape
+
+GENERATOR = "ntrailer_sym.codegen"
+_SOURCES = ("model.py", "codegen.py", "layout.py", "templates.py")
+
+
+def generator_hash() -> str:
+    """Hash of the generator's own source: it changes exactly when the output may."""
+    digest = hashlib.sha256()
+    here = Path(__file__).parent
+    for name in _SOURCES:
+        digest.update(name.encode())
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def module_name(n: int, q: int, m: int, mdt: str) -> str:
+    """File stem of the module for a shape; built from validated integers only."""
+    shape = Shape(n, q, m)
+    if mdt not in model.MDT_MODES:
+        raise ValueError(f"mdt must be one of {model.MDT_MODES}, got {mdt!r}")
+    return f"lbcs_n{shape.n}_q{shape.q}_m{shape.m}_{mdt}"
+
+
+# ----------------------------------------------------------------------------- printing
+class KernelPrinter(PythonCodePrinter):
+    """Plain-math Python for numba: helpers for clamp and friends, floats for rationals."""
+
+    _helpers = {"clamp": "_clamp", "inside": "_inside", "at_or_below": "_at_or_below",
+                "guarded_div": "_gdiv"}
+
+    def _print_Function(self, expr: sp.Function) -> str:
+        name = type(expr).__name__
+        if name in self._helpers:
+            return f"{self._helpers[name]}({', '.join(self._print(a) for a in expr.args)})"
+        if name in ("sin", "cos", "sqrt", "tan"):
+            return f"{name}({self._print(expr.args[0])})"
+        return super()._print_Function(expr)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        return repr(float(expr))
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return f"{int(expr)}.0"
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
+        base, exp = expr.args
+        b = self.parenthesize(base, 100)
+        if exp == 2:
+            return f"({b}*{b})"
+        if exp == -1:
+            return f"1.0/{b}"
+        if exp == -2:
+            return f"1.0/({b}*{b})"
+        if exp == sp.Rational(1, 2):
+            return f"sqrt({self._print(base)})"
+        return super()._print_Pow(expr, rational)
+
+    def _print_Symbol(self, expr: sp.Symbol) -> str:
+        return expr.name
+
+
+_PRINTER = KernelPrinter({"fully_qualified_modules": False, "standard": "python3"})
+
+
+def pyexpr(expr: sp.Expr) -> str:
+    return _PRINTER.doprint(expr)
+
+
+@dataclass(frozen=True)
+class Block:
+    """Straight-line code for some outputs, after CSE, with its operation count."""
+
+    lines: tuple[str, ...]
+    ops: int
+
+
+def cse_block(outputs: list[tuple[str, sp.Expr]], prefix: str) -> Block:
+    names = [name for name, _ in outputs]
+    exprs = [expr for _, expr in outputs]
+    symbols = sp.numbered_symbols(prefix)
+    replacements, reduced = sp.cse(exprs, symbols=symbols, order="canonical")
+    lines = [f"{sym.name} = {pyexpr(val)}" for sym, val in replacements]
+    lines += [f"{name} = {pyexpr(val)}" for name, val in zip(names, reduced)]
+    ops = sum(sp.count_ops(val) for _, val in replacements) + sum(sp.count_ops(v) for v in reduced)
+    return Block(tuple(lines), int(ops))
+
+
+# ----------------------------------------------------------------------------- term kernels
+@dataclass(frozen=True)
+class TermKernel:
+    name: str
+    args: tuple[str, ...]
+    doc: str
+    value: Block
+    full: Block
+
+
+def _local_kernel(name: str, doc: str, expr: sp.Expr, body: model.BodySymbols,
+                  extra_args: list[sp.Symbol]) -> TermKernel:
+    c, s = sp.symbols("c s", real=True)
+    trig = {sp.cos(body.TH): c, sp.sin(body.TH): s}
+    value = expr.subs(trig)
+    derivs = [sp.diff(expr, var).subs(trig) for var in (body.X, body.Y, body.TH)]
+    args = ("X", "Y", "c", "s", "A", "B", "sgn", *(a.name for a in extra_args))
+    value_block = cse_block([("val", value)], "t")
+    full_block = cse_block([("val", value), ("dX", derivs[0]), ("dY", derivs[1]),
+                            ("dT", derivs[2])], "t")
+    return TermKernel(name, args, doc, value_block, full_block)
+
+
+def term_kernels(mdt: str) -> list[TermKernel]:
+    body = model.body_symbols()
+    o1, o2, a, b = sp.symbols("o1 o2 a b", real=True)
+    a1, b1, a2, b2 = sp.symbols("a1 b1 a2 b2", real=True)
+    lon = sp.Symbol("lon", real=True)
+    eta1, eta2 = sp.symbols("eta1 eta2", positive=True)
+    kernels = []
+    for kind, label in (("short", "W_ijl: short side j vs ellipse l (eq 6)"),
+                        ("long", "W*_ijl: long side j vs ellipse l (eq 7)")):
+        expr = model.ellipse_side_barrier(body, kind, mdt, o1, o2, a, b)
+        kernels.append(_local_kernel(f"_ellipse_{kind}", f"{label}, mdt={mdt}", expr, body,
+                                     [o1, o2, a, b]))
+    for kind, label in (("short", "R_ijk: half squared distance, short side j vs segment k"),
+                        ("long", "R*_ijk: half squared distance, long side j vs segment k")):
+        expr = model.line_side_barrier(body, kind, a1, b1, a2, b2)
+        kernels.append(_local_kernel(f"_line_{kind}", label, expr, body, [a1, b1, a2, b2]))
+    U, Ustar = model.wall_barriers(body, body.sgn, lon, eta1, eta2)
+    kernels.append(_local_kernel("_wall_x", "U_ij: corner (lateral sgn, longitudinal lon) vs x = +-eta1",
+                                 U, body, [lon, eta1]))
+    kernels.append(_local_kernel("_wall_y", "U*_ij: corner (lateral sgn, longitudinal lon) vs y = +-eta2",
+                                 Ustar, body, [lon, eta2]))
+    return kernels
+
+
+def _emit_term_kernel(kernel: TermKernel) -> list[str]:
+    out = []
+    for suffix, block, returns in (("", kernel.full, "val, dX, dY, dT"), ("_value", kernel.value, "val")):
+        out += ["", "", "@njit(cache=True, nogil=True, error_model='numpy', inline='always')",
+                f"def {kernel.name}{suffix}({', '.join(kernel.args)}):",
+                f'    """{kernel.doc}; returns {returns}. {block.ops} ops."""']
+        out += [f"    {line}" for line in block.lines]
+        out.append(f"    return {returns}")
+    return out
+
+
+# ----------------------------------------------------------------------------- state-level code
+def _state_code(shape: Shape) -> dict[str, Block]:
+    """Unrolled O(n) blocks: poses, chain rule, S terms, V/F, kinematics, controllers."""
+    n, nb = shape.n, shape.bodies
+    names = layout.state_names(n)
+    st = {name: sp.Symbol(f"s_{name}", real=True) for name in names}
+    x0, y0, v, w = st["x0"], st["y0"], st["v"], st["omega"]
+    thetas = [st[f"theta{i}"] for i in range(nb)]
+    offs = {f.name: f.offset for f in layout.param_fields(shape)}
+    lengths = [sp.Symbol(f"p[{offs['lengths'] + i}]") for i in range(nb)]
+    pname = lambda fname, k=0: sp.Symbol(f"p[{offs[fname] + k}]")  # noqa: E731
+
+    blocks: dict[str, Block] = {}
+    poses = model.body_poses(n, x0, y0, thetas, lengths)
+    # Poses via hitch recursion: CSE on the explicit (2) recovers the prefix sums.
+    pose_out = []
+    for i, (px, py, _) in enumerate(poses):
+        pose_out += [(f"work[{i}]", px), (f"work[{nb + i}]", py)]
+    blocks["poses"] = cse_block(pose_out, "q")
+
+    # Chain rule: dP/dq_k = sum_i GX_i dx_i/dq_k + GY_i dy_i/dq_k (+ GT_k for theta_k).
+    # SymPy gives each derivative; for fixed k they are equal for all i > k, which is
+    # checked here and turned into suffix sums so the code stays O(n).
+    GX = [sp.Symbol(f"work[{3 * nb + i}]") for i in range(nb)]
+    GY = [sp.Symbol(f"work[{4 * nb + i}]") for i in range(nb)]
+    GT = [sp.Symbol(f"work[{5 * nb + i}]") for i in range(nb)]
+    SX = [sp.Symbol(f"sx{i}") for i in range(nb + 1)]
+    SY = [sp.Symbol(f"sy{i}") for i in range(nb + 1)]
+    lines = [f"sx{nb} = 0.0", f"sy{nb} = 0.0"]
+    for i in reversed(range(nb)):
+        lines += [f"sx{i} = sx{i + 1} + {GX[i].name}", f"sy{i} = sy{i + 1} + {GY[i].name}"]
+    for i, (px, py, _) in enumerate(poses):
+        assert sp.diff(px, x0) == 1 and sp.diff(py, y0) == 1 and sp.diff(px, y0) == 0
+    chain = [("dP_x0", SX[0]), ("dP_y0", SY[0])]  # dx_i/dx0 = dy_i/dy0 = 1
+    for k in range(nb):
+        self_x, self_y = sp.diff(poses[k][0], thetas[k]), sp.diff(poses[k][1], thetas[k])
+        later = [(sp.diff(poses[i][0], thetas[k]), sp.diff(poses[i][1], thetas[k])) for i in range(k + 1, nb)]
+        for dx_, dy_ in later:
+            assert sp.simplify(dx_ - later[0][0]) == 0 and sp.simplify(dy_ - later[0][1]) == 0
+        for i in range(k):
+            assert sp.diff(poses[i][0], thetas[k]) == 0 and sp.diff(poses[i][1], thetas[k]) == 0
+        pass_x, pass_y = later[0] if later else (sp.S.Zero, sp.S.Zero)
+        chain.append((f"dP_theta{k}", GT[k] + GX[k] * self_x + GY[k] * self_y
+                      + SX[k + 1] * pass_x + SY[k + 1] * pass_y))
+    cb = cse_block(chain, "r")
+    blocks["chain"] = Block(tuple(lines) + cb.lines, cb.ops + 2 * nb)
+
+    # Hitch barriers S_{2+i}, speed and turn-rate barriers S1, S2, with their gradients.
+    v_max, w_max, th_max = pname("limits", 0), pname("limits", 1), pname("limits", 2)
+    s_terms: list[tuple[sp.Expr, sp.Expr]] = [(pname("alpha", 0), model.HALF * (v_max**2 - v**2)),
+                                              (pname("alpha", 1), model.HALF * (w_max**2 - w**2))]
+    for i in range(1, nb):
+        s_terms.append((pname("alpha", i + 1), model.HALF * (th_max**2 - (thetas[i] - thetas[i - 1]) ** 2)))
+    s_lines: list[str] = []
+    s_ops = 0
+    for idx, (weight, S) in enumerate(s_terms):
+        vars_ = sorted(S.free_symbols & set(st.values()), key=lambda s: s.name)
+        outs = [(f"S{idx}", S)] + [(f"dS{idx}_{var.name}", sp.diff(S, var)) for var in vars_]
+        blk = cse_block(outs, f"u{idx}_")
+        s_lines += list(blk.lines)
+        s_lines += [f"if S{idx} < minb or S{idx} != S{idx}:", f"    minb = S{idx}", f"    argmin = {idx}",
+                    f"if store:", f"    bar_out[{idx}] = S{idx}",
+                    f"inv = 1.0 / S{idx}", f"P += {pyexpr(weight)} * inv",
+                    f"kk = {pyexpr(weight)} * inv * inv"]
+        for var in vars_:
+            s_lines.append(f"dP_{var.name[2:]} -= kk * dS{idx}_{var.name}")
+        s_ops += blk.ops + 4 + 2 * len(vars_)
+    blocks["s_terms"] = Block(tuple(s_lines), s_ops)
+
+    # L = V + F P and its gradient.
+    tau1, tau2 = pname("target", 0), pname("target", 1)
+    F = model.HALF * ((x0 - tau1) ** 2 + (y0 - tau2) ** 2)
+    V = F + model.HALF * (v**2 + w**2)
+    P = sp.Symbol("P")
+    state_dp = [sp.Symbol(f"dP_{name}") for name in names]
+    grad_out = [("F", F), ("L", V + F * P)]
+    for k, name in enumerate(names):
+        var = st[name]
+        grad_out.append((f"grad[{k}]", sp.diff(V, var) + P * sp.diff(F, var) + F * state_dp[k]))
+    blocks["assemble"] = cse_block(grad_out, "g")
+
+    # Kinematics (1) and controllers (18): q' = v a + omega b.
+    chains = [sp.Symbol(f"chain{i}") for i in range(nb)]
+    a_field, b_field, updates = model.drift_recursion(n, thetas, lengths, chains)
+    grad_syms = [sp.Symbol(f"grad[{k}]") for k in range(len(names))]
+    kin_lines = [f"chain{i} = {pyexpr(updates[i])}" for i in range(1, nb)]
+    kin_out = [("f1", sum(g * a for g, a in zip(grad_syms, a_field))),
+               ("f2", sum(g * b for g, b in zip(grad_syms, b_field)))]
+    Fs = sp.Symbol("F")
+    delta1, delta2 = pname("delta", 0), pname("delta", 1)
+    alpha1, alpha2 = pname("alpha", 0), pname("alpha", 1)
+    S1, S2 = sp.Symbol("S0"), sp.Symbol("S1")
+    f1, f2 = sp.Symbol("f1"), sp.Symbol("f2")
+    ctrl_out = [("sigma1", -(delta1 * v + f1) / (1 + alpha1 * Fs / S1**2)),
+                ("sigma2", -(delta2 * w + f2) / (1 + alpha2 * Fs / S2**2))]
+    rhs_out = [(f"dx[{k}]", v * a + w * b) for k, (a, b) in enumerate(zip(a_field, b_field))]
+    kb = cse_block(kin_out + ctrl_out + rhs_out, "k")
+    blocks["kinematics"] = Block(tuple(kin_lines) + kb.lines, kb.ops + 2 * n)
+    return blocks
+
+
+def _state_unpack(shape: Shape) -> list[str]:
+    return [f"s_{name} = x[{k}]" for k, name in enumerate(layout.state_names(shape.n))]
+
+
+# ----------------------------------------------------------------------------- module
+@dataclass(frozen=True)
+class GeneratedModule:
+    name: str
+    source: str
+    op_counts: dict[str, int]
+
+
+def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
+    shape = Shape(n, q, m)
+    name = module_name(n, q, m, mdt)
+    kernels = term_kernels(mdt)
+    blocks = _state_code(shape)
+    nb = shape.bodies
+    offs = {f.name: f.offset for f in layout.param_fields(shape)}
+    ops = {k.name: k.full.ops for k in kernels}
+    ops.update({f"state:{k}": v.ops for k, v in blocks.items()})
+    names = layout.state_names(n)
+    per_step = 4 * _ops_per_evaluation(shape, ops)
+
+    header = [
+        f"# Generated by {GENERATOR} (generator source hash {generator_hash()}). DO NOT EDIT.",
+        f"# Regenerate with: ntrailer gen --n {n} --q {q} --m {m} --mdt {mdt}",
+        f"# Inputs: n={n} trailers, q={q} ellipses, m={m} line segments, mdt={mdt}",
+        "# Operation counts (SymPy count_ops after CSE):",
+        *(f"#   {key}: {val}" for key, val in ops.items()),
+        f"#   one evaluation of L, grad L and the rhs: {_ops_per_evaluation(shape, ops)}",
+        f"#   one RK4 step (4 evaluations): {per_step}",
+    ]
+    src: list[str] = header + [
+        '"""LbCS kernels for the standard n-trailer robot, one shape (see header)."""',
+        "",
+        "import numpy as np",
+        "from math import cos, sin, sqrt",
+        "from numba import njit",
+        "",
+        f"N_TRAILERS = {n}",
+        f"N_ELLIPSES = {q}",
+        f"N_LINES = {m}",
+        f"MDT = {mdt!r}",
+        f"STATE = {names!r}",
+        f"PARAM_SIZE = {layout.param_size(shape)}",
+        f"N_BARRIERS = {layout.barrier_count(shape)}",
+        f"GENERATOR_HASH = {generator_hash()!r}",
+        f"OP_COUNTS = {ops!r}",
+        f"WORK_SIZE = {6 * nb}",
+    ]
+    src += templates.HELPERS.splitlines()
+    for kernel in kernels:
+        src += _emit_term_kernel(kernel)
+    src += _emit_evaluate(shape, blocks, offs)
+    src += _emit_rhs(shape, blocks)
+    src += templates.PUBLIC_API.format(state_doc=", ".join(names), nx=len(names)).splitlines()
+    src += templates.RK_LOOP.splitlines()
+    text = "\n".join(src).rstrip() + "\n"
+    text = re.sub(r"[ \t]+\n", "\n", text)
+    return GeneratedModule(name, text, ops)
+
+
+def _ops_per_evaluation(shape: Shape, ops: dict[str, int]) -> int:
+    nb, q, m = shape.bodies, shape.q, shape.m
+    per_body = 2 * q * (ops["_ellipse_short"] + ops["_ellipse_long"] + 12)
+    per_body += 2 * m * (ops["_line_short"] + ops["_line_long"] + 12)
+    per_body += 4 * (ops["_wall_x"] + ops["_wall_y"] + 12)
+    state = sum(v for k, v in ops.items() if k.startswith("state:"))
+    return nb * per_body + state
+
+
+def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int]) -> list[str]:
+    n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
+    bpb = layout.barriers_per_body(shape)
+    ind = "    "
+    out = ["", "", "@njit(cache=True, nogil=True, error_model='numpy')",
+           "def _evaluate(x, p, grad, work, bar_out):",
+           '    """L, grad L (into grad), smallest barrier and its index; barriers into bar_out if sized."""',
+           "    store = bar_out.shape[0] > 0",
+           "    minb = np.inf",
+           "    argmin = -1"]
+    out += [ind + line for line in _state_unpack(shape)]
+    out += [ind + "# body centres, eq (2)"] + [ind + line for line in blocks["poses"].lines]
+    for i in range(nb):
+        out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
+    out += [
+        "    P = 0.0",
+        f"    for i in range({nb}):",
+        f"        X = work[i]",
+        f"        Y = work[{nb} + i]",
+        f"        c = cos(work[{2 * nb} + i])",
+        f"        s = sin(work[{2 * nb} + i])",
+        f"        A = p[{offs['half_length']} + i]",
+        f"        B = p[{offs['half_width']} + i]",
+        "        gX = 0.0",
+        "        gY = 0.0",
+        "        gT = 0.0",
+        f"        base = {2 + n} + i * {bpb}",
+    ]
+
+    def accumulate(call: str, idx: str, weight: str, pad: str) -> list[str]:
+        return [f"{pad}val, dX, dY, dT = {call}",
+                f"{pad}bi = {idx}",
+                f"{pad}if val < minb or val != val:",
+                f"{pad}    minb = val",
+                f"{pad}    argmin = bi",
+                f"{pad}if store:",
+                f"{pad}    bar_out[bi] = val",
+                f"{pad}wgt = {weight}",
+                f"{pad}inv = 1.0 / val",
+                f"{pad}P += wgt * inv",
+                f"{pad}kk = wgt * inv * inv",
+                f"{pad}gX -= kk * dX",
+                f"{pad}gY -= kk * dY",
+                f"{pad}gT -= kk * dT"]
+
+    pad = " " * 16
+    if q:
+        out += [f"        for l in range({q}):",
+                f"            o1 = p[{offs['ellipses']} + 4 * l]",
+                f"            o2 = p[{offs['ellipses']} + 4 * l + 1]",
+                f"            ea = p[{offs['ellipses']} + 4 * l + 2]",
+                f"            eb = p[{offs['ellipses']} + 4 * l + 3]",
+                "            for j in range(2):",
+                "                sgn = -1.0 if j == 0 else 1.0"]
+        out += accumulate("_ellipse_short(X, Y, c, s, A, B, sgn, o1, o2, ea, eb)", "base + 4 * l + j",
+                          f"p[{offs['xi']} + (i * 2 + j) * {q} + l]", pad)
+        out += accumulate("_ellipse_long(X, Y, c, s, A, B, sgn, o1, o2, ea, eb)", "base + 4 * l + 2 + j",
+                          f"p[{offs['xi_star']} + (i * 2 + j) * {q} + l]", pad)
+    if m:
+        out += [f"        for k in range({m}):",
+                f"            a1 = p[{offs['lines']} + 4 * k]",
+                f"            b1 = p[{offs['lines']} + 4 * k + 1]",
+                f"            a2 = p[{offs['lines']} + 4 * k + 2]",
+                f"            b2 = p[{offs['lines']} + 4 * k + 3]",
+                "            for j in range(2):",
+                "                sgn = -1.0 if j == 0 else 1.0"]
+        out += accumulate("_line_short(X, Y, c, s, A, B, sgn, a1, b1, a2, b2)", f"base + {4 * q} + 4 * k + j",
+                          f"p[{offs['varsigma']} + (i * 2 + j) * {m} + k]", pad)
+        out += accumulate("_line_long(X, Y, c, s, A, B, sgn, a1, b1, a2, b2)", f"base + {4 * q} + 4 * k + 2 + j",
+                          f"p[{offs['varsigma_star']} + (i * 2 + j) * {m} + k]", pad)
+    eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
+    out += ["        for j in range(4):",
+            "            # corner j+1 of eq (14): lateral -(-1)^(j+1), longitudinal (-1)^floor((j+1)/2)",
+            "            lat = 1.0 if j % 2 == 0 else -1.0",
+            "            lon = 1.0 if ((j + 1) // 2) % 2 == 0 else -1.0"]
+    out += accumulate(f"_wall_x(X, Y, c, s, A, B, lat, lon, {eta1})", f"base + {4 * q + 4 * m} + 2 * j",
+                      f"p[{offs['chi']} + i * 4 + j]", " " * 12)
+    out += accumulate(f"_wall_y(X, Y, c, s, A, B, lat, lon, {eta2})", f"base + {4 * q + 4 * m} + 2 * j + 1",
+                      f"p[{offs['chi_star']} + i * 4 + j]", " " * 12)
+    out += [f"        work[{3 * nb} + i] = gX",
+            f"        work[{4 * nb} + i] = gY",
+            f"        work[{5 * nb} + i] = gT",
+            "    # chain rule from body poses to the state (suffix sums over later bodies)"]
+    out += [ind + line for line in blocks["chain"].lines]
+    out += ["    dP_v = 0.0", "    dP_omega = 0.0",
+            "    # artificial obstacles S1, S2, S_{2+i} (eqs 11-12)"]
+    out += [ind + line for line in blocks["s_terms"].lines]
+    out += ["    # L = V + F P (eq 15) and its gradient"]
+    out += [ind + line for line in blocks["assemble"].lines]
+    out += ["    return L, F, S0, S1, minb, argmin"]
+    return out
+
+
+def _emit_rhs(shape: Shape, blocks: dict[str, Block]) -> list[str]:
+    names = layout.state_names(shape.n)
+    out = ["", "", "@njit(cache=True, nogil=True, error_model='numpy')",
+           "def _rhs(x, p, grad, work, dx, bar_out):",
+           f'    """Closed loop x\' (eq 1 with 18) into dx; state order ({", ".join(names)}).',
+           "",
+           "    Returns L, L-dot, sigma1, sigma2, smallest barrier, its index.",
+           '    """',
+           "    L, F, S0, S1, minb, argmin = _evaluate(x, p, grad, work, bar_out)"]
+    out += ["    " + line for line in _state_unpack(shape)]
+    out += ["    " + line for line in blocks["kinematics"].lines]
+    nx = len(names)
+    out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2",
+            "    ldot = 0.0",
+            f"    for k in range({nx}):",
+            "        ldot += grad[k] * dx[k]",
+            "    return L, ldot, sigma1, sigma2, minb, argmin"]
+    return out
+
+
+def write_module(n: int, q: int, m: int, mdt: str, directory: Path) -> Path:
+    """Write the module for a shape into ``directory``; returns its path."""
+    gm = generate(n, q, m, mdt)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{gm.name}.py"
+    if not path.exists() or path.read_text() != gm.source:
+        tmp = path.with_suffix(".py.tmp")
+        tmp.write_text(gm.source)
+        tmp.replace(path)  # atomic: a reader never sees half a module
+    return path

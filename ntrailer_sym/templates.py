@@ -1,0 +1,265 @@
+"""Fixed (shape-independent) source included in every generated module.
+
+Kept as text because the integrator loop must live in the same ``cache=True`` module as
+the kernels it calls: numba cannot cache a function that receives another jitted
+function as an argument reliably, and a module-level call is inlined by LLVM.
+"""
+
+HELPERS = '''
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _clamp(t, lo, hi):
+    return lo if t < lo else (hi if t > hi else t)
+
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _inside(t, lo, hi):
+    return 1.0 if (t > lo and t < hi) else 0.0
+
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _at_or_below(a, b):
+    return 1.0 if a <= b else 0.0
+
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _gdiv(num, den):
+    # den vanishes only when a side and a segment are parallel; the clamp that follows
+    # makes any value in [0, 1] correct there (errata, eqs 9-10), so return 0 and keep
+    # every derivative finite.
+    return 0.0 if abs(den) < 1e-100 else num / den'''
+
+PUBLIC_API = '''
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def evaluate(x, p):
+    """(L, L-dot, sigma1, sigma2, smallest barrier, its index) at state x = ({state_doc})."""
+    grad = np.empty({nx})
+    dx = np.empty({nx})
+    work = np.empty(WORK_SIZE)
+    return _rhs(x, p, grad, work, dx, np.empty(0))
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def lyapunov(x, p):
+    """L(x), eq (15)."""
+    grad = np.empty({nx})
+    work = np.empty(WORK_SIZE)
+    return _evaluate(x, p, grad, work, np.empty(0))[0]
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def gradient(x, p):
+    """dL/dx in state order ({state_doc})."""
+    grad = np.empty({nx})
+    work = np.empty(WORK_SIZE)
+    _evaluate(x, p, grad, work, np.empty(0))
+    return grad
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def rhs(x, p):
+    """Closed-loop x' (eq 1 with the controllers of eq 18), state order ({state_doc})."""
+    grad = np.empty({nx})
+    dx = np.empty({nx})
+    work = np.empty(WORK_SIZE)
+    _rhs(x, p, grad, work, dx, np.empty(0))
+    return dx
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def controls(x, p):
+    """(sigma1, sigma2), eq (18) with denominators 1 + alpha F / S^2."""
+    out = evaluate(x, p)
+    return out[2], out[3]
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def lyapunov_dot(x, p):
+    """grad L . x' under the generated controllers (should equal -delta1 v^2 - delta2 omega^2)."""
+    return evaluate(x, p)[1]
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def barriers(x, p):
+    """Every barrier value in the order of layout.barrier_name (all must be > 0)."""
+    grad = np.empty({nx})
+    work = np.empty(WORK_SIZE)
+    out = np.empty(N_BARRIERS)
+    _evaluate(x, p, grad, work, out)
+    return out'''
+
+RK_LOOP = '''
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _all_finite(v):
+    for k in range(v.shape[0]):
+        if not np.isfinite(v[k]):
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l_atol,
+              target_x, target_y, target_radius, v_tol, w_tol, stall_time, max_steps,
+              rec_t, rec_x, rec_s, counters):
+    """Guarded explicit Runge-Kutta with step halving (tableau tab_a, tab_b).
+
+    A step is accepted only if every stage and the new state are inside the admissible
+    domain (all barriers > 0 and finite) and L has not risen by more than
+    l_rtol |L| + l_atol; otherwise it is retried with half the step, down to dt_min.
+    After an accepted step the step doubles back towards dt.
+
+    rec_s columns: L, L-dot, sigma1, sigma2, smallest barrier, step used.
+    counters out: accepted, rejected, records, status (0 converged, 1 left-domain,
+    2 stalled, 3 timeout), failing barrier index, t_end, failure kind (0 barrier,
+    1 non-finite, 2 L increase), L increase at failure.
+    """
+    nx = x_init.shape[0]
+    ns = tab_b.shape[0]
+    k = np.zeros((ns, nx))
+    x = x_init.copy()
+    xs = np.empty(nx)
+    xn = np.empty(nx)
+    knew = np.empty(nx)
+    grad = np.empty(nx)
+    work = np.empty(WORK_SIZE)
+    nobar = np.empty(0)
+    cap = rec_t.shape[0]
+    accepted = 0
+    rejected = 0
+    nrec = 0
+    status = 3
+    fail_index = -1
+    fail_kind = -1
+    fail_rise = 0.0
+    L, ldot, s1, s2, minb, am = _rhs(x, p, grad, work, k[0], nobar)
+    t = 0.0
+    if not (minb > 0.0) or not np.isfinite(L) or not _all_finite(k[0]):
+        counters[0] = 0
+        counters[1] = 0
+        counters[2] = 0
+        counters[3] = 1
+        counters[4] = am
+        counters[5] = 0.0
+        counters[6] = 0 if not (minb > 0.0) else 1
+        counters[7] = 0.0
+        return
+    rec_t[0] = t
+    rec_x[0, :] = x
+    rec_s[0, 0] = L
+    rec_s[0, 1] = ldot
+    rec_s[0, 2] = s1
+    rec_s[0, 3] = s2
+    rec_s[0, 4] = minb
+    rec_s[0, 5] = dt
+    nrec = 1
+    next_rec = record_dt
+    h = dt
+    slow_since = -1.0
+    while True:
+        if t >= t_final * (1.0 - 1e-14):
+            status = 3
+            break
+        if accepted + rejected >= max_steps:
+            status = 3
+            break
+        hh = min(h, t_final - t)
+        ok = True
+        kind = 0
+        bad = -1
+        for st in range(1, ns):
+            for q in range(nx):
+                acc = x[q]
+                for jj in range(st):
+                    acc += hh * tab_a[st, jj] * k[jj, q]
+                xs[q] = acc
+            _, _, _, _, mb, ai = _rhs(xs, p, grad, work, k[st], nobar)
+            if not (mb > 0.0):
+                ok = False
+                bad = ai
+                break
+            if not _all_finite(k[st]):
+                ok = False
+                kind = 1
+                break
+        rise = 0.0
+        if ok:
+            for q in range(nx):
+                acc = x[q]
+                for jj in range(ns):
+                    acc += hh * tab_b[jj] * k[jj, q]
+                xn[q] = acc
+            Ln, ldn, s1n, s2n, mbn, ain = _rhs(xn, p, grad, work, knew, nobar)
+            if not (mbn > 0.0):
+                ok = False
+                bad = ain
+            elif not (np.isfinite(Ln) and _all_finite(knew)):
+                ok = False
+                kind = 1
+            elif Ln - L > l_rtol * abs(L) + l_atol:
+                ok = False
+                kind = 2
+                rise = Ln - L
+                bad = ain
+        if not ok:
+            rejected += 1
+            h = 0.5 * hh
+            if h < dt_min:
+                status = 1
+                fail_index = bad
+                fail_kind = kind
+                fail_rise = rise
+                break
+            continue
+        x[:] = xn
+        k[0, :] = knew
+        L = Ln
+        t += hh
+        accepted += 1
+        h = min(2.0 * hh, dt)
+        if t >= next_rec - 1e-9 * dt and nrec < cap:
+            rec_t[nrec] = t
+            rec_x[nrec, :] = x
+            rec_s[nrec, 0] = Ln
+            rec_s[nrec, 1] = ldn
+            rec_s[nrec, 2] = s1n
+            rec_s[nrec, 3] = s2n
+            rec_s[nrec, 4] = mbn
+            rec_s[nrec, 5] = hh
+            nrec += 1
+            while next_rec <= t + 1e-9 * dt:
+                next_rec += record_dt
+        dist = sqrt((x[0] - target_x) ** 2 + (x[1] - target_y) ** 2)
+        slow = abs(x[nx - 2]) < v_tol and abs(x[nx - 1]) < w_tol
+        if slow and dist <= target_radius:
+            status = 0
+            break
+        if slow:
+            if slow_since < 0.0:
+                slow_since = t
+            elif t - slow_since >= stall_time:
+                status = 2
+                break
+        else:
+            slow_since = -1.0
+    # always keep the final state
+    if nrec < cap and rec_t[nrec - 1] != t:
+        rec_t[nrec] = t
+        rec_x[nrec, :] = x
+        Lf, ldf, s1f, s2f, mbf, _ = _rhs(x, p, grad, work, knew, nobar)
+        rec_s[nrec, 0] = Lf
+        rec_s[nrec, 1] = ldf
+        rec_s[nrec, 2] = s1f
+        rec_s[nrec, 3] = s2f
+        rec_s[nrec, 4] = mbf
+        rec_s[nrec, 5] = h
+        nrec += 1
+    counters[0] = accepted
+    counters[1] = rejected
+    counters[2] = nrec
+    counters[3] = status
+    counters[4] = fail_index
+    counters[5] = t
+    counters[6] = fail_kind
+    counters[7] = fail_rise'''
