@@ -1,0 +1,188 @@
+"""The ``ntrailer`` command: gen, run, check, sweep."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from . import __version__
+
+EXIT_BAD_INPUT = 2
+
+
+class InputError(Exception):
+    """One-line user-facing error; printed without a traceback, exit code 2."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def cmd_gen(args: argparse.Namespace) -> int:
+    from . import codegen, kernels
+
+    directory = Path(args.out) if args.out else kernels.generated_dir()
+    start = time.perf_counter()
+    path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
+    return 0
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from . import runner, scenario
+
+    sc = scenario.load(args.scenario)
+    if args.t_final is not None or args.dt is not None:
+        from dataclasses import replace
+        changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
+        try:
+            sc = replace(sc, integration=replace(sc.integration, **changes))
+        except ValueError as err:
+            raise InputError(f"{args.scenario}: integration: {err}") from None
+    result = runner.run(sc)
+    out = Path(args.out)
+    npz, js = runner.write_outputs(result, out)
+    written = [npz, js]
+    if args.plot or args.animate:
+        from . import plots
+        if args.plot:
+            written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
+        if args.animate:
+            written.append(plots.write_animation(sc, result.trajectory, out / "animation.gif"))
+    print(runner.one_line(result.summary))
+    if args.verbose:
+        print(json.dumps(result.summary, indent=2))
+        for path in written:
+            print(f"wrote {path}")
+    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    from .check import run_check
+
+    report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
+          f"{report.seconds:.1f} s")
+    print(f"  L            generated vs SymPy          max rel error {report.max_rel_L:.2e}  (tol 1e-9)")
+    print(f"  grad L       generated vs SymPy diff     max rel error {report.max_rel_grad_sympy:.2e}  (tol 1e-9)")
+    print(f"  closed loop  generated vs SymPy rhs      max rel error {report.max_rel_rhs_sympy:.2e}  (tol 1e-9)")
+    print(f"  grad L       generated vs central FD     max rel error {report.max_rel_grad_fd:.2e}  (tol 1e-5)")
+    print(f"  L-dot        vs -d1 v^2 - d2 w^2         max rel error {report.max_rel_ldot:.2e}  (tol 1e-9)")
+    ok = report.passed()
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from . import sweep
+
+    if args.summary:
+        sweep.summarize(Path(args.summary), x_axis=args.x_axis, y_axis=args.y_axis)
+        return 0
+    if not args.spec or not args.out:
+        raise InputError("sweep: give SPEC.toml and --out DIR, or --summary DIR")
+    path = sweep.run_sweep(Path(args.spec), Path(args.out), workers=args.workers, executor=args.executor,
+                           scheduler=args.scheduler, progress=not args.no_progress)
+    print(f"results: {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="ntrailer",
+        description="LbCS for a standard n-trailer robot: generate numba kernels from SymPy, run scenarios, "
+                    "check the derivation, sweep parameters.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    gen = sub.add_parser("gen", help="generate the kernel module for a shape",
+                         description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model. "
+                                     "Byte-identical on an unchanged generator.")
+    gen.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
+    gen.add_argument("--q", type=_positive_int, default=6, help="number of ellipses (default 6)")
+    gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
+    gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
+                     help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
+    gen.add_argument("--out", help="output folder (default: generated/ or $NTRAILER_GENERATED_DIR)")
+    gen.set_defaults(func=cmd_gen)
+
+    run = sub.add_parser("run", help="run a scenario",
+                         description="Integrate a scenario with the guarded RK4 and write trajectory.npz and "
+                                     "summary.json into --out. Prints one line with the outcome "
+                                     "(converged, left-domain, stalled, timeout). Kernels for a shape with no "
+                                     "generated module are generated on demand.")
+    run.add_argument("scenario", help="scenario TOML file (schema in README)")
+    run.add_argument("--out", required=True, help="output folder")
+    run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
+    run.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
+    run.add_argument("--animate", action="store_true", help="write an animation of the train (GIF)")
+    run.add_argument("--t-final", type=float, help="override integration.t_final (s)")
+    run.add_argument("--dt", type=float, help="override integration.dt (s)")
+    run.add_argument("--strict", action="store_true", help="exit 1 unless the outcome is converged")
+    run.add_argument("-v", "--verbose", action="store_true", help="print the summary and written files")
+    run.set_defaults(func=cmd_run)
+
+    chk = sub.add_parser("check", help="check the derivation at random admissible states",
+                         description="Compare the generated gradient with SymPy's own derivative of L and with "
+                                     "central finite differences of the generated L, and check "
+                                     "L-dot = -delta1 v^2 - delta2 omega^2 to relative 1e-9 under the generated "
+                                     "controllers. Prints the largest errors; exit 1 on failure.")
+    chk.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
+    chk.add_argument("--q", type=_positive_int, default=1, help="number of ellipses (default 1)")
+    chk.add_argument("--m", type=_positive_int, default=1, help="number of line segments (default 1)")
+    chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
+    chk.add_argument("--states", type=int, default=20, help="random states (default 20)")
+    chk.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    chk.set_defaults(func=cmd_check)
+
+    sw = sub.add_parser("sweep", help="parameter sweep (parallel, resumable)",
+                        description="Run every combination of a sweep spec in parallel, appending one row per "
+                                    "finished run to DIR/results.csv; rerunning resumes. --summary DIR prints "
+                                    "counts per outcome and writes plots.")
+    sw.add_argument("spec", nargs="?", help="sweep spec TOML")
+    sw.add_argument("--out", help="results folder")
+    sw.add_argument("--workers", type=int, help="parallel workers (default: all cores)")
+    sw.add_argument("--executor", choices=("process", "dask"), default="process",
+                    help="local processes (default) or a Dask cluster")
+    sw.add_argument("--scheduler", help="Dask scheduler address (default: start a local cluster)")
+    sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--summary", metavar="DIR", help="summarise an existing sweep folder")
+    sw.add_argument("--x-axis", help="summary: field on the x axis of the success map")
+    sw.add_argument("--y-axis", help="summary: field on the y axis of the success map")
+    sw.set_defaults(func=cmd_sweep)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .kernels import KernelError
+    from .scenario import ScenarioError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handled: tuple[type[BaseException], ...] = (ScenarioError, InputError, KernelError)
+    try:
+        from .sweep import SweepError
+        handled += (SweepError,)
+    except ImportError:
+        pass
+    try:
+        return args.func(args)
+    except handled as err:
+        print(f"ntrailer: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("ntrailer: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

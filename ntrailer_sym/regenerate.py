@@ -1,0 +1,37 @@
+"""Regenerate the committed kernel modules: one per shape used by a bundled scenario.
+
+``python -m ntrailer_sym.regenerate [--out DIR]`` writes them (default: generated/);
+the golden test writes them into a temporary folder and diffs against the committed files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import codegen, kernels, scenario
+
+SCENARIO_DIR = kernels.PROJECT_ROOT / "scenarios"
+
+
+def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, int, str]]:
+    shapes = set()
+    for path in sorted(scenario_dir.glob("*.toml")):
+        sc = scenario.load(path)
+        shapes.add((sc.shape.n, sc.shape.q, sc.shape.m, sc.mdt))
+    return sorted(shapes)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=kernels.generated_dir(), help="output folder")
+    args = parser.parse_args(argv)
+    for n, q, m, mdt in bundled_shapes():
+        path = codegen.write_module(n, q, m, mdt, args.out)
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

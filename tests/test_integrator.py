@@ -1,0 +1,175 @@
+"""The guarded Runge-Kutta loop: convergence order, the guard, and every outcome.
+
+The loop in ``templates.RK_LOOP`` is compiled here against small test systems with known
+behaviour (same text as in every generated module, different ``_rhs``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+from ntrailer_sym import integrate, templates
+
+# State layout the loop assumes: (x0, y0, ..., v, omega); position is x[0:2], speeds the last two.
+TEST_RHS = '''
+import numpy as np
+from math import sqrt, exp
+from numba import njit
+
+WORK_SIZE = 1
+
+
+@njit(cache=False, error_model='numpy')
+def _rhs(x, p, grad, work, dx, bar_out):
+    kind = int(p[0])
+    if kind == 0:
+        # linear: x' = A x with A given row-major in p[1:17]; L = |x|^2/2 decreases for A + A^T < 0
+        for i in range(4):
+            acc = 0.0
+            for j in range(4):
+                acc += p[1 + 4 * i + j] * x[j]
+            dx[i] = acc
+        L = 0.5 * (x[0] ** 2 + x[1] ** 2 + x[2] ** 2 + x[3] ** 2)
+        minb = 1.0
+    elif kind == 1:
+        # domain x0 < 1 while x0' = 1: the exact solution leaves it at t = 1 - x0(0)
+        dx[0] = 1.0
+        dx[1] = 0.0
+        dx[2] = 0.0
+        dx[3] = 0.0
+        L = 0.0
+        minb = 1.0 - x[0]
+    else:
+        # speeds decay, position frozen away from the origin: a stall
+        dx[0] = 0.0
+        dx[1] = 0.0
+        dx[2] = -x[2]
+        dx[3] = -x[3]
+        L = 0.5 * (x[2] ** 2 + x[3] ** 2)
+        minb = 1.0
+    for i in range(4):
+        grad[i] = x[i]
+    return L, 0.0, 0.0, 0.0, minb, 7
+'''
+
+
+@pytest.fixture(scope="module")
+def loop_module(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rk") / "rk_test_module.py"
+    path.write_text(TEST_RHS + templates.RK_LOOP.replace("cache=True", "cache=False"))
+    spec = importlib.util.spec_from_file_location("rk_test_module", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["rk_test_module"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def run_loop(mod, x0, p, *, dt, t_final, dt_min=1e-9, tableau=integrate.RK4, target_radius=1e-3,
+             v_tol=1e-9, w_tol=1e-9, stall_time=1e9, l_rtol=1e-12, record_dt=None):
+    a, b = tableau.arrays()
+    record_dt = record_dt or dt
+    cap = int(t_final / record_dt) + 3
+    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, 6)), np.zeros(8)
+    mod.integrate(np.asarray(x0, float), np.asarray(p, float), a, b, dt, t_final, dt_min, record_dt, l_rtol,
+                  1e-15, 0.0, 0.0, target_radius, v_tol, w_tol, stall_time, 10**8, rec_t, rec_x, rec_s, counters)
+    n = int(counters[2])
+    return rec_t[:n], rec_x[:n], rec_s[:n], counters
+
+
+A_DAMPED = np.array([[-0.1, 1.0, 0.0, 0.0], [-1.0, -0.1, 0.0, 0.0], [0.0, 0.0, -0.3, 2.0], [0.0, 0.0, -2.0, -0.3]])
+
+
+def linear_params(A):
+    return np.concatenate([[0.0], A.ravel()])
+
+
+@pytest.mark.parametrize("tableau", [integrate.RK4, integrate.HEUN, integrate.EULER])
+def test_convergence_order_on_linear_ode(loop_module, tableau):
+    x0 = np.array([1.0, 0.0, 0.5, -0.5])
+    exact = scipy.linalg.expm(A_DAMPED * 2.0) @ x0
+    errors = []
+    for dt in (0.1, 0.05, 0.025):
+        t, x, _, counters = run_loop(loop_module, x0, linear_params(A_DAMPED), dt=dt, t_final=2.0, tableau=tableau)
+        assert counters[3] == 3 and counters[1] == 0  # timeout at t_final, no rejections
+        assert t[-1] == pytest.approx(2.0)
+        errors.append(np.max(np.abs(x[-1] - exact)))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(np.abs(orders - tableau.order) < 0.25), orders
+
+
+def test_guard_rejects_and_refines_a_step_that_raises_L(loop_module):
+    # x' = -k x is stable, but RK4 at k dt = 4 > 2.785 amplifies: L would rise.
+    k = 40.0
+    A = -k * np.eye(4)
+    x0 = np.array([1.0, 1.0, 1.0, 1.0])
+    t, x, s, counters = run_loop(loop_module, x0, linear_params(A), dt=0.1, t_final=1.0)
+    assert counters[1] > 0, "the unstable step must have been rejected"
+    assert counters[3] == 3  # finished the interval
+    assert np.all(np.diff(s[:, 0]) <= 1e-12 * np.abs(s[:-1, 0]) + 1e-15)
+    assert np.max(np.abs(x[-1])) < 1e-6  # unguarded: |x| grows by 5.67 per step, to ~3e7
+    assert np.min(s[:, 5]) < 0.1  # some recorded step was below nominal
+
+
+def test_unguarded_step_would_have_raised_L():
+    # The premise of the previous test: one plain RK4 step at k dt = 4 raises |x|.
+    z = -4.0
+    growth = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+    assert abs(growth) > 1
+
+
+def test_left_domain_names_the_barrier_index(loop_module):
+    t, x, s, counters = run_loop(loop_module, [0.0, 0.0, 0.0, 0.0], [1.0], dt=0.01, t_final=5.0, dt_min=1e-6)
+    assert counters[3] == 1  # left-domain
+    assert counters[4] == 7  # the index _rhs reported
+    assert counters[6] == 0  # failure kind: barrier
+    assert counters[5] == pytest.approx(1.0, abs=1e-5)  # stopped where the domain ends
+    assert np.all(x[:, 0] < 1.0)  # never recorded outside
+
+
+def test_converged_outcome(loop_module):
+    x0 = np.array([0.5, 0.5, 0.2, 0.1])
+    t, x, s, counters = run_loop(loop_module, x0, linear_params(A_DAMPED), dt=0.05, t_final=500.0,
+                                 target_radius=1e-3, v_tol=1e-3, w_tol=1e-3)
+    assert counters[3] == 0
+    assert np.hypot(x[-1, 0], x[-1, 1]) <= 1e-3 and abs(x[-1, 2]) < 1e-3 and abs(x[-1, 3]) < 1e-3
+    assert counters[5] < 500.0
+
+
+def test_stalled_outcome(loop_module):
+    x0 = np.array([3.0, 4.0, 1.0, 1.0])
+    t, x, s, counters = run_loop(loop_module, x0, [2.0], dt=0.05, t_final=500.0, target_radius=1.0,
+                                 v_tol=1e-3, w_tol=1e-3, stall_time=5.0)
+    assert counters[3] == 2
+    slow_from = np.log(1e3)  # |v| = e^-t drops below 1e-3 here
+    assert counters[5] == pytest.approx(slow_from + 5.0, abs=0.1)
+
+
+def test_timeout_outcome(loop_module):
+    t, x, s, counters = run_loop(loop_module, [1.0, 0.0, 0.5, 0.5], linear_params(A_DAMPED), dt=0.05, t_final=1.0)
+    assert counters[3] == 3 and counters[5] == pytest.approx(1.0)
+
+
+def test_records_every_record_dt(loop_module):
+    t, x, s, counters = run_loop(loop_module, [1.0, 0.0, 0.5, 0.5], linear_params(A_DAMPED), dt=0.01,
+                                 t_final=1.0, record_dt=0.1)
+    assert len(t) == 11
+    np.testing.assert_allclose(np.diff(t), 0.1, atol=1e-9)
+
+
+def test_tableau_validation():
+    with pytest.raises(ValueError, match="lower triangular"):
+        integrate.ButcherTableau("bad", a=((0.0, 1.0), (0.0, 0.0)), b=(0.5, 0.5), order=1)
+    with pytest.raises(ValueError, match="sum to 1"):
+        integrate.ButcherTableau("bad", a=((0.0,),), b=(0.9,), order=1)
+
+
+def test_options_validation():
+    with pytest.raises(ValueError, match="dt_min"):
+        integrate.IntegrationOptions(dt=0.01, dt_min=0.1)
+    with pytest.raises(ValueError, match="method"):
+        integrate.IntegrationOptions(method="rk45")
