@@ -118,60 +118,74 @@ def cse_block(outputs: list[tuple[str, sp.Expr]], prefix: str) -> Block:
 
 
 # ----------------------------------------------------------------------------- term kernels
+JIT = "@njit(cache=True, nogil=True, error_model='numpy', fastmath={'contract'})"
+
+
 @dataclass(frozen=True)
 class TermKernel:
+    """All barriers of one body against one obstacle (or the walls), with d/d(X, Y, TH).
+
+    Sides j = 1, 2 and both side kinds share most subexpressions, so they are derived
+    and CSE'd together: ``count`` barrier values come back, each with its 3 derivatives.
+    """
+
     name: str
     args: tuple[str, ...]
     doc: str
-    value: Block
-    full: Block
+    count: int
+    block: Block
 
 
-def _local_kernel(name: str, doc: str, expr: sp.Expr, body: model.BodySymbols,
+def _local_kernel(name: str, doc: str, exprs: list[sp.Expr], body: model.BodySymbols,
                   extra_args: list[sp.Symbol]) -> TermKernel:
     c, s = sp.symbols("c s", real=True)
     trig = {sp.cos(body.TH): c, sp.sin(body.TH): s}
-    value = expr.subs(trig)
-    derivs = [sp.diff(expr, var).subs(trig) for var in (body.X, body.Y, body.TH)]
-    args = ("X", "Y", "c", "s", "A", "B", "sgn", *(a.name for a in extra_args))
-    value_block = cse_block([("val", value)], "t")
-    full_block = cse_block([("val", value), ("dX", derivs[0]), ("dY", derivs[1]),
-                            ("dT", derivs[2])], "t")
-    return TermKernel(name, args, doc, value_block, full_block)
+    outputs: list[tuple[str, sp.Expr]] = []
+    for k, expr in enumerate(exprs):
+        outputs.append((f"v{k}", expr.subs(trig)))
+        for var, label in ((body.X, "x"), (body.Y, "y"), (body.TH, "t")):
+            outputs.append((f"d{label}{k}", sp.diff(expr, var).subs(trig)))
+    args = ("X", "Y", "c", "s", "A", "B", *(a.name for a in extra_args))
+    return TermKernel(name, args, doc, len(exprs), cse_block(outputs, "t"))
+
+
+def _both_sides(expr: sp.Expr, body: model.BodySymbols) -> list[sp.Expr]:
+    """Side j = 1 and j = 2: sgn = (-1)^j."""
+    return [expr.subs(body.sgn, -1), expr.subs(body.sgn, 1)]
 
 
 def term_kernels(mdt: str) -> list[TermKernel]:
     body = model.body_symbols()
     o1, o2, a, b = sp.symbols("o1 o2 a b", real=True)
     a1, b1, a2, b2 = sp.symbols("a1 b1 a2 b2", real=True)
-    lon = sp.Symbol("lon", real=True)
     eta1, eta2 = sp.symbols("eta1 eta2", positive=True)
-    kernels = []
-    for kind, label in (("short", "W_ijl: short side j vs ellipse l (eq 6)"),
-                        ("long", "W*_ijl: long side j vs ellipse l (eq 7)")):
-        expr = model.ellipse_side_barrier(body, kind, mdt, o1, o2, a, b)
-        kernels.append(_local_kernel(f"_ellipse_{kind}", f"{label}, mdt={mdt}", expr, body,
-                                     [o1, o2, a, b]))
-    for kind, label in (("short", "R_ijk: half squared distance, short side j vs segment k"),
-                        ("long", "R*_ijk: half squared distance, long side j vs segment k")):
-        expr = model.line_side_barrier(body, kind, a1, b1, a2, b2)
-        kernels.append(_local_kernel(f"_line_{kind}", label, expr, body, [a1, b1, a2, b2]))
-    U, Ustar = model.wall_barriers(body, body.sgn, lon, eta1, eta2)
-    kernels.append(_local_kernel("_wall_x", "U_ij: corner (lateral sgn, longitudinal lon) vs x = +-eta1",
-                                 U, body, [lon, eta1]))
-    kernels.append(_local_kernel("_wall_y", "U*_ij: corner (lateral sgn, longitudinal lon) vs y = +-eta2",
-                                 Ustar, body, [lon, eta2]))
-    return kernels
+    ellipse = [*_both_sides(model.ellipse_side_barrier(body, "short", mdt, o1, o2, a, b), body),
+               *_both_sides(model.ellipse_side_barrier(body, "long", mdt, o1, o2, a, b), body)]
+    line = [*_both_sides(model.line_side_barrier(body, "short", a1, b1, a2, b2), body),
+            *_both_sides(model.line_side_barrier(body, "long", a1, b1, a2, b2), body)]
+    walls: list[sp.Expr] = []
+    for j in range(1, 5):
+        walls.extend(model.wall_barriers(body, *model.corner_signs(j), eta1, eta2))
+    return [
+        _local_kernel("_ellipse", f"W_i1l, W_i2l, W*_i1l, W*_i2l of one body vs ellipse l (eqs 6-7), mdt={mdt}",
+                      ellipse, body, [o1, o2, a, b]),
+        _local_kernel("_line", "R_i1k, R_i2k, R*_i1k, R*_i2k: half squared exact distance of each side "
+                      "to segment k (eqs 9-10 corrected)", line, body, [a1, b1, a2, b2]),
+        _local_kernel("_walls", "U_ij, U*_ij for corners j = 1..4 (eq 14, floor(j/2))", walls, body, [eta1, eta2]),
+    ]
 
 
 def _emit_term_kernel(kernel: TermKernel) -> list[str]:
-    out = []
-    for suffix, block, returns in (("", kernel.full, "val, dX, dY, dT"), ("_value", kernel.value, "val")):
-        out += ["", "", "@njit(cache=True, nogil=True, error_model='numpy', inline='always')",
-                f"def {kernel.name}{suffix}({', '.join(kernel.args)}):",
-                f'    """{kernel.doc}; returns {returns}. {block.ops} ops."""']
-        out += [f"    {line}" for line in block.lines]
-        out.append(f"    return {returns}")
+    returns = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" for k in range(kernel.count))
+    out = ["", "", JIT,
+           f"def {kernel.name}({', '.join(kernel.args)}):",
+           f'    """{kernel.doc}.',
+           "",
+           f"    Returns (value, d/dX, d/dY, d/dTH) for each of the {kernel.count} barriers; "
+           f"{kernel.block.ops} ops.",
+           '    """']
+    out += [f"    {line}" for line in kernel.block.lines]
+    out.append(f"    return ({returns})")
     return out
 
 
@@ -295,7 +309,7 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
     blocks = _state_code(shape)
     nb = shape.bodies
     offs = {f.name: f.offset for f in layout.param_fields(shape)}
-    ops = {k.name: k.full.ops for k in kernels}
+    ops = {k.name: k.block.ops for k in kernels}
     ops.update({f"state:{k}": v.ops for k, v in blocks.items()})
     names = layout.state_names(n)
     per_step = 4 * _ops_per_evaluation(shape, ops)
@@ -341,9 +355,9 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
 
 def _ops_per_evaluation(shape: Shape, ops: dict[str, int]) -> int:
     nb, q, m = shape.bodies, shape.q, shape.m
-    per_body = 2 * q * (ops["_ellipse_short"] + ops["_ellipse_long"] + 12)
-    per_body += 2 * m * (ops["_line_short"] + ops["_line_long"] + 12)
-    per_body += 4 * (ops["_wall_x"] + ops["_wall_y"] + 12)
+    accumulate = 10  # per barrier: reciprocal, weight, 3 gradient updates
+    per_body = q * (ops["_ellipse"] + 4 * accumulate) + m * (ops["_line"] + 4 * accumulate)
+    per_body += ops["_walls"] + 8 * accumulate
     state = sum(v for k, v in ops.items() if k.startswith("state:"))
     return nb * per_body + state
 
@@ -352,7 +366,7 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
     n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
     bpb = layout.barriers_per_body(shape)
     ind = "    "
-    out = ["", "", "@njit(cache=True, nogil=True, error_model='numpy')",
+    out = ["", "", JIT,
            "def _evaluate(x, p, grad, work, bar_out):",
            '    """L, grad L (into grad), smallest barrier and its index; barriers into bar_out if sized."""',
            "    store = bar_out.shape[0] > 0",
@@ -377,56 +391,53 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
         f"        base = {2 + n} + i * {bpb}",
     ]
 
-    def accumulate(call: str, idx: str, weight: str, pad: str) -> list[str]:
-        return [f"{pad}val, dX, dY, dT = {call}",
-                f"{pad}bi = {idx}",
-                f"{pad}if val < minb or val != val:",
-                f"{pad}    minb = val",
+    def accumulate(k: int, idx: str, weight: str, pad: str) -> list[str]:
+        return [f"{pad}bi = {idx}",
+                f"{pad}if v{k} < minb or v{k} != v{k}:",
+                f"{pad}    minb = v{k}",
                 f"{pad}    argmin = bi",
                 f"{pad}if store:",
-                f"{pad}    bar_out[bi] = val",
+                f"{pad}    bar_out[bi] = v{k}",
                 f"{pad}wgt = {weight}",
-                f"{pad}inv = 1.0 / val",
+                f"{pad}inv = 1.0 / v{k}",
                 f"{pad}P += wgt * inv",
                 f"{pad}kk = wgt * inv * inv",
-                f"{pad}gX -= kk * dX",
-                f"{pad}gY -= kk * dY",
-                f"{pad}gT -= kk * dT"]
+                f"{pad}gX -= kk * dx{k}",
+                f"{pad}gY -= kk * dy{k}",
+                f"{pad}gT -= kk * dt{k}"]
 
-    pad = " " * 16
+    def unpack(kernel: str, count: int, call_args: str, pad: str) -> list[str]:
+        names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" for k in range(count))
+        return [f"{pad}({names}) = {kernel}({call_args})"]
+
+    pad = " " * 12
     if q:
         out += [f"        for l in range({q}):",
                 f"            o1 = p[{offs['ellipses']} + 4 * l]",
                 f"            o2 = p[{offs['ellipses']} + 4 * l + 1]",
                 f"            ea = p[{offs['ellipses']} + 4 * l + 2]",
-                f"            eb = p[{offs['ellipses']} + 4 * l + 3]",
-                "            for j in range(2):",
-                "                sgn = -1.0 if j == 0 else 1.0"]
-        out += accumulate("_ellipse_short(X, Y, c, s, A, B, sgn, o1, o2, ea, eb)", "base + 4 * l + j",
-                          f"p[{offs['xi']} + (i * 2 + j) * {q} + l]", pad)
-        out += accumulate("_ellipse_long(X, Y, c, s, A, B, sgn, o1, o2, ea, eb)", "base + 4 * l + 2 + j",
-                          f"p[{offs['xi_star']} + (i * 2 + j) * {q} + l]", pad)
+                f"            eb = p[{offs['ellipses']} + 4 * l + 3]"]
+        out += unpack("_ellipse", 4, "X, Y, c, s, A, B, o1, o2, ea, eb", pad)
+        for k in range(4):
+            wname, j = ("xi", k) if k < 2 else ("xi_star", k - 2)
+            out += accumulate(k, f"base + 4 * l + {k}", f"p[{offs[wname]} + (i * 2 + {j}) * {q} + l]", pad)
     if m:
         out += [f"        for k in range({m}):",
                 f"            a1 = p[{offs['lines']} + 4 * k]",
                 f"            b1 = p[{offs['lines']} + 4 * k + 1]",
                 f"            a2 = p[{offs['lines']} + 4 * k + 2]",
-                f"            b2 = p[{offs['lines']} + 4 * k + 3]",
-                "            for j in range(2):",
-                "                sgn = -1.0 if j == 0 else 1.0"]
-        out += accumulate("_line_short(X, Y, c, s, A, B, sgn, a1, b1, a2, b2)", f"base + {4 * q} + 4 * k + j",
-                          f"p[{offs['varsigma']} + (i * 2 + j) * {m} + k]", pad)
-        out += accumulate("_line_long(X, Y, c, s, A, B, sgn, a1, b1, a2, b2)", f"base + {4 * q} + 4 * k + 2 + j",
-                          f"p[{offs['varsigma_star']} + (i * 2 + j) * {m} + k]", pad)
+                f"            b2 = p[{offs['lines']} + 4 * k + 3]"]
+        out += unpack("_line", 4, "X, Y, c, s, A, B, a1, b1, a2, b2", pad)
+        for k in range(4):
+            wname, j = ("varsigma", k) if k < 2 else ("varsigma_star", k - 2)
+            out += accumulate(k, f"base + {4 * q} + 4 * k + {k}", f"p[{offs[wname]} + (i * 2 + {j}) * {m} + k]",
+                              pad)
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
-    out += ["        for j in range(4):",
-            "            # corner j+1 of eq (14): lateral -(-1)^(j+1), longitudinal (-1)^floor((j+1)/2)",
-            "            lat = 1.0 if j % 2 == 0 else -1.0",
-            "            lon = 1.0 if ((j + 1) // 2) % 2 == 0 else -1.0"]
-    out += accumulate(f"_wall_x(X, Y, c, s, A, B, lat, lon, {eta1})", f"base + {4 * q + 4 * m} + 2 * j",
-                      f"p[{offs['chi']} + i * 4 + j]", " " * 12)
-    out += accumulate(f"_wall_y(X, Y, c, s, A, B, lat, lon, {eta2})", f"base + {4 * q + 4 * m} + 2 * j + 1",
-                      f"p[{offs['chi_star']} + i * 4 + j]", " " * 12)
+    out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
+    for k in range(8):
+        corner, star = divmod(k, 2)
+        wname = "chi_star" if star else "chi"
+        out += accumulate(k, f"base + {4 * q + 4 * m + k}", f"p[{offs[wname]} + i * 4 + {corner}]", "        ")
     out += [f"        work[{3 * nb} + i] = gX",
             f"        work[{4 * nb} + i] = gY",
             f"        work[{5 * nb} + i] = gT",
@@ -443,7 +454,7 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
 
 def _emit_rhs(shape: Shape, blocks: dict[str, Block]) -> list[str]:
     names = layout.state_names(shape.n)
-    out = ["", "", "@njit(cache=True, nogil=True, error_model='numpy')",
+    out = ["", "", JIT,
            "def _rhs(x, p, grad, work, dx, bar_out):",
            f'    """Closed loop x\' (eq 1 with 18) into dx; state order ({", ".join(names)}).',
            "",
