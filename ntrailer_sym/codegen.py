@@ -220,7 +220,7 @@ def _state_code(shape: Shape) -> dict[str, Block]:
     lines = [f"sx{nb} = 0.0", f"sy{nb} = 0.0"]
     for i in reversed(range(nb)):
         lines += [f"sx{i} = sx{i + 1} + {GX[i].name}", f"sy{i} = sy{i + 1} + {GY[i].name}"]
-    for i, (px, py, _) in enumerate(poses):
+    for px, py, _ in poses:
         assert sp.diff(px, x0) == 1 and sp.diff(py, y0) == 1 and sp.diff(px, y0) == 0
     chain = [("dP_x0", SX[0]), ("dP_y0", SY[0])]  # dx_i/dx0 = dy_i/dy0 = 1
     for k in range(nb):
@@ -250,7 +250,7 @@ def _state_code(shape: Shape) -> dict[str, Block]:
         blk = cse_block(outs, f"u{idx}_")
         s_lines += list(blk.lines)
         s_lines += [f"if S{idx} < minb or S{idx} != S{idx}:", f"    minb = S{idx}", f"    argmin = {idx}",
-                    f"if store:", f"    bar_out[{idx}] = S{idx}",
+                    "if store:", f"    bar_out[{idx}] = S{idx}",
                     f"inv = 1.0 / S{idx}", f"P += {pyexpr(weight)} * inv",
                     f"kk = {pyexpr(weight)} * inv * inv"]
         for var in vars_:
@@ -379,7 +379,7 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
     out += [
         "    P = 0.0",
         f"    for i in range({nb}):",
-        f"        X = work[i]",
+        "        X = work[i]",
         f"        Y = work[{nb} + i]",
         f"        c = cos(work[{2 * nb} + i])",
         f"        s = sin(work[{2 * nb} + i])",

@@ -119,7 +119,7 @@ class Trajectory:
         )
 
     @classmethod
-    def load(cls, path) -> "Trajectory":  # noqa: ANN001
+    def load(cls, path) -> Trajectory:  # noqa: ANN001
         with np.load(path, allow_pickle=False) as z:
             n, q, m = (int(v) for v in z["shape"])
             return cls(Shape(n, q, m), tuple(str(s) for s in z["state_names"]), z["t"], z["x"],

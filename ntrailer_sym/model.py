@@ -23,6 +23,7 @@ for inspection and for the independent checks.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Literal
@@ -382,7 +383,7 @@ NUMPY_FUNCTIONS = {"clamp": _np_clamp, "inside": _np_inside,
                    "at_or_below": _np_at_or_below, "guarded_div": _np_guarded_div}
 
 
-def lambdify_system(system: SymbolicSystem, exprs) -> "callable":  # noqa: ANN001, F821
+def lambdify_system(system: SymbolicSystem, exprs) -> Callable:  # noqa: ANN001
     """f(state_vector, param_vector) evaluating ``exprs`` with NumPy (for checks)."""
     fn = sp.lambdify((system.state, system.params), exprs,
                      modules=[NUMPY_FUNCTIONS, "numpy"], cse=True)

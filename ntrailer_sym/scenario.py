@@ -346,7 +346,8 @@ def check_start(scenario: Scenario) -> None:
     src = scenario.source
     lim = scenario.limits
     if abs(scenario.start_velocity) >= lim.v_max:
-        raise ScenarioError(f"{src}: start.v: |v| = {abs(scenario.start_velocity):g} must be below v_max = {lim.v_max:g}")
+        raise ScenarioError(f"{src}: start.v: |v| = {abs(scenario.start_velocity):g} "
+                            f"must be below v_max = {lim.v_max:g}")
     if abs(scenario.start_omega) >= scenario.omega_max:
         raise ScenarioError(f"{src}: start.omega: |omega| must be below v_max tan(phi_max)/l0 = {scenario.omega_max:g}")
     angles = scenario.start_angles
