@@ -136,22 +136,36 @@ class TermKernel:
     block: Block
 
 
-def _local_kernel(name: str, doc: str, exprs: list[sp.Expr], body: model.BodySymbols,
+def _local_kernel(name: str, doc: str, barriers: list[model.Barrier | sp.Expr], body: model.BodySymbols,
                   extra_args: list[sp.Symbol]) -> TermKernel:
+    """Values and d/d(X, Y, TH) of ``barriers``, CSE'd together.
+
+    A barrier whose clamp parameters are minimisers is differentiated with them held
+    fixed (envelope theorem, exact); otherwise the chain rule runs through every clamp.
+    The derivation check compares both against SymPy's full chain rule.
+    """
     c, s = sp.symbols("c s", real=True)
     trig = {sp.cos(body.TH): c, sp.sin(body.TH): s}
     outputs: list[tuple[str, sp.Expr]] = []
-    for k, expr in enumerate(exprs):
-        outputs.append((f"v{k}", expr.subs(trig)))
-        for var, label in ((body.X, "x"), (body.Y, "y"), (body.TH, "t")):
-            outputs.append((f"d{label}{k}", sp.diff(expr, var).subs(trig)))
+    for k, barrier in enumerate(barriers):
+        if not isinstance(barrier, model.Barrier):
+            barrier = model.Barrier(barrier, (), minimisers=False)
+        value = barrier.expr
+        if barrier.minimisers:
+            derivs = [model.Barrier(sp.diff(barrier.core, var), barrier.params, True).expr
+                      for var in (body.X, body.Y, body.TH)]
+        else:
+            derivs = [sp.diff(value, var) for var in (body.X, body.Y, body.TH)]
+        outputs.append((f"v{k}", value.subs(trig)))
+        for label, deriv in zip("xyt", derivs):
+            outputs.append((f"d{label}{k}", deriv.subs(trig)))
     args = ("X", "Y", "c", "s", "A", "B", *(a.name for a in extra_args))
-    return TermKernel(name, args, doc, len(exprs), cse_block(outputs, "t"))
+    return TermKernel(name, args, doc, len(barriers), cse_block(outputs, "t"))
 
 
-def _both_sides(expr: sp.Expr, body: model.BodySymbols) -> list[sp.Expr]:
+def _both_sides(barrier: model.Barrier, body: model.BodySymbols) -> list[model.Barrier]:
     """Side j = 1 and j = 2: sgn = (-1)^j."""
-    return [expr.subs(body.sgn, -1), expr.subs(body.sgn, 1)]
+    return [barrier.subs(body.sgn, -1), barrier.subs(body.sgn, 1)]
 
 
 def term_kernels(mdt: str) -> list[TermKernel]:
@@ -159,10 +173,10 @@ def term_kernels(mdt: str) -> list[TermKernel]:
     o1, o2, a, b = sp.symbols("o1 o2 a b", real=True)
     a1, b1, a2, b2 = sp.symbols("a1 b1 a2 b2", real=True)
     eta1, eta2 = sp.symbols("eta1 eta2", positive=True)
-    ellipse = [*_both_sides(model.ellipse_side_barrier(body, "short", mdt, o1, o2, a, b), body),
-               *_both_sides(model.ellipse_side_barrier(body, "long", mdt, o1, o2, a, b), body)]
-    line = [*_both_sides(model.line_side_barrier(body, "short", a1, b1, a2, b2), body),
-            *_both_sides(model.line_side_barrier(body, "long", a1, b1, a2, b2), body)]
+    ellipse = [*_both_sides(model.ellipse_side_parts(body, "short", mdt, o1, o2, a, b), body),
+               *_both_sides(model.ellipse_side_parts(body, "long", mdt, o1, o2, a, b), body)]
+    line = [*_both_sides(model.line_side_parts(body, "short", a1, b1, a2, b2), body),
+            *_both_sides(model.line_side_parts(body, "long", a1, b1, a2, b2), body)]
     walls: list[sp.Expr] = []
     for j in range(1, 5):
         walls.extend(model.wall_barriers(body, *model.corner_signs(j), eta1, eta2))

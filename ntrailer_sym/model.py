@@ -10,8 +10,9 @@ Two deliberate departures, both from the errata:
   of the rectangle and the segment (nested clamps, Ericson's segment-segment method),
   not the paper's independently clamped parameters, which jump at parallel poses;
 * ellipses: ``mdt="exact"`` takes the side parameter that minimises W itself, so W > 0
-  on all four sides means the rectangle is clear; ``mdt="paper"`` keeps the paper's
-  Euclidean projection of the centre.
+  on all four sides means no side of the rectangle meets the ellipse (and a motion that
+  starts clear stays clear while they stay positive: an obstacle cannot enter without
+  crossing a side); ``mdt="paper"`` keeps the paper's Euclidean projection of the centre.
 
 Min/Max never appear: ``clamp`` is an unevaluated function with its own derivative
 rule (1 strictly inside, 0 where the clamp is active), and ``guarded_div`` stands for
@@ -125,9 +126,35 @@ def _side(body: BodySymbols, kind: str) -> tuple[sp.Expr, sp.Expr, sp.Expr, sp.E
     raise ValueError(kind)
 
 
-def ellipse_side_barrier(body: BodySymbols, kind: str, mdt: str,
-                         o1: sp.Expr, o2: sp.Expr, a: sp.Expr, b: sp.Expr) -> sp.Expr:
-    """W_ijl (kind="short") or W*_ijl (kind="long") at the side parameter given by ``mdt``."""
+@dataclass(frozen=True)
+class Barrier:
+    """A barrier as ``core`` with its clamp parameters still symbols, and their definitions.
+
+    ``expr`` substitutes ``params`` (symbol, definition) in order. When ``minimisers`` is
+    True the parameters minimise ``core`` over their box (exact-mode ellipse side point,
+    segment-side closest pair), so by the envelope (Danskin) theorem d expr/dx equals
+    d core/dx with the parameters held fixed: the same exact derivative, fewer operations.
+    """
+
+    core: sp.Expr
+    params: tuple[tuple[sp.Symbol, sp.Expr], ...]
+    minimisers: bool
+
+    @property
+    def expr(self) -> sp.Expr:
+        out = self.core
+        for sym, definition in self.params:
+            out = out.subs(sym, definition)
+        return out
+
+    def subs(self, *args, **kwargs) -> Barrier:  # noqa: ANN002, ANN003
+        return Barrier(self.core.subs(*args, **kwargs),
+                       tuple((sym, d.subs(*args, **kwargs)) for sym, d in self.params), self.minimisers)
+
+
+def ellipse_side_parts(body: BodySymbols, kind: str, mdt: str,
+                       o1: sp.Expr, o2: sp.Expr, a: sp.Expr, b: sp.Expr) -> Barrier:
+    """W_ijl (kind="short") or W*_ijl (kind="long") with its side parameter lambda."""
     s0x, s0y, dx, dy, dd = _side(body, kind)
     lam = sp.Symbol("lam", real=True)
     px, py = s0x + lam * dx, s0y + lam * dy
@@ -138,35 +165,49 @@ def ellipse_side_barrier(body: BodySymbols, kind: str, mdt: str,
     elif mdt == "exact":
         # W is quadratic in lam with positive leading coefficient: its own minimiser.
         poly = sp.Poly(sp.expand(w_of_lam), lam)
-        raw = -poly.coeff_monomial(lam) / (2 * poly.coeff_monomial(lam**2))
-        raw = sp.together(raw)
+        raw = sp.together(-poly.coeff_monomial(lam) / (2 * poly.coeff_monomial(lam**2)))
     else:
         raise ValueError(f"mdt must be one of {MDT_MODES}, got {mdt!r}")
-    return w_of_lam.subs(lam, clamp(raw, -HALF, HALF))
+    return Barrier(w_of_lam, ((lam, clamp(raw, -HALF, HALF)),), minimisers=(mdt == "exact"))
+
+
+def ellipse_side_barrier(body: BodySymbols, kind: str, mdt: str,
+                         o1: sp.Expr, o2: sp.Expr, a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    """W_ijl (kind="short") or W*_ijl (kind="long") at the side parameter given by ``mdt``."""
+    return ellipse_side_parts(body, kind, mdt, o1, o2, a, b).expr
 
 
 def cross(ax: sp.Expr, ay: sp.Expr, bx: sp.Expr, by: sp.Expr) -> sp.Expr:
     return ax * by - ay * bx
 
 
-def line_side_barrier(body: BodySymbols, kind: str,
-                      a1: sp.Expr, b1: sp.Expr, a2: sp.Expr, b2: sp.Expr) -> sp.Expr:
+def line_side_parts(body: BodySymbols, kind: str,
+                    a1: sp.Expr, b1: sp.Expr, a2: sp.Expr, b2: sp.Expr) -> Barrier:
     """R_ijk (short) or R*_ijk (long): half the squared exact distance side <-> segment.
 
     beta0: the segment parameter where the two supporting lines meet (0 if parallel);
     gamma: the side parameter of the projection of that point, clamped;
     beta : the segment parameter of the projection of the side point, clamped.
-    This is the nested-clamp form of Ericson's segment-segment closest points (errata 9-10).
+    This is the nested-clamp form of Ericson's segment-segment closest points (errata 9-10);
+    (gamma, beta) is a closest pair, i.e. a minimiser of the squared distance over the box.
     """
     s0x, s0y, dx, dy, dd = _side(body, kind)
     seg_x, seg_y = a2 - a1, b2 - b1
+    gam, bet = sp.symbols("gam bet", real=True)
     beta0 = clamp(guarded_div(cross(s0x - a1, s0y - b1, dx, dy), cross(seg_x, seg_y, dx, dy)), 0, 1)
     qx0, qy0 = a1 + beta0 * seg_x, b1 + beta0 * seg_y
     gamma = clamp(((qx0 - s0x) * dx + (qy0 - s0y) * dy) / dd, -HALF, HALF)
-    px, py = s0x + gamma * dx, s0y + gamma * dy
+    px, py = s0x + gam * dx, s0y + gam * dy
     beta = clamp(((px - a1) * seg_x + (py - b1) * seg_y) / (seg_x**2 + seg_y**2), 0, 1)
-    qx, qy = a1 + beta * seg_x, b1 + beta * seg_y
-    return HALF * ((px - qx) ** 2 + (py - qy) ** 2)
+    qx, qy = a1 + bet * seg_x, b1 + bet * seg_y
+    # beta is written in terms of gam, so it is substituted first.
+    return Barrier(HALF * ((px - qx) ** 2 + (py - qy) ** 2), ((bet, beta), (gam, gamma)), minimisers=True)
+
+
+def line_side_barrier(body: BodySymbols, kind: str,
+                      a1: sp.Expr, b1: sp.Expr, a2: sp.Expr, b2: sp.Expr) -> sp.Expr:
+    """R_ijk (short) or R*_ijk (long) as one expression (see ``line_side_parts``)."""
+    return line_side_parts(body, kind, a1, b1, a2, b2).expr
 
 
 def corner_point(body: BodySymbols, lateral: sp.Expr, longitudinal: sp.Expr) -> tuple[sp.Expr, sp.Expr]:
@@ -372,11 +413,14 @@ def _np_at_or_below(a, b):  # noqa: ANN001, ANN202
     return np.where(a <= b, 1.0, 0.0)
 
 
+GUARDED_DIV_TINY = 1e-100  # same threshold as the generated _gdiv
+
+
 def _np_guarded_div(num, den):  # noqa: ANN001, ANN202
     import numpy as np
     den = np.asarray(den, dtype=float)
-    safe = np.where(den == 0.0, 1.0, den)
-    return np.where(den == 0.0, 0.0, num / safe)
+    tiny = np.abs(den) < GUARDED_DIV_TINY
+    return np.where(tiny, 0.0, num / np.where(tiny, 1.0, den))
 
 
 NUMPY_FUNCTIONS = {"clamp": _np_clamp, "inside": _np_inside,

@@ -53,7 +53,7 @@ def test_table1_values_are_packed_where_the_kernels_read_them(base):
     np.testing.assert_allclose(f("limits"), [5, 5 * math.tan(7 * math.pi / 18) / 5, 8 * math.pi / 18])
     np.testing.assert_allclose(f("alpha"), 0.01)
     np.testing.assert_allclose(f("chi"), 0.1)
-    np.testing.assert_allclose(f("delta"), [10, 10])
+    np.testing.assert_allclose(f("delta"), [base["convergence"]["delta1"], base["convergence"]["delta2"]])
 
 
 @pytest.mark.parametrize("mutate, field, reason", [
