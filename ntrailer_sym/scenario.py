@@ -222,8 +222,12 @@ class _Reader:
         return arr
 
 
-def parse(data: dict, source: str = "<scenario>") -> Scenario:
-    """Validate a TOML document (already parsed) and build a Scenario."""
+def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scenario:
+    """Validate a TOML document (already parsed) and build a Scenario.
+
+    ``check=False`` skips the start-pose test (``check_start``), for callers such as sweeps
+    that check each distinct start once themselves.
+    """
     r = _Reader(source)
     if not isinstance(data, dict):
         raise r.fail("(top level)", "must be a table")
@@ -331,7 +335,8 @@ def parse(data: dict, source: str = "<scenario>") -> Scenario:
     scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
                         start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
                         control, integration)
-    check_start(scenario)
+    if check:
+        check_start(scenario)
     return scenario
 
 
@@ -356,21 +361,21 @@ def check_start(scenario: Scenario) -> None:
             raise ScenarioError(
                 f"{src}: start.angles_deg[{i}]: hitch {i} bends {math.degrees(abs(angles[i] - angles[i - 1])):g} deg, "
                 f"at or beyond theta_max = {math.degrees(lim.theta_max):g} deg")
-    x = scenario.initial_state()
     rb = scenario.robot
-    rects = geometry.body_rectangles(x, np.array(rb.lengths), rb.half_lengths, np.full(rb.trailers + 1, rb.half_width))
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     eta1, eta2 = scenario.workspace
-    for i, corners in enumerate(rects):
-        who = layout.body_label(i)
-        if geometry.rectangle_workspace_clearance(corners, eta1, eta2) <= 0:
-            raise ScenarioError(f"{src}: start.position: {who} (with clearances) lies outside the workspace "
-                                f"|x| < {eta1:g}, |y| < {eta2:g}")
-        for k, e in enumerate(scenario.ellipses):
-            if geometry.rectangle_ellipse_clearance(corners, np.array(e.centre), np.array(e.semi_axes)) <= 0:
-                raise ScenarioError(f"{src}: start.position: {who} (with clearances) overlaps ellipses[{k}]")
-        for k, s in enumerate(scenario.lines):
-            if geometry.rectangle_segment_clearance(corners, np.array(s.start), np.array(s.end)) <= 0:
-                raise ScenarioError(f"{src}: start.position: {who} (with clearances) touches lines[{k}]")
+    # one vectorised pass over every (body, obstacle) pair; name the worst violation
+    report = geometry.clearance_report(scenario.initial_state(), robot, scenario.ellipse_array(),
+                                       scenario.line_array(), eta1, eta2)
+    if report.clear:
+        return
+    who = layout.body_label(report.body)
+    if report.kind == geometry.KIND_WORKSPACE:
+        raise ScenarioError(f"{src}: start.position: {who} (with clearances) lies outside the workspace "
+                            f"|x| < {eta1:g}, |y| < {eta2:g}")
+    if report.kind == geometry.KIND_ELLIPSE:
+        raise ScenarioError(f"{src}: start.position: {who} (with clearances) overlaps ellipses[{report.index}]")
+    raise ScenarioError(f"{src}: start.position: {who} (with clearances) touches lines[{report.index}]")
 
 
 def load(path: str | Path) -> Scenario:
