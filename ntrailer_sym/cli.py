@@ -57,7 +57,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.plot:
             written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
         if args.animate:
-            written.append(plots.write_animation(sc, result.trajectory, out / "animation.gif"))
+            written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
     print(runner.one_line(result.summary))
     if args.verbose:
         print(json.dumps(result.summary, indent=2))
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
     run.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
-    run.add_argument("--animate", action="store_true", help="write an animation of the train (GIF)")
+    run.add_argument("--animate", action="store_true", help="write an animation of the train (MP4 where ffmpeg exists, else GIF)")
     run.add_argument("--t-final", type=float, help="override integration.t_final (s)")
     run.add_argument("--dt", type=float, help="override integration.dt (s)")
     run.add_argument("--strict", action="store_true", help="exit 1 unless the outcome is converged")
