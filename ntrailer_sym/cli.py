@@ -124,7 +124,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
     run.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
-    run.add_argument("--animate", action="store_true", help="write an animation of the train (MP4 where ffmpeg exists, else GIF)")
+    run.add_argument("--animate", action="store_true",
+                     help="write an animation of the train (MP4 where ffmpeg exists, else GIF)")
     run.add_argument("--t-final", type=float, help="override integration.t_final (s)")
     run.add_argument("--dt", type=float, help="override integration.dt (s)")
     run.add_argument("--strict", action="store_true", help="exit 1 unless the outcome is converged")
