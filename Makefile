@@ -7,6 +7,7 @@ MDT ?= exact
 CHECK_Q ?= 1
 CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
+NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
 .PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
 
@@ -14,10 +15,10 @@ setup:            ## install the project and its test tools (editable)
 	$(PYTHON) -m pip install -e '.[dev]'
 
 demo: setup       ## set up and run the bundled Scenario 1 with figures into out/demo
-	ntrailer run $(SCENARIO) --out out/demo --plot
+	$(NTRAILER) run $(SCENARIO) --out out/demo --plot
 
 gen:              ## generate kernels: make gen N=12 [Q=6 M=5 MDT=exact]
-	ntrailer gen --n $(N) --q $(Q) --m $(M) --mdt $(MDT)
+	$(NTRAILER) gen --n $(N) --q $(Q) --m $(M) --mdt $(MDT)
 
 gen-all:          ## regenerate every committed module in generated/
 	$(PYTHON) -m ntrailer_sym.regenerate
@@ -29,7 +30,7 @@ test-slow:        ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
 
 check:            ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
-	ntrailer check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)
+	$(NTRAILER) check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)
 
 lint:
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
