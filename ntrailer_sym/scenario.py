@@ -378,17 +378,21 @@ def check_start(scenario: Scenario) -> None:
     raise ScenarioError(f"{src}: start.position: {who} (with clearances) touches lines[{report.index}]")
 
 
-def load(path: str | Path) -> Scenario:
+def read_toml(path: str | Path, error: type[Exception] = ScenarioError) -> dict:
+    """Parse a TOML file as data; failures become one-line ``error``s naming the file."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as err:
-        raise ScenarioError(f"{path}: cannot read: {err.strerror or err}") from None
+        raise error(f"{path}: cannot read: {err.strerror or err}") from None
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
-    return parse(data, str(path))
+        raise error(f"{path}: not valid TOML: {err}") from None
+
+
+def load(path: str | Path) -> Scenario:
+    return parse(read_toml(path), str(path))
 
 
 def with_overrides(scenario: Scenario, **changes: Any) -> Scenario:

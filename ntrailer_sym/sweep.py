@@ -411,15 +411,7 @@ def _sample_unit(kind: str, n: int, d: int, seed: int) -> np.ndarray:
 
 def load_spec(path: str | Path) -> SweepSpec:
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise SweepError(f"{path}: cannot read: {err.strerror or err}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise SweepError(f"{path}: not valid TOML: {err}") from None
-    return parse_spec(data, path)
+    return parse_spec(scenario.read_toml(path, SweepError), path)
 
 
 def parse_spec(data: dict, spec_path: str | Path) -> SweepSpec:

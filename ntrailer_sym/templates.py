@@ -92,6 +92,18 @@ def barriers(x, p):
 RK_LOOP = '''
 
 @njit(cache=True, nogil=True, error_model='numpy')
+def _record(rec_t, rec_x, rec_s, i, t, x, L, ldot, s1, s2, minb, h):
+    rec_t[i] = t
+    rec_x[i, :] = x
+    rec_s[i, 0] = L
+    rec_s[i, 1] = ldot
+    rec_s[i, 2] = s1
+    rec_s[i, 3] = s2
+    rec_s[i, 4] = minb
+    rec_s[i, 5] = h
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
 def _all_finite(v):
     for k in range(v.shape[0]):
         if not np.isfinite(v[k]):
@@ -145,14 +157,7 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
         counters[6] = 0 if not (minb > 0.0) else 1
         counters[7] = 0.0
         return
-    rec_t[0] = t
-    rec_x[0, :] = x
-    rec_s[0, 0] = L
-    rec_s[0, 1] = ldot
-    rec_s[0, 2] = s1
-    rec_s[0, 3] = s2
-    rec_s[0, 4] = minb
-    rec_s[0, 5] = dt
+    _record(rec_t, rec_x, rec_s, 0, t, x, L, ldot, s1, s2, minb, dt)
     nrec = 1
     next_rec = record_dt
     h = dt
@@ -219,14 +224,7 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
         accepted += 1
         h = min(2.0 * hh, dt)
         if t >= next_rec - 1e-9 * dt and nrec < cap:
-            rec_t[nrec] = t
-            rec_x[nrec, :] = x
-            rec_s[nrec, 0] = Ln
-            rec_s[nrec, 1] = ldn
-            rec_s[nrec, 2] = s1n
-            rec_s[nrec, 3] = s2n
-            rec_s[nrec, 4] = mbn
-            rec_s[nrec, 5] = hh
+            _record(rec_t, rec_x, rec_s, nrec, t, x, Ln, ldn, s1n, s2n, mbn, hh)
             nrec += 1
             while next_rec <= t + 1e-9 * dt:
                 next_rec += record_dt
@@ -245,15 +243,8 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
             slow_since = -1.0
     # always keep the final state
     if nrec < cap and rec_t[nrec - 1] != t:
-        rec_t[nrec] = t
-        rec_x[nrec, :] = x
         Lf, ldf, s1f, s2f, mbf, _ = _rhs(x, p, grad, work, knew, nobar)
-        rec_s[nrec, 0] = Lf
-        rec_s[nrec, 1] = ldf
-        rec_s[nrec, 2] = s1f
-        rec_s[nrec, 3] = s2f
-        rec_s[nrec, 4] = mbf
-        rec_s[nrec, 5] = h
+        _record(rec_t, rec_x, rec_s, nrec, t, x, Lf, ldf, s1f, s2f, mbf, h)
         nrec += 1
     counters[0] = accepted
     counters[1] = rejected
