@@ -14,7 +14,7 @@ and retried with dt halved, down to ``dt_min``; reaching that floor ends the run
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from types import ModuleType
 
 import numpy as np
@@ -106,8 +106,8 @@ class Trajectory:
     steps_rejected: int
     t_end: float
     failure: str = ""  # for left-domain: which barrier and why
-    wall_time: float = 0.0
-    extra: dict = field(default_factory=dict)
+    wall_time: float = 0.0  # the integration itself
+    compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
 
     def save(self, path) -> None:  # noqa: ANN001
         np.savez_compressed(
@@ -145,6 +145,12 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     rec_x = np.empty((capacity, shape.state_size))
     rec_s = np.empty((capacity, 6))
     counters = np.zeros(8)
+    # A zero-length run first, so numba's compile or cache load is not counted as run time.
+    start = time.perf_counter()
+    module.integrate(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
+                     options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1,
+                     rec_t, rec_x, rec_s, counters)
+    compile_time = time.perf_counter() - start
     start = time.perf_counter()
     module.integrate(x0, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
                      options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
@@ -163,4 +169,5 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     return Trajectory(shape, tuple(module.STATE), rec_t[:nrec].copy(), rec_x[:nrec].copy(),
                       rec_s[:nrec, 0].copy(), rec_s[:nrec, 1].copy(), rec_s[:nrec, 2].copy(),
                       rec_s[:nrec, 3].copy(), rec_s[:nrec, 4].copy(), rec_s[:nrec, 5].copy(),
-                      outcome, int(counters[0]), int(counters[1]), float(counters[5]), failure, wall)
+                      outcome, int(counters[0]), int(counters[1]), float(counters[5]), failure, wall,
+                      compile_time)

@@ -68,6 +68,7 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
         "steps_rejected": traj.steps_rejected,
         "records": int(len(traj.t)),
         "wall_time": traj.wall_time,
+        "compile_time": traj.compile_time,
     }
 
 
@@ -76,7 +77,8 @@ def one_line(summary: dict) -> str:
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
             f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}, "
             f"steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "
-            f"wall {summary['wall_time']:.2f} s")
+            f"wall {summary['wall_time']:.2f} s"
+            + (f" (+{summary['compile_time']:.1f} s numba compile/load)" if summary["compile_time"] > 0.05 else ""))
 
 
 def write_outputs(result: RunResult, out_dir: Path) -> tuple[Path, Path]:
