@@ -12,7 +12,7 @@ NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 .PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
 
 setup:            ## install the project and its test tools (editable)
-	$(PYTHON) -m pip install -e '.[dev]'
+	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
 
 demo: setup       ## set up and run the bundled Scenario 1 with figures into out/demo
 	$(NTRAILER) run $(SCENARIO) --out out/demo --plot
