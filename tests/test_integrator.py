@@ -173,3 +173,26 @@ def test_options_validation():
         integrate.IntegrationOptions(dt=0.01, dt_min=0.1)
     with pytest.raises(ValueError, match="method"):
         integrate.IntegrationOptions(method="rk45")
+
+
+def test_real_kernels_report_a_local_minimum_as_stalled():
+    """Scenario 1 with a 7 x 4 ellipse at (0, 20), across the start-target line: the train stops
+    in front of it (grad L normal to both admissible motions) and the run says so, quickly,
+    without grinding the step down (the guard's round-off allowance at work)."""
+    import copy
+    import tomllib
+
+    from ntrailer_sym import runner, scenario
+    from ntrailer_sym.kernels import PROJECT_ROOT
+
+    doc = tomllib.loads((PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text())
+    doc = copy.deepcopy(doc)
+    doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
+    doc["integration"]["t_final"] = 200.0
+    result = runner.run(scenario.parse(doc, "trap.toml"))
+    s = result.summary
+    assert s["outcome"] == "stalled", s
+    assert s["final_distance"] > 50.0
+    assert s["time"] < 100.0
+    assert s["steps_rejected"] <= 0.05 * s["steps_accepted"]
+    assert abs(s["final_v"]) < 0.01 and abs(s["final_omega"]) < 0.01
