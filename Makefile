@@ -35,8 +35,9 @@ check:            ## derivation check at random states: make check N=2 [CHECK_Q=
 lint:
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
 
-bench:            ## benchmarks -> BENCHMARKS.md
+bench:            ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
 	$(PYTHON) bench/run_all.py
+	$(PYTHON) bench/sweep_bench.py
 
 scenarios:        ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
