@@ -35,14 +35,22 @@ GENERATOR = "ntrailer_sym.codegen"
 _SOURCES = ("model.py", "codegen.py", "layout.py", "templates.py")
 
 
-def generator_hash() -> str:
-    """Hash of the generator's own source: it changes exactly when the output may."""
+def _source_hash(here: Path) -> str:
     digest = hashlib.sha256()
-    here = Path(__file__).parent
     for name in _SOURCES:
         digest.update(name.encode())
         digest.update((here / name).read_bytes())
     return digest.hexdigest()[:16]
+
+
+# Taken once, at import: the hash must describe the code that is running, not files that
+# may have been edited on disk since (which would stamp old output with a new hash).
+_HASH_AT_IMPORT = _source_hash(Path(__file__).parent)
+
+
+def generator_hash() -> str:
+    """Hash of the generator's own source: it changes exactly when the output may."""
+    return _HASH_AT_IMPORT
 
 
 def module_name(n: int, q: int, m: int, mdt: str) -> str:

@@ -72,15 +72,17 @@ def test_generated_size_grows_linearly_with_n():
     assert per_trailer_high <= 1.2 * per_trailer_low
 
 
-def test_hash_changes_with_generator_source(monkeypatch, tmp_path):
-    before = codegen.generator_hash()
+def test_hash_changes_with_generator_source(tmp_path):
+    here = Path(codegen.__file__).parent
+    before = codegen._source_hash(here)
+    assert before == codegen.generator_hash()
     fake = tmp_path / "pkg"
     fake.mkdir()
     for name in codegen._SOURCES:
-        (fake / name).write_text((Path(codegen.__file__).parent / name).read_text())
+        (fake / name).write_text((here / name).read_text())
+    assert codegen._source_hash(fake) == before
     (fake / "model.py").write_text((fake / "model.py").read_text() + "\n# changed\n")
-    monkeypatch.setattr(codegen, "__file__", str(fake / "codegen.py"))
-    assert codegen.generator_hash() != before
+    assert codegen._source_hash(fake) != before
 
 
 def test_symbolic_L_has_no_min_max_and_clamp_derivative_rule():
