@@ -434,28 +434,24 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
         names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" for k in range(count))
         return [f"{pad}({names}) = {kernel}({call_args})"]
 
-    pad = " " * 12
-    if q:
-        out += [f"        for l in range({q}):",
-                f"            o1 = p[{offs['ellipses']} + 4 * l]",
-                f"            o2 = p[{offs['ellipses']} + 4 * l + 1]",
-                f"            ea = p[{offs['ellipses']} + 4 * l + 2]",
-                f"            eb = p[{offs['ellipses']} + 4 * l + 3]"]
-        out += unpack("_ellipse", 4, "X, Y, c, s, A, B, o1, o2, ea, eb", pad)
+    def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
+                      weights: tuple[str, str]) -> list[str]:
+        """Loop over one obstacle kind: its 4 barriers (sides j = 1, 2 short, then long) per row."""
+        if not count:
+            return []
+        pad = " " * 12
+        lines = [f"        for {var} in range({count}):"]
+        lines += [f"{pad}{name} = p[{offs[field]} + 4 * {var}{f' + {c}' if c else ''}]" for c, name in enumerate(names)]
+        lines += unpack(kernel, 4, f"X, Y, c, s, A, B, {', '.join(names)}", pad)
         for k in range(4):
-            wname, j = ("xi", k) if k < 2 else ("xi_star", k - 2)
-            out += accumulate(k, f"base + 4 * l + {k}", f"p[{offs[wname]} + (i * 2 + {j}) * {q} + l]", pad)
-    if m:
-        out += [f"        for k in range({m}):",
-                f"            a1 = p[{offs['lines']} + 4 * k]",
-                f"            b1 = p[{offs['lines']} + 4 * k + 1]",
-                f"            a2 = p[{offs['lines']} + 4 * k + 2]",
-                f"            b2 = p[{offs['lines']} + 4 * k + 3]"]
-        out += unpack("_line", 4, "X, Y, c, s, A, B, a1, b1, a2, b2", pad)
-        for k in range(4):
-            wname, j = ("varsigma", k) if k < 2 else ("varsigma_star", k - 2)
-            out += accumulate(k, f"base + {4 * q} + 4 * k + {k}", f"p[{offs[wname]} + (i * 2 + {j}) * {m} + k]",
-                              pad)
+            wname, j = (weights[0], k) if k < 2 else (weights[1], k - 2)
+            offset = f"{first} + " if first else ""
+            lines += accumulate(k, f"base + {offset}4 * {var} + {k}",
+                                f"p[{offs[wname]} + (i * 2 + {j}) * {count} + {var}]", pad)
+        return lines
+
+    out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse", 0, ("xi", "xi_star"))
+    out += obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line", 4 * q, ("varsigma", "varsigma_star"))
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
     out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
     for k in range(8):

@@ -23,7 +23,8 @@ import sympy as sp
 from ntrailer_sym import check, kernels, layout, model
 
 # (n, q, m, mdt): every n in 0..3, both ellipse modes for the smallest shape
-SHAPES = [(0, 1, 1, "exact"), (0, 1, 1, "paper"), (1, 2, 1, "exact"), (2, 1, 2, "exact"), (3, 1, 1, "exact")]
+SHAPES = [(0, 1, 1, "exact"), (0, 1, 1, "paper"), (1, 2, 1, "exact"), (2, 1, 2, "exact"), (3, 1, 1, "exact"),
+          (1, 0, 2, "exact"), (1, 2, 0, "paper")]  # and shapes with no ellipses or no segments
 STATES = 6
 MIN_BARRIER = 1e-2  # admissible, and not so close to the boundary that L-dot is ill-conditioned
 REL_SYMPY = 1e-9
