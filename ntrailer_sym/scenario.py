@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -393,10 +393,3 @@ def read_toml(path: str | Path, error: type[Exception] = ScenarioError) -> dict:
 
 def load(path: str | Path) -> Scenario:
     return parse(read_toml(path), str(path))
-
-
-def with_overrides(scenario: Scenario, **changes: Any) -> Scenario:
-    """A copy with some top-level fields replaced (re-validated start)."""
-    new = replace(scenario, **changes)
-    check_start(new)
-    return new
