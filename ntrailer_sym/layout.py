@@ -11,6 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from math import prod
 
+#: Largest trailer count any input may ask for: sizes are checked against it before anything
+#: of size n is built (SymPy generation and numba compilation grow quickly with n).
+MAX_TRAILERS = 64
+
 
 @dataclass(frozen=True)
 class Field:

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from ntrailer_sym import geometry, scenario, sweep
-from ntrailer_sym.sweep import SweepError
+from ntrailer_sym.sweep import SweepError, worker
 
 DATA = Path(__file__).parent / "data"
 TINY = DATA / "sweep_tiny.toml"
@@ -316,7 +316,7 @@ FORKED = pytest.mark.skipif(not sys.platform.startswith("linux"),
 
 @FORKED
 def test_failing_runs_become_error_rows(tmp_path, monkeypatch):
-    original = sweep._simulate
+    original = worker._simulate
 
     def flaky(sc):
         if sc.control.delta1 == 5.0:
@@ -326,7 +326,7 @@ def test_failing_runs_become_error_rows(tmp_path, monkeypatch):
             summary = dict(summary, final_distance=float("nan"))
         return summary, clearance
 
-    monkeypatch.setattr(sweep, "_simulate", flaky)  # forked workers inherit it
+    monkeypatch.setattr(worker, "_simulate", flaky)  # forked workers inherit it
     spec = spec_file(tmp_path, """
         [run]
         t_final = 20.0
@@ -344,14 +344,14 @@ def test_failing_runs_become_error_rows(tmp_path, monkeypatch):
 
 @FORKED
 def test_a_run_that_kills_its_worker_is_isolated(tmp_path, monkeypatch):
-    original = sweep._simulate
+    original = worker._simulate
 
     def deadly(sc):
         if sc.control.delta1 == 5.0:
             os._exit(3)  # the worker process dies (like a segfault or the OOM killer)
         return original(sc)
 
-    monkeypatch.setattr(sweep, "_simulate", deadly)
+    monkeypatch.setattr(worker, "_simulate", deadly)
     spec = spec_file(tmp_path, """
         [run]
         t_final = 5.0
@@ -411,11 +411,12 @@ def test_interrupt_and_kill_leave_a_resumable_table(tmp_path):
     script.write_text(textwrap.dedent(f"""
         import sys, time
         from ntrailer_sym import sweep
-        original = sweep._simulate
+        from ntrailer_sym.sweep import worker
+        original = worker._simulate
         def slow(sc):
             time.sleep(0.25)
             return original(sc)
-        sweep._simulate = slow
+        worker._simulate = slow
         try:
             sweep.run_sweep({str(spec)!r}, {str(out)!r}, workers=2, progress=False)
         except KeyboardInterrupt:
@@ -504,18 +505,17 @@ def test_start_check_is_cached_when_parse_can_skip_it(monkeypatch):
 
     monkeypatch.setattr(scenario, "parse", parse)
     monkeypatch.setattr(scenario, "check_start", check_start)
-    monkeypatch.setattr(sweep, "_PARSE_HAS_CHECK", True)
-    monkeypatch.setattr(sweep, "_simulate", lambda sc: ({"outcome": "timeout", "time_to_converge": None,
+    monkeypatch.setattr(worker, "_simulate", lambda sc: ({"outcome": "timeout", "time_to_converge": None,
                                                          "final_distance": 1.0, "min_barrier": 1.0,
                                                          "path_length": 1.0, "steps_accepted": 1,
                                                          "steps_rejected": 0, "time": 1.0, "wall_time": 0.0},
                                                         1.0))
     spec = sweep.load_spec(SPEC)  # validates the base (with its start check) once
     calls.clear()
-    sweep._install_context(sweep._make_context(spec, None))
-    monkeypatch.setattr(sweep, "_START_CHECKS", {})
+    worker.install_context(worker.make_context(spec, None))
+    monkeypatch.setattr(worker, "_START_CHECKS", {})
     rows = [sweep.run_one(r.run_id, r.assignment) for r in spec.runs()]
     assert len(calls) == 3  # three distinct starts for nine runs
     assert [r["outcome"] == "error" for r in rows] == [r.assignment[1][1] == -8.0 for r in spec.runs()]
     assert all("lines[0]" in r["message"] for r in rows if r["outcome"] == "error")
-    sweep._CTX.clear()
+    worker._CTX.clear()

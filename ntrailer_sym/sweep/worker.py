@@ -1,0 +1,166 @@
+"""One run inside a worker process: scenario document -> ``runner.run`` -> result row.
+
+Every run goes through ``runner.run`` (so whatever the runner does for ``ntrailer run``
+applies to sweeps and tune trials alike).  A process keeps its kernel modules by shape and
+the start-check verdict of every distinct start, so a run costs its integration only.
+
+Two levels, for the commands built on the executors:
+
+- ``result_row(doc, source)``: the ``RESULT_COLUMNS`` of one scenario document (any
+  failure becomes an ``error`` row with a one-line message); tune trials use it directly.
+- ``run_one(run_id, assignment)``: one sweep run, from the process's installed context
+  (``install_context(make_context(spec, ...))``, the process pool's initializer).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import pickle
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import geometry, kernels, runner, scenario
+from ..scenario import ScenarioError
+from .paths import apply_assignments, parse_path
+from .results import RESULT_COLUMNS
+
+_MESSAGE_LIMIT = 400
+_CTX: dict[str, Any] = {}  # per process: the sweep context (base document, options)
+_MODULES: dict[tuple, Any] = {}  # per process: kernel modules by shape
+_START_CHECKS: dict[str, str | None] = {}  # per process: start-validity verdicts by start-relevant data
+_START_KEYS = ("start", "robot", "limits", "workspace", "ellipses", "lines")
+
+
+def make_context(spec: Any, generated: Path | None) -> dict:
+    """What a worker needs to run any run of ``spec`` (a ``SweepSpec``): small and picklable."""
+    return {"base": pickle.dumps(spec.base_doc, protocol=pickle.HIGHEST_PROTOCOL),
+            "source": str(spec.base_path.name), "clearance": spec.clearance,
+            "generated_dir": str(generated) if generated else None, "fingerprint": spec.fingerprint(),
+            "fields": spec.fields}
+
+
+def install_context(context: dict) -> None:
+    """Make ``context`` this process's sweep context (idempotent; a new sweep clears the caches)."""
+    if _CTX.get("fingerprint") != context["fingerprint"]:
+        _CTX.clear()
+        _CTX.update(context)
+        _START_CHECKS.clear()
+
+
+def module_for(sc: scenario.Scenario) -> Any:
+    """The kernel module of ``sc``'s shape, loaded once per process."""
+    shape = sc.shape
+    key = (shape.n, shape.q, shape.m, sc.mdt)
+    module = _MODULES.get(key)
+    if module is None:
+        gdir = _CTX.get("generated_dir")
+        directory = Path(gdir) if gdir and Path(gdir).is_dir() else None
+        module = kernels.load(*key, directory=directory, quiet=True)
+        _MODULES[key] = module
+    return module
+
+
+def remember_module(key: tuple, module: Any) -> None:
+    """Keep a module loaded by the parent (forked workers then inherit it compiled)."""
+    _MODULES[key] = module
+
+
+def parse_run(doc: dict, source: str) -> scenario.Scenario:
+    """``scenario.parse`` with the start check done once per distinct start in this process."""
+    key = json.dumps([doc.get(k) for k in _START_KEYS], sort_keys=True, default=str)
+    sc = scenario.parse(doc, source, check=False)
+    if key not in _START_CHECKS:
+        try:
+            scenario.check_start(sc)
+            _START_CHECKS[key] = None
+        except ScenarioError as err:
+            _START_CHECKS[key] = str(err)
+    if _START_CHECKS[key] is not None:
+        raise ScenarioError(_START_CHECKS[key])
+    return sc
+
+
+def smallest_clearance(sc: scenario.Scenario, X: np.ndarray) -> float:
+    """Smallest true clearance of the scenario's protective rectangles over the states X
+    (``geometry.min_trajectory_clearance``: equal to ``trajectory_clearance(...).minimum``)."""
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    return geometry.min_trajectory_clearance(X, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+
+
+def one_line(text: str) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= _MESSAGE_LIMIT else text[: _MESSAGE_LIMIT - 3] + "..."
+
+
+class _NonFinite(ArithmeticError):
+    pass
+
+
+def _simulate(sc: scenario.Scenario, clearance: bool = True) -> tuple[dict, float | None]:
+    """Integrate one scenario: (runner summary, smallest true clearance or None)."""
+    result = runner.run(sc, module=module_for(sc))
+    traj = result.trajectory
+    if not np.all(np.isfinite(traj.x)):
+        raise _NonFinite("non-finite state in the recorded trajectory")
+    return result.summary, (smallest_clearance(sc, traj.x) if clearance else None)
+
+
+def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
+    """``RESULT_COLUMNS`` of the scenario document ``doc`` (consumed): an ``error`` row with
+    a one-line message if it is invalid or its run fails in any way."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {}
+    try:
+        sc = parse_run(doc, source)
+        s, smallest = _simulate(sc) if clearance else _simulate(sc, False)
+        row.update(outcome=s["outcome"], time_to_converge=s["time_to_converge"],
+                   final_distance=s["final_distance"], min_barrier=s["min_barrier"], min_clearance=smallest,
+                   path_length=s["path_length"], steps_accepted=s["steps_accepted"],
+                   steps_rejected=s["steps_rejected"], sim_time=s["time"], integrate_time=s["wall_time"],
+                   message=s.get("failure") or "")
+        for key in ("time_to_converge", "final_distance", "min_barrier", "min_clearance", "path_length", "sim_time"):
+            value = row[key]
+            if value is not None and not math.isfinite(value):
+                raise _NonFinite(f"non-finite {key} ({value})")
+    except Exception as err:  # noqa: BLE001 - every failure becomes an error row
+        row = {key: None for key in RESULT_COLUMNS}
+        row.update(outcome="error", message=one_line(
+            str(err) if isinstance(err, (ScenarioError, _NonFinite)) else f"{type(err).__name__}: {err}"))
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def run_one(run_id: str, assignment: Sequence[tuple[str, Any]]) -> dict:
+    """One sweep run in this process (context installed): its full result row."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"run_id": run_id, **dict(assignment)}
+    try:
+        doc = pickle.loads(_CTX["base"])
+        apply_assignments(doc, [(parse_path(f), v) for f, v in assignment])
+    except Exception as err:  # noqa: BLE001
+        row.update({key: None for key in RESULT_COLUMNS})
+        row.update(outcome="error", message=one_line(str(err) if isinstance(err, ScenarioError)
+                                                     else f"{type(err).__name__}: {err}"))
+    else:
+        row.update(result_row(doc, _CTX["source"], clearance=_CTX.get("clearance", True)))
+    row["wall_time"] = time.perf_counter() - t0
+    return row
+
+
+def run_task(run: Any) -> dict:
+    """Executor task function of a sweep: ``run`` is a ``spec.Run``."""
+    return run_one(run.run_id, run.assignment)
+
+
+def error_row(keys: dict, message: str) -> dict:
+    """A result row for a run that produced none (its worker died, its result was lost)."""
+    row: dict[str, Any] = dict(keys)
+    row.update({k: None for k in RESULT_COLUMNS})
+    row.update(outcome="error", message=one_line(message), wall_time=0.0)
+    return row
