@@ -17,6 +17,7 @@ import random
 import signal
 import subprocess
 import sys
+import tempfile
 import textwrap
 import time
 from pathlib import Path
@@ -32,18 +33,24 @@ ROOT = Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX signals and process groups")
 
 
-@pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    """Kernels for the tiny shape, generated and compiled once into a temporary folder."""
-    gen = tmp_path_factory.mktemp("generated")
+def shared_kernel_dir() -> Path:
+    """Kernels for the tiny test shape, generated and compiled once per machine and generator
+    version (outside the repository's generated/), shared by the subprocess sweep tests."""
+    from ntrailer_sym import codegen
+
+    return Path(tempfile.gettempdir()) / f"ntrailer-test-kernels-{codegen.generator_hash()[:12]}"
+
+
+def warm_kernels(tmp: Path) -> dict:
+    """An environment for ``ntrailer`` subprocesses whose tiny-shape kernels are compiled."""
+    gen = shared_kernel_dir()
     old = os.environ.get("NTRAILER_GENERATED_DIR")
     os.environ["NTRAILER_GENERATED_DIR"] = str(gen)
     try:
-        warm = tmp_path_factory.mktemp("warm")
-        spec = warm / "spec.toml"
+        spec = tmp / "warm.toml"
         spec.write_text(f'base = "{TINY}"\n[run]\nt_final = 1.0\n[[axes]]\nfield = "convergence.delta1"\n'
                         'values = [5.0]\n')
-        sweep.run_sweep(spec, warm / "out", workers=1, executor="serial", progress=False)
+        sweep.run_sweep(spec, tmp / "warm", workers=1, executor="serial", progress=False)
     finally:
         if old is None:
             os.environ.pop("NTRAILER_GENERATED_DIR", None)
@@ -51,6 +58,11 @@ def env(tmp_path_factory):
             os.environ["NTRAILER_GENERATED_DIR"] = old
     return dict(os.environ, NTRAILER_GENERATED_DIR=str(gen),
                 PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    return warm_kernels(tmp_path_factory.mktemp("warm"))
 
 
 def _spec(tmp_path: Path, runs: int) -> Path:

@@ -78,7 +78,7 @@ class SpecReader:
         self.source = source
 
     def fail(self, where: str, reason: str) -> SweepError:
-        return SweepError(f"{self.source}: {where}: {reason}")
+        return SweepError(" ".join(f"{self.source}: {where}: {reason}".split()))  # always one line
 
     def number(self, value: Any, where: str) -> float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
