@@ -519,3 +519,36 @@ def test_start_check_is_cached_when_parse_can_skip_it(monkeypatch):
     assert [r["outcome"] == "error" for r in rows] == [r.assignment[1][1] == -8.0 for r in spec.runs()]
     assert all("lines[0]" in r["message"] for r in rows if r["outcome"] == "error")
     worker._CTX.clear()
+
+
+# ----------------------------------------------------------------------------- generic executors
+def _square(x: int) -> int:
+    if x == 7:
+        raise ValueError("seven")
+    return x * x
+
+
+@pytest.mark.parametrize("executor", ["serial", pytest.param("process", marks=FORKED)])
+def test_execute_is_generic_lazy_and_reports_failures(executor):
+    """``execute`` runs any picklable task function over a lazily consumed iterable, with at
+    most ``window`` tasks pulled ahead of the results, and hands failures to ``failed``."""
+    pulled = []
+
+    def tasks():
+        for k in range(20):
+            pulled.append(k)
+            yield k
+
+    results: dict[int, object] = {}
+    ahead = []
+
+    def emit(task, result):
+        ahead.append(len(pulled) - len(results))
+        results[task] = result
+
+    sweep.execute(_square, tasks(), emit, failed=lambda task, msg: f"failed: {msg}", executor=executor,
+                  workers=2, window=3)
+    assert set(results) == set(range(20))
+    assert all(results[k] == k * k for k in range(20) if k != 7)
+    assert results[7] in ("failed: ValueError: seven",)
+    assert max(ahead) <= 3  # never more than the window in flight

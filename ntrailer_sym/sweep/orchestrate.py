@@ -115,15 +115,16 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
     except OSError as err:
         raise SweepError(f"{out_dir}: cannot create the results folder: {err.strerror or err}") from None
     workers = workers or spec.workers or default_workers()
-    with Interrupts() as guard, FolderLock(out_dir):
+    with FolderLock(out_dir), Interrupts() as guard:
         manifest_path = out_dir / MANIFEST
         fingerprint = spec.fingerprint()
-        if manifest_path.exists() and read_json(manifest_path).get("fingerprint") not in (None, fingerprint):
-            raise SweepError(f"{out_dir}: holds results of a different sweep (base scenario, overrides, "
-                             f"[run] or axis fields differ from {spec.source}); use another --out folder")
-        table = ResultsTable(out_dir / RESULTS_CSV, spec.columns)
-        total = spec.size()
-        initial = _count_done(spec, table)
+        with guard.interruptible():  # reading (and repairing) the table: nothing to finish yet
+            if manifest_path.exists() and read_json(manifest_path).get("fingerprint") not in (None, fingerprint):
+                raise SweepError(f"{out_dir}: holds results of a different sweep (base scenario, overrides, "
+                                 f"[run] or axis fields differ from {spec.source}); use another --out folder")
+            table = ResultsTable(out_dir / RESULTS_CSV, spec.columns)
+            total = spec.size()
+            initial = _count_done(spec, table)
         manifest: dict[str, Any] = {
             "spec": str(Path(spec.source).resolve()), "base": str(spec.base_path.resolve()), "name": spec.name,
             "fingerprint": fingerprint, "columns": list(spec.columns),
