@@ -170,3 +170,33 @@ def test_ctrl_c_at_random_moments_leaves_a_resumable_table(tmp_path, env):
 def test_ctrl_c_stress_long(tmp_path, env):
     seen = _interrupt_rounds(tmp_path, env, rounds=40, runs=600, seed=2)
     assert seen.get("interrupted", 0) >= 25, seen
+
+
+def test_interrupts_wait_outside_the_compiler_and_come_once():
+    """The guard raises at once in an interruptible block, but never inside numba's or
+    llvmlite's code (C callbacks swallow exceptions there): it raises at the block's end
+    instead; elsewhere it waits for check(); and it is delivered only once."""
+    ns: dict = {}
+    fake = f"{os.sep}site-packages{os.sep}numba{os.sep}fake_compiler.py"
+    exec(compile("import signal\ndef compile_step():\n    signal.raise_signal(signal.SIGINT)\n    return 'compiled'\n",
+                 fake, "exec"), ns)
+    with sweep.Interrupts() as guard:
+        finished = []
+        with pytest.raises(KeyboardInterrupt):
+            with guard.interruptible():
+                finished.append(ns["compile_step"]())  # not interrupted inside the compiler ...
+        assert finished == ["compiled"]  # ... but right after it
+        guard.check()  # delivered already: no second KeyboardInterrupt
+    with sweep.Interrupts() as guard:
+        with pytest.raises(KeyboardInterrupt):
+            with guard.interruptible():
+                signal.raise_signal(signal.SIGINT)
+                pytest.fail("not interrupted")
+    with sweep.Interrupts() as guard:
+        signal.raise_signal(signal.SIGINT)  # outside an interruptible block: only noted
+        assert guard.requested == 1
+        with pytest.raises(KeyboardInterrupt):
+            guard.check()
+        signal.raise_signal(signal.SIGINT)
+        guard.check()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored

@@ -38,17 +38,19 @@ _END = object()
 class Interrupts:
     """SIGINT handling of the process that runs the executors (a context manager).
 
-    Inside it, SIGINT sets ``requested`` and raises ``KeyboardInterrupt`` only within an
-    ``interruptible()`` block (preparation, a serial task); elsewhere the interrupt waits
-    for the next ``check()``.  After the first interrupt further ones are only counted, so
-    clean-up code (closing the table, the manifest) always runs to its end.  Outside the
-    main thread it does nothing (signals are delivered to the main thread only).
+    Inside it, SIGINT sets ``requested``; it raises ``KeyboardInterrupt`` at once only within
+    an ``interruptible()`` block (preparation, a serial task) and only outside numba's and
+    llvmlite's compiler, which calls back into Python from C (ctypes): an exception raised
+    there is printed and swallowed, the Ctrl-C is lost and the compiler's state half-built.
+    Everywhere else the interrupt waits for the next ``check()`` (or the end of the block).
+    It is delivered once, so clean-up code (closing the table, the manifest) always runs to
+    its end.  Outside the main thread it does nothing (signals go to the main thread only).
     """
 
     def __init__(self) -> None:
         self.requested = 0
         self._open = 0
-        self._raised = False
+        self._delivered = False
         self._previous: Any = None
         self._installed = False
 
@@ -65,25 +67,44 @@ class Interrupts:
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.requested += 1
-        if self._open and not self._raised:
-            self._raised = True
-            raise KeyboardInterrupt
+        if self._open and not self._delivered and not _in_compiler(frame):
+            raise KeyboardInterrupt  # marked delivered when it leaves the interruptible block
 
     @contextlib.contextmanager
-    def interruptible(self) -> Iterator[None]:
-        """A block that Ctrl-C may interrupt at once (it holds nothing that must be finished)."""
+    def interruptible(self, *, check_on_exit: bool = True) -> Iterator[None]:
+        """A block that Ctrl-C may interrupt at once (it holds nothing that must be finished).
+        ``check_on_exit=False`` leaves a deferred interrupt to the caller's next ``check()``
+        (e.g. after the block's result has been recorded)."""
         self.check()
         self._open += 1
         try:
             yield
+        except KeyboardInterrupt:
+            self._delivered = True
+            raise
         finally:
             self._open -= 1
+        if check_on_exit:
+            self.check()
 
     def check(self) -> None:
         """Raise ``KeyboardInterrupt`` (once) if Ctrl-C was pressed."""
-        if self.requested and not self._raised:
-            self._raised = True
+        if self.requested and not self._delivered:
+            self._delivered = True
             raise KeyboardInterrupt
+
+
+_COMPILER_PARTS = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
+
+
+def _in_compiler(frame: Any, depth: int = 200) -> bool:
+    """Is Python running numba's or llvmlite's code (anywhere up the stack) right now?"""
+    while frame is not None and depth > 0:
+        name = frame.f_code.co_filename
+        if any(part in name for part in _COMPILER_PARTS):
+            return True
+        frame, depth = frame.f_back, depth - 1
+    return False
 
 
 def default_workers() -> int:
@@ -130,7 +151,7 @@ def _execute_serial(function: Callable, tasks: Iterable, emit: Callable, failed:
     if setup is not None:
         setup(*setup_args)
     for task in tasks:
-        with guard.interruptible():
+        with guard.interruptible(check_on_exit=False):  # a finished task is recorded first
             try:
                 result = function(task)
             except Exception as err:  # noqa: BLE001 - the task's failure is its result

@@ -153,11 +153,11 @@ class ResultsTable:
             self._file.close()
 
 
-def read_results(out_dir: str | Path) -> tuple[list[str], list[dict[str, str]]]:
-    """Header and rows of DIR/results.csv (complete rows only)."""
-    path = Path(out_dir) / RESULTS_CSV
+def read_results(out_dir: str | Path, name: str = RESULTS_CSV) -> tuple[list[str], list[dict[str, str]]]:
+    """Header and rows of DIR/results.csv (or DIR/``name``; complete rows only)."""
+    path = Path(out_dir) / name
     if not path.exists():
-        raise SweepError(f"{out_dir}: no {RESULTS_CSV} (not a sweep folder, or nothing finished yet)")
+        raise SweepError(f"{out_dir}: no {name} (not a sweep folder, or nothing finished yet)")
     text = path.read_text(encoding="utf-8", errors="replace")
     lines = text.split("\n")
     lines = lines[:-1]  # the last element is '' or a partial line
@@ -168,11 +168,13 @@ def read_results(out_dir: str | Path) -> tuple[list[str], list[dict[str, str]]]:
     return header, rows
 
 
-def write_parquet(out_dir: str | Path) -> Path | None:
-    """Rewrite DIR/results.parquet from results.csv if pyarrow is installed (else None).
+def write_parquet(out_dir: str | Path, name: str = RESULTS_CSV, parquet: str = RESULTS_PARQUET, *,
+                  strings: Sequence[str] = STRING_COLUMNS) -> Path | None:
+    """Rewrite DIR/results.parquet from results.csv (or ``parquet`` from ``name``) if pyarrow
+    is installed (else None).
 
-    Complete rows only; ``run_id``, ``outcome`` and ``message`` are strings, the other
-    columns typed by pyarrow's CSV inference (empty cells are nulls).  The conversion runs
+    Complete rows only; the ``strings`` columns (``run_id``, ``outcome``, ``message``) are
+    strings, the other columns typed by pyarrow's CSV inference (empty cells are nulls).  The conversion runs
     in a child process: pyarrow's native thread pools can abort the interpreter at exit
     ('terminate called without an active exception', apache/arrow#34314; measured here in
     about 1 exit of 60), and a sweep's own exit status must not depend on that.
@@ -180,13 +182,13 @@ def write_parquet(out_dir: str | Path) -> Path | None:
     if importlib.util.find_spec("pyarrow") is None:
         return None
     out_dir = Path(out_dir)
-    src, dst = out_dir / RESULTS_CSV, out_dir / RESULTS_PARQUET
+    src, dst = out_dir / name, out_dir / parquet
     if not src.exists():
         return None
     script = Path(__file__).with_name("parquet.py")
     before = _mtime(dst)
     try:
-        proc = subprocess.run([sys.executable, str(script), str(src), str(dst), ",".join(STRING_COLUMNS)],
+        proc = subprocess.run([sys.executable, str(script), str(src), str(dst), ",".join(strings)],
                               stdin=subprocess.DEVNULL, capture_output=True, timeout=PARQUET_TIMEOUT,
                               start_new_session=True)  # a second Ctrl-C goes to the sweep, not here
     except (OSError, subprocess.SubprocessError) as err:
