@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,7 +73,7 @@ class KernelPrinter(PythonCodePrinter):
         name = type(expr).__name__
         if name in self._helpers:
             return f"{self._helpers[name]}({', '.join(self._print(a) for a in expr.args)})"
-        if name in ("sin", "cos", "sqrt", "tan"):
+        if name in ("sin", "cos", "sqrt", "tan", "tanh", "cosh"):
             return f"{name}({self._print(expr.args[0])})"
         return super()._print_Function(expr)
 
@@ -213,16 +214,29 @@ def _emit_term_kernel(kernel: TermKernel) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- state-level code
-def _state_code(shape: Shape) -> dict[str, Block]:
-    """Unrolled O(n) blocks: poses, chain rule, S terms, V/F, kinematics, controllers."""
-    n, nb = shape.n, shape.bodies
-    names = layout.state_names(n)
+# Coordinates of the integrator's state (model.STATE_COORDINATES): "direct" is x itself, the
+# paper's variables; "accurate" holds the tractor's offset from the target (ex, ey) = (x0 - tau1,
+# y0 - tau2) and u, r with v = v_max tanh u, omega = omega_max tanh r, so that F and S1, S2
+# (= v_max^2 / (2 cosh^2 u)) keep full relative precision however close the tractor gets to the
+# target and |v| to v_max. The kernels of both are emitted; names of "accurate" end in "_accurate".
+COORDINATE_SUFFIX = {"direct": "", "accurate": "_accurate"}
+
+
+def _state_symbols(shape: Shape) -> tuple[dict[str, sp.Symbol], list[sp.Symbol], list[sp.Symbol], Callable]:
+    names = layout.state_names(shape.n)
     st = {name: sp.Symbol(f"s_{name}", real=True) for name in names}
-    x0, y0, v, w = st["x0"], st["y0"], st["v"], st["omega"]
-    thetas = [st[f"theta{i}"] for i in range(nb)]
     offs = {f.name: f.offset for f in layout.param_fields(shape)}
-    lengths = [sp.Symbol(f"p[{offs['lengths'] + i}]") for i in range(nb)]
+    thetas = [st[f"theta{i}"] for i in range(shape.bodies)]
+    lengths = [sp.Symbol(f"p[{offs['lengths'] + i}]") for i in range(shape.bodies)]
     pname = lambda fname, k=0: sp.Symbol(f"p[{offs[fname] + k}]")  # noqa: E731
+    return st, thetas, lengths, pname
+
+
+def _state_code(shape: Shape) -> dict[str, Block]:
+    """Unrolled O(n) blocks shared by both speed coordinates: poses, chain rule."""
+    n, nb = shape.n, shape.bodies
+    st, thetas, lengths, _ = _state_symbols(shape)
+    x0, y0 = st["x0"], st["y0"]
 
     blocks: dict[str, Block] = {}
     poses = model.body_poses(n, x0, y0, thetas, lengths)
@@ -259,6 +273,26 @@ def _state_code(shape: Shape) -> dict[str, Block]:
                       + SX[k + 1] * pass_x + SY[k + 1] * pass_y))
     cb = cse_block(chain, "r")
     blocks["chain"] = Block(tuple(lines) + cb.lines, cb.ops + 2 * nb)
+    return blocks
+
+
+def _coordinate_code(shape: Shape, coordinates: str) -> dict[str, Block]:
+    """Unrolled O(n) blocks that depend on the state coordinates: S terms, V/F, kinematics, controllers.
+
+    In "accurate" coordinates the state holds ex, ey, u, r; block "speeds" gives v, omega and dv/du,
+    d omega/dr (``model.tanh_speed``); S1, S2 take their cancellation-free forms and F is written in
+    ex, ey; everything else is written in x0, y0, v, omega as in "direct", with the chain rule
+    dL/dex = dL/dx0, dL/du = dL/dv dv/du (gradient) and ex' = x0', u' = sigma1 / (dv/du) (rhs), so
+    grad L . z' = grad_x L . x' term by term.
+    """
+    if coordinates not in COORDINATE_SUFFIX:
+        raise ValueError(f"coordinates must be one of {tuple(COORDINATE_SUFFIX)}, got {coordinates!r}")
+    accurate = coordinates == "accurate"
+    n, nb = shape.n, shape.bodies
+    names = layout.state_names(n)
+    st, thetas, lengths, pname = _state_symbols(shape)
+    x0, y0, v, w = st["x0"], st["y0"], st["v"], st["omega"]
+    blocks: dict[str, Block] = {}
 
     # Hitch barriers S_{2+i}, speed and turn-rate barriers S1, S2, with their gradients.
     v_max, w_max, th_max = pname("limits", 0), pname("limits", 1), pname("limits", 2)
@@ -268,10 +302,31 @@ def _state_code(shape: Shape) -> dict[str, Block]:
         s_terms.append((pname("alpha", i + 1), model.HALF * (th_max**2 - (thetas[i] - thetas[i - 1]) ** 2)))
     s_lines: list[str] = []
     s_ops = 0
+    chain_to_z: dict[str, sp.Symbol] = {}  # state name -> d(original)/d(state) factor
+    if accurate:
+        u, r = sp.Symbol("s_u", real=True), sp.Symbol("s_r", real=True)
+        dv_du, dw_dr = sp.Symbol("dv_du", real=True), sp.Symbol("dw_dr", real=True)
+        v_of_u, s_of_u, dvdu = model.tanh_speed(u, v_max)
+        w_of_r, s_of_r, dwdr = model.tanh_speed(r, w_max)
+        ch_u, ch_r = sp.Symbol("ch_u", positive=True), sp.Symbol("ch_r", positive=True)
+        blocks["speeds"] = cse_block([("s_v", v_of_u), ("s_omega", w_of_r), ("ch_u", sp.cosh(u)), ("ch_r", sp.cosh(r)),
+                                      ("dv_du", dvdu.subs(sp.cosh(u), ch_u)), ("dw_dr", dwdr.subs(sp.cosh(r), ch_r))],
+                                     "h")
+        # S = bound dv/du / 2 exactly (both are bound^2 sech^2 / 2), so the cosh is not evaluated twice
+        accurate = {0: (s_of_u, model.HALF * v_max * dv_du, dvdu), 1: (s_of_r, model.HALF * w_max * dw_dr, dwdr)}
+        for idx, (form, short, deriv) in accurate.items():
+            assert sp.simplify(form - short.subs(dv_du if idx == 0 else dw_dr, deriv)) == 0
+            assert sp.simplify(form - s_terms[idx][1].subs(v if idx == 0 else w, (v_of_u, w_of_r)[idx])) == 0
+        chain_to_z = {"v": dv_du, "omega": dw_dr}
     for idx, (weight, S) in enumerate(s_terms):
         vars_ = sorted(S.free_symbols & set(st.values()), key=lambda s: s.name)
-        outs = [(f"S{idx}", S)] + [(f"dS{idx}_{var.name}", sp.diff(S, var)) for var in vars_]
-        blk = cse_block(outs, f"u{idx}_")
+        outs = [(f"dS{idx}_{var.name}", sp.diff(S, var)) for var in vars_]
+        if accurate and idx < 2:
+            # the value from the cancellation-free form; the derivative in v (or omega), -v, is exact as is
+            blk = cse_block(outs, f"u{idx}_")
+            blk = Block((f"S{idx} = {pyexpr(accurate[idx][1])}",) + blk.lines, blk.ops + 2)
+        else:
+            blk = cse_block([(f"S{idx}", S)] + outs, f"u{idx}_")
         s_lines += list(blk.lines)
         s_lines += [f"if S{idx} < minb or S{idx} != S{idx}:", f"    minb = S{idx}", f"    argmin = {idx}",
                     "if store:", f"    bar_out[{idx}] = S{idx}",
@@ -284,14 +339,19 @@ def _state_code(shape: Shape) -> dict[str, Block]:
 
     # L = V + F P and its gradient.
     tau1, tau2 = pname("target", 0), pname("target", 1)
-    F = model.HALF * ((x0 - tau1) ** 2 + (y0 - tau2) ** 2)
+    position = {"x0": x0 - tau1, "y0": y0 - tau2}
+    if accurate:
+        # the state holds the tractor's offset from the target: F keeps its relative precision near it
+        position = {"x0": sp.Symbol("s_ex", real=True), "y0": sp.Symbol("s_ey", real=True)}
+    F = model.HALF * (position["x0"] ** 2 + position["y0"] ** 2)
     V = F + model.HALF * (v**2 + w**2)
     P = sp.Symbol("P")
     state_dp = [sp.Symbol(f"dP_{name}") for name in names]
     grad_out = [("F", F), ("L", V + F * P)]
     for k, name in enumerate(names):
-        var = st[name]
-        grad_out.append((f"grad[{k}]", sp.diff(V, var) + P * sp.diff(F, var) + F * state_dp[k]))
+        var = position[name] if accurate and name in position else st[name]
+        dL = sp.diff(V, var) + P * sp.diff(F, var) + F * state_dp[k]
+        grad_out.append((f"grad[{k}]", dL * chain_to_z.get(name, sp.S.One)))
     blocks["assemble"] = cse_block(grad_out, "g")
 
     # Kinematics (1) and controllers (18): q' = v a + omega b.
@@ -314,8 +374,31 @@ def _state_code(shape: Shape) -> dict[str, Block]:
     return blocks
 
 
-def _state_unpack(shape: Shape) -> list[str]:
-    return [f"s_{name} = x[{k}]" for k, name in enumerate(layout.state_names(shape.n))]
+def _state_unpack(shape: Shape, coordinate_blocks: dict[str, Block]) -> list[str]:
+    """Local names for the state; in accurate coordinates ex, ey, u, r and then x0, y0, v, omega, dv/du, ..."""
+    if "speeds" not in coordinate_blocks:
+        return [f"s_{name} = x[{k}]" for k, name in enumerate(layout.state_names(shape.n))]
+    tau = layout.field(shape, "target").offset
+    return ([f"s_{name} = x[{k}]" for k, name in enumerate(state_names(shape.n, "accurate"))]
+            + [f"s_x0 = s_ex + p[{tau}]", f"s_y0 = s_ey + p[{tau + 1}]"] + list(coordinate_blocks["speeds"].lines))
+
+
+def state_names(n: int, coordinates: str) -> tuple[str, ...]:
+    """The integrator's state in the given coordinates: for "accurate", ex, ey in place of x0, y0
+    and u, r in place of v, omega."""
+    names = layout.state_names(n)
+    return names if coordinates == "direct" else ("ex", "ey") + names[2:-2] + ("u", "r")
+
+
+def rk_loop(coordinates: str) -> str:
+    """``templates.RK_LOOP`` for the given state coordinates: the loop is the same text; for
+    "accurate" every function it defines and the kernels it calls get the suffix "_accurate"."""
+    suffix = COORDINATE_SUFFIX[coordinates]
+    if not suffix:
+        return templates.RK_LOOP
+    names = re.findall(r"^def (\w+)\(", templates.RK_LOOP, flags=re.M) + ["_rhs", "_evaluate"]
+    pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, names)) + r")\(")
+    return pattern.sub(lambda match: f"{match.group(1)}{suffix}(", templates.RK_LOOP)
 
 
 # ----------------------------------------------------------------------------- module
@@ -331,10 +414,12 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
     name = module_name(n, q, m, mdt)
     kernels = term_kernels(mdt)
     blocks = _state_code(shape)
+    per_coords = {coords: _coordinate_code(shape, coords) for coords in COORDINATE_SUFFIX}
     nb = shape.bodies
     offs = {f.name: f.offset for f in layout.param_fields(shape)}
     ops = {k.name: k.block.ops for k in kernels}
-    ops.update({f"state:{k}": v.ops for k, v in blocks.items()})
+    ops.update({f"state:{k}": v.ops for k, v in {**blocks, **per_coords["direct"]}.items()})
+    ops.update({f"state_accurate:{k}": v.ops for k, v in per_coords["accurate"].items()})
     names = layout.state_names(n)
     per_step = 4 * _ops_per_evaluation(shape, ops)
 
@@ -351,7 +436,7 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
         '"""LbCS kernels for the standard n-trailer robot, one shape (see header)."""',
         "",
         "import numpy as np",
-        "from math import cos, sin, sqrt",
+        "from math import cos, cosh, sin, sqrt, tanh",
         "from numba import njit",
         "",
         f"N_TRAILERS = {n}",
@@ -359,19 +444,25 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> GeneratedModule:
         f"N_LINES = {m}",
         f"MDT = {mdt!r}",
         f"STATE = {names!r}",
+        f"STATE_ACCURATE = {state_names(n, 'accurate')!r}",
         f"PARAM_SIZE = {layout.param_size(shape)}",
         f"N_BARRIERS = {layout.barrier_count(shape)}",
         f"GENERATOR_HASH = {generator_hash()!r}",
         f"OP_COUNTS = {ops!r}",
         f"WORK_SIZE = {6 * nb}",
+        f"TARGET_OFFSET = {offs['target']}",
+        f"LIMITS_OFFSET = {offs['limits']}",
     ]
     src += templates.HELPERS.splitlines()
     for kernel in kernels:
         src += _emit_term_kernel(kernel)
-    src += _emit_evaluate(shape, blocks, offs)
-    src += _emit_rhs(shape, blocks)
-    src += templates.PUBLIC_API.format(state_doc=", ".join(names), nx=len(names)).splitlines()
-    src += templates.RK_LOOP.splitlines()
+    for coords, suffix in COORDINATE_SUFFIX.items():
+        src += _emit_evaluate(shape, blocks, per_coords[coords], offs, suffix)
+        src += _emit_rhs(shape, per_coords[coords], suffix)
+        src += templates.PUBLIC_API.format(state_doc=", ".join(state_names(n, coords)), nx=len(names),
+                                           suffix=suffix, coordinates=coords).splitlines()
+    for coords in COORDINATE_SUFFIX:
+        src += rk_loop(coords).splitlines()
     text = "\n".join(src).rstrip() + "\n"
     text = re.sub(r"[ \t]+\n", "\n", text)
     return GeneratedModule(name, text, ops)
@@ -382,21 +473,22 @@ def _ops_per_evaluation(shape: Shape, ops: dict[str, int]) -> int:
     accumulate = 10  # per barrier: reciprocal, weight, 3 gradient updates
     per_body = q * (ops["_ellipse"] + 4 * accumulate) + m * (ops["_line"] + 4 * accumulate)
     per_body += ops["_walls"] + 8 * accumulate
-    state = sum(v for k, v in ops.items() if k.startswith("state:"))
+    state = sum(v for k, v in ops.items() if k.startswith("state:"))  # direct speed coordinates
     return nb * per_body + state
 
 
-def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int]) -> list[str]:
+def _emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
+                   suffix: str) -> list[str]:
     n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
     bpb = layout.barriers_per_body(shape)
     ind = "    "
     out = ["", "", JIT,
-           "def _evaluate(x, p, grad, work, bar_out):",
+           f"def _evaluate{suffix}(x, p, grad, work, bar_out):",
            '    """L, grad L (into grad), smallest barrier and its index; barriers into bar_out if sized."""',
            "    store = bar_out.shape[0] > 0",
            "    minb = np.inf",
            "    argmin = -1"]
-    out += [ind + line for line in _state_unpack(shape)]
+    out += [ind + line for line in _state_unpack(shape, coord_blocks)]
     out += [ind + "# body centres, eq (2)"] + [ind + line for line in blocks["poses"].lines]
     for i in range(nb):
         out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
@@ -465,27 +557,31 @@ def _emit_evaluate(shape: Shape, blocks: dict[str, Block], offs: dict[str, int])
     out += [ind + line for line in blocks["chain"].lines]
     out += ["    dP_v = 0.0", "    dP_omega = 0.0",
             "    # artificial obstacles S1, S2, S_{2+i} (eqs 11-12)"]
-    out += [ind + line for line in blocks["s_terms"].lines]
+    out += [ind + line for line in coord_blocks["s_terms"].lines]
     out += ["    # L = V + F P (eq 15) and its gradient"]
-    out += [ind + line for line in blocks["assemble"].lines]
+    out += [ind + line for line in coord_blocks["assemble"].lines]
     out += ["    return L, F, S0, S1, minb, argmin"]
     return out
 
 
-def _emit_rhs(shape: Shape, blocks: dict[str, Block]) -> list[str]:
-    names = layout.state_names(shape.n)
+def _emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str) -> list[str]:
+    accurate = "speeds" in blocks
+    names = state_names(shape.n, "accurate" if accurate else "direct")
     out = ["", "", JIT,
-           "def _rhs(x, p, grad, work, dx, bar_out):",
+           f"def _rhs{suffix}(x, p, grad, work, dx, bar_out):",
            f'    """Closed loop x\' (eq 1 with 18) into dx; state order ({", ".join(names)}).',
            "",
-           "    Returns L, L-dot, sigma1, sigma2, smallest barrier, its index.",
+           "    Returns L, L-dot, sigma1, sigma2 (v' and omega'), smallest barrier, its index.",
            '    """',
-           "    L, F, S0, S1, minb, argmin = _evaluate(x, p, grad, work, bar_out)"]
-    out += ["    " + line for line in _state_unpack(shape)]
+           f"    L, F, S0, S1, minb, argmin = _evaluate{suffix}(x, p, grad, work, bar_out)"]
+    out += ["    " + line for line in _state_unpack(shape, blocks)]
     out += ["    " + line for line in blocks["kinematics"].lines]
     nx = len(names)
-    out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2",
-            "    ldot = 0.0",
+    if accurate:
+        out += [f"    dx[{nx - 2}] = sigma1 / dv_du", f"    dx[{nx - 1}] = sigma2 / dw_dr"]
+    else:
+        out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2"]
+    out += ["    ldot = 0.0",
             f"    for k in range({nx}):",
             "        ldot += grad[k] * dx[k]",
             "    return L, ldot, sigma1, sigma2, minb, argmin"]

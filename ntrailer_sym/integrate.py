@@ -9,17 +9,25 @@ dt = 0.01, 0.002 and 0.0005.  Exact solutions never leave it (L is non-increasin
 step that leaves it, or raises L beyond round-off, is a numerical error: it is rejected
 and retried with dt halved, down to ``dt_min``; reaching that floor ends the run as
 ``left-domain`` and names the barrier.
+
+State coordinates (``IntegrationOptions.coordinates``): with "accurate" (default) the integrator's
+state is the tractor's offset from the target and u, r where v = v_max tanh u, omega = omega_max
+tanh r (``AccurateFrame``), so F and S1 = v_max^2 / (2 cosh^2 u) keep full relative precision near
+the target and as |v| -> v_max (in v itself S1 cannot be resolved below ~1e-15 v_max^2); "direct"
+integrates x = (x0, y0, theta, v, omega) as the paper writes it. Everything returned (records,
+Trajectory) is in the original variables either way.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from types import ModuleType
 
 import numpy as np
 
-from . import layout
+from . import layout, model
 from .layout import Shape
 
 OUTCOMES = ("converged", "left-domain", "stalled", "timeout")
@@ -74,10 +82,13 @@ class IntegrationOptions:
     stall_time: float = 20.0  # stopped away from the target this long -> stalled
     max_steps: int = 50_000_000
     method: str = "rk4"
+    coordinates: str = "accurate"  # the integrator's state: "accurate" (AccurateFrame) or "direct" (x itself)
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {sorted(METHODS)}")
+        if self.coordinates not in model.STATE_COORDINATES:
+            raise ValueError(f"coordinates must be one of {', '.join(model.STATE_COORDINATES)}")
         for name in ("dt", "t_final", "dt_min", "v_tol", "w_tol", "stall_time"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive")
@@ -128,6 +139,49 @@ class Trajectory:
                        float(z["t_end"]), str(z["failure"]))
 
 
+@dataclass(frozen=True)
+class AccurateFrame:
+    """The integrator's state for ``coordinates = "accurate"``, and the maps to and from it.
+
+    z = (x0 - tau1, y0 - tau2, theta0..thetan, u, r) with v = v_max tanh u, omega = omega_max tanh r
+    (tau, v_max, omega_max from the parameter vector). Near the target F = |x0 - tau|^2 / 2 keeps
+    its relative precision (x0 itself carries ~1e-14 absolute error, so F near 1e-12 carries
+    ~1% in x0), and S1 = v_max^2 / (2 cosh^2 u) keeps its relative precision as |v| -> v_max.
+    """
+
+    origin: tuple[float, float]
+    bounds: tuple[float, float]
+
+    @classmethod
+    def of(cls, module: ModuleType, params: np.ndarray) -> AccurateFrame:
+        tau, lim = module.TARGET_OFFSET, module.LIMITS_OFFSET
+        return cls((float(params[tau]), float(params[tau + 1])), (float(params[lim]), float(params[lim + 1])))
+
+    def to_internal(self, x: np.ndarray) -> np.ndarray:
+        """State(s) x (x0, y0, ..., v, omega) -> z; |v| >= v_max gives inf or nan (S1 <= 0: refused)."""
+        z = np.array(x, dtype=np.float64)
+        z[..., 0] -= self.origin[0]
+        z[..., 1] -= self.origin[1]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z[..., -2] = np.arctanh(z[..., -2] / self.bounds[0])
+            z[..., -1] = np.arctanh(z[..., -1] / self.bounds[1])
+        return z
+
+    def to_original(self, z: np.ndarray) -> np.ndarray:
+        """Inverse of ``to_internal``. v within an ulp of v_max shows as v_max (z is still inside)."""
+        x = np.array(z, dtype=np.float64)
+        x[..., 0] += self.origin[0]
+        x[..., 1] += self.origin[1]
+        x[..., -2] = self.bounds[0] * np.tanh(x[..., -2])
+        x[..., -1] = self.bounds[1] * np.tanh(x[..., -1])
+        return x
+
+    def speed_tolerance(self, tol: float, which: int) -> float:
+        """|v| < tol  <=>  |u| < atanh(tol / v_max) (tanh is increasing); always if tol >= v_max."""
+        bound = self.bounds[which]
+        return math.atanh(tol / bound) if tol < bound else math.inf
+
+
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
               target_radius: float, options: IntegrationOptions = IntegrationOptions()) -> Trajectory:
     """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``."""
@@ -139,6 +193,12 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     if params.shape != (module.PARAM_SIZE,):
         raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
     tab_a, tab_b = METHODS[options.method].arrays()
+    run, v_tol, w_tol, goal = module.integrate, options.v_tol, options.w_tol, (float(target[0]), float(target[1]))
+    if options.coordinates == "accurate":
+        frame = AccurateFrame.of(module, params)
+        run, x0 = module.integrate_accurate, frame.to_internal(x0)
+        v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
+        goal = (goal[0] - frame.origin[0], goal[1] - frame.origin[1])
     record_dt = options.dt * options.record_every
     capacity = int(np.floor(options.t_final / record_dt)) + 3
     rec_t = np.empty(capacity)
@@ -147,17 +207,18 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     counters = np.zeros(8)
     # A zero-length run first, so numba's compile or cache load is not counted as run time.
     start = time.perf_counter()
-    module.integrate(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
-                     options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1,
-                     rec_t, rec_x, rec_s, counters)
+    run(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
+        options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1, rec_t, rec_x, rec_s, counters)
     compile_time = time.perf_counter() - start
     start = time.perf_counter()
-    module.integrate(x0, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
-                     options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
-                     options.v_tol, options.w_tol, options.stall_time, options.max_steps,
-                     rec_t, rec_x, rec_s, counters)
+    run(x0, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
+        options.l_rtol, options.l_atol, goal[0], goal[1], float(target_radius),
+        v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s, counters)
     wall = time.perf_counter() - start
     nrec = int(counters[2])
+    states = rec_x[:nrec].copy()
+    if options.coordinates == "accurate":
+        states = frame.to_original(states)  # records are shown in the original variables
     outcome = OUTCOMES[int(counters[3])]
     failure = ""
     if outcome == "left-domain":
@@ -166,7 +227,7 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
         failure = f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: {where}"
         if kind == 2:
             failure += f" (L rose by {counters[7]:.3e})"
-    return Trajectory(shape, tuple(module.STATE), rec_t[:nrec].copy(), rec_x[:nrec].copy(),
+    return Trajectory(shape, tuple(module.STATE), rec_t[:nrec].copy(), states,
                       rec_s[:nrec, 0].copy(), rec_s[:nrec, 1].copy(), rec_s[:nrec, 2].copy(),
                       rec_s[:nrec, 3].copy(), rec_s[:nrec, 4].copy(), rec_s[:nrec, 5].copy(),
                       outcome, int(counters[0]), int(counters[1]), float(counters[5]), failure, wall,

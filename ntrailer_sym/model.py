@@ -397,6 +397,68 @@ def closed_loop_rhs(system: SymbolicSystem) -> tuple[sp.Expr, ...]:
     return tuple(v * a + w * b for a, b in zip(a_field, b_field)) + (sigma1, sigma2)
 
 
+# ----------------------------------------------------------------------------- accurate coordinates
+STATE_COORDINATES: tuple[str, ...] = ("accurate", "direct")
+
+
+def tanh_speed(u: sp.Expr, bound: sp.Expr) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+    """v = bound tanh(u), its barrier (bound^2 - v^2)/2 and dv/du, written without cancellation.
+
+    (bound^2 - v^2)/2 = bound^2 / (2 cosh^2 u) and dv/du = bound / cosh^2 u. As |v| -> bound the
+    difference form loses every digit (v cannot get closer to bound than one ulp, so the barrier
+    cannot fall below ~1e-15 bound^2 without rounding to 0), while these keep full relative
+    precision for |u| up to ~350.
+    """
+    sech2 = 1 / sp.cosh(u) ** 2
+    return bound * sp.tanh(u), HALF * bound**2 * sech2, bound * sech2
+
+
+@dataclass(frozen=True)
+class AccurateSystem:
+    """L and the closed loop in the state z = (ex, ey, theta0..thetan, u, r).
+
+    x0 = tau1 + ex, y0 = tau2 + ey (the tractor's offset from the target, so F = (ex^2 + ey^2)/2),
+    v = v_max tanh(u), omega = omega_max tanh(r) (every z is admissible for S1, S2, written as in
+    ``tanh_speed``). The kinematics and controllers are those of the original system; the last two
+    equations become u' = sigma1 / (dv/du), r' = sigma2 / (d omega/dr), so d/dt L(z(t)) =
+    grad_x L . x' = -delta1 v^2 - delta2 omega^2.
+    """
+
+    system: SymbolicSystem
+    state: tuple[sp.Symbol, ...]
+    lyapunov: sp.Expr
+    rhs: tuple[sp.Expr, ...]
+    original: tuple[sp.Expr, ...]  # x as functions of z
+
+    @cached_property
+    def gradient(self) -> tuple[sp.Expr, ...]:
+        """Exact dL/dz_k (SymPy's own derivative in the new variables)."""
+        return tuple(sp.diff(self.lyapunov, s) for s in self.state)
+
+
+def accurate_system(system: SymbolicSystem) -> AccurateSystem:
+    """``system`` in the accurate coordinates (see ``AccurateSystem``)."""
+    p = dict(zip([s.name for s in system.params], system.params))
+    x0, y0, v, w = system.state[0], system.state[1], system.state[-2], system.state[-1]
+    ex, ey, u, r = (sp.Symbol(name, real=True) for name in ("ex", "ey", "u", "r"))
+    v_of_u, s1, dv_du = tanh_speed(u, p["limits_0"])
+    w_of_r, s2, dw_dr = tanh_speed(r, p["limits_1"])
+    # S1, S2 by node (their sech^2 forms), then x0, y0, v, omega everywhere else
+    barrier_forms = {system.barriers[0]: s1, system.barriers[1]: s2}
+    original = {x0: p["target_0"] + ex, y0: p["target_1"] + ey, v: v_of_u, w: w_of_r}
+
+    def to_z(expr: sp.Expr) -> sp.Expr:
+        out = expr.xreplace(barrier_forms).xreplace(original)
+        assert not out.has(x0, y0, v, w)
+        return out
+
+    x_rhs = closed_loop_rhs(system)
+    rhs = tuple(to_z(e) for e in x_rhs[:-2]) + (to_z(x_rhs[-2]) / dv_du, to_z(x_rhs[-1]) / dw_dr)
+    state = (ex, ey) + system.state[2:-2] + (u, r)
+    return AccurateSystem(system, state, to_z(system.lyapunov), rhs,
+                          tuple(original.get(s, s) for s in system.state))
+
+
 # numeric stand-ins for lambdify (NumPy semantics, scalar or array arguments)
 def _np_clamp(t, lo, hi):  # noqa: ANN001, ANN202
     import numpy as np

@@ -29,64 +29,67 @@ def _gdiv(num, den):
     # every derivative finite.
     return 0.0 if abs(den) < 1e-100 else num / den'''
 
+# Emitted once per state coordinate system (codegen.COORDINATE_SUFFIX): suffix "" takes the state x
+# in the paper's variables, suffix "_accurate" takes z = (x0 - tau1, y0 - tau2, theta..., u, r) with
+# v = v_max tanh u, omega = omega_max tanh r.
 PUBLIC_API = '''
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def evaluate(x, p):
+def evaluate{suffix}(x, p):
     """(L, L-dot, sigma1, sigma2, smallest barrier, its index) at state x = ({state_doc})."""
     grad = np.empty({nx})
     dx = np.empty({nx})
     work = np.empty(WORK_SIZE)
-    return _rhs(x, p, grad, work, dx, np.empty(0))
+    return _rhs{suffix}(x, p, grad, work, dx, np.empty(0))
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def lyapunov(x, p):
+def lyapunov{suffix}(x, p):
     """L(x), eq (15)."""
     grad = np.empty({nx})
     work = np.empty(WORK_SIZE)
-    return _evaluate(x, p, grad, work, np.empty(0))[0]
+    return _evaluate{suffix}(x, p, grad, work, np.empty(0))[0]
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def gradient(x, p):
-    """dL/dx in state order ({state_doc})."""
+def gradient{suffix}(x, p):
+    """dL/dx in state order ({state_doc}), {coordinates} coordinates."""
     grad = np.empty({nx})
     work = np.empty(WORK_SIZE)
-    _evaluate(x, p, grad, work, np.empty(0))
+    _evaluate{suffix}(x, p, grad, work, np.empty(0))
     return grad
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def rhs(x, p):
+def rhs{suffix}(x, p):
     """Closed-loop x' (eq 1 with the controllers of eq 18), state order ({state_doc})."""
     grad = np.empty({nx})
     dx = np.empty({nx})
     work = np.empty(WORK_SIZE)
-    _rhs(x, p, grad, work, dx, np.empty(0))
+    _rhs{suffix}(x, p, grad, work, dx, np.empty(0))
     return dx
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def controls(x, p):
+def controls{suffix}(x, p):
     """(sigma1, sigma2), eq (18) with denominators 1 + alpha F / S^2."""
-    out = evaluate(x, p)
+    out = evaluate{suffix}(x, p)
     return out[2], out[3]
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def lyapunov_dot(x, p):
+def lyapunov_dot{suffix}(x, p):
     """grad L . x' under the generated controllers (should equal -delta1 v^2 - delta2 omega^2)."""
-    return evaluate(x, p)[1]
+    return evaluate{suffix}(x, p)[1]
 
 
 @njit(cache=True, nogil=True, error_model='numpy')
-def barriers(x, p):
+def barriers{suffix}(x, p):
     """Every barrier value in the order of layout.barrier_name (all must be > 0)."""
     grad = np.empty({nx})
     work = np.empty(WORK_SIZE)
     out = np.empty(N_BARRIERS)
-    _evaluate(x, p, grad, work, out)
+    _evaluate{suffix}(x, p, grad, work, out)
     return out'''
 
 RK_LOOP = '''
