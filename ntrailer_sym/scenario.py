@@ -18,7 +18,7 @@ import numpy as np
 from . import layout
 from .integrate import METHODS, IntegrationOptions
 from .layout import Shape
-from .model import MDT_MODES
+from .model import MDT_MODES, STATE_COORDINATES
 
 
 class ScenarioError(ValueError):
@@ -156,7 +156,7 @@ _TABLES: dict[str, tuple[set[str], set[str]]] = {
     "control": ({"alpha", "xi", "xi_star", "varsigma", "varsigma_star", "chi", "chi_star"}, set()),
     "convergence": ({"delta1", "delta2"}, set()),
     "integration": ({"dt", "t_final"}, {"record_every", "dt_min", "l_rtol", "l_atol", "v_tol", "w_tol",
-                                         "stall_time", "max_steps", "method"}),
+                                         "stall_time", "max_steps", "method", "coordinates"}),
     "ellipses": ({"centre", "semi_axes"}, {"note"}),
     "lines": ({"from", "to"}, {"note"}),
 }
@@ -327,6 +327,10 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
         if ig["method"] not in METHODS:
             raise r.fail("integration.method", f"must be one of {', '.join(sorted(METHODS))}")
         opts["method"] = ig["method"]
+    if "coordinates" in ig:
+        if ig["coordinates"] not in STATE_COORDINATES:
+            raise r.fail("integration.coordinates", f"must be one of {', '.join(STATE_COORDINATES)}")
+        opts["coordinates"] = ig["coordinates"]
     try:
         integration = IntegrationOptions(**opts)
     except ValueError as err:

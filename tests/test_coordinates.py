@@ -44,7 +44,8 @@ def _admissible(module, shape: layout.Shape, p: np.ndarray, rng: np.random.Gener
     lim = layout.field(shape, "limits")
     v_max, w_max, th_max = p[lim.offset: lim.offset + 3]
     for _ in range(20000):
-        thetas = rng.uniform(-np.pi, np.pi) + np.concatenate([[0.0], np.cumsum(rng.uniform(-0.8, 0.8, shape.n) * th_max)])
+        bends = np.cumsum(rng.uniform(-0.8, 0.8, shape.n) * th_max)
+        thetas = rng.uniform(-np.pi, np.pi) + np.concatenate([[0.0], bends])
         x = np.concatenate([rng.uniform(-35, 35, 2), thetas,
                             [rng.uniform(-0.95, 0.95) * v_max, rng.uniform(-0.95, 0.95) * w_max]])
         if module.evaluate(x, p)[4] > 1e-2:
@@ -108,7 +109,8 @@ def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_d
         assert module.lyapunov_accurate(z, p) == pytest.approx(module.lyapunov(x, p), rel=1e-12)
         assert np.allclose(module.barriers_accurate(z, p), module.barriers(x, p), rtol=1e-12, atol=0)
         grad_x = module.gradient(x, p)
-        assert _close(module.gradient_accurate(z, p), np.concatenate([grad_x[:-2], grad_x[-2:] * [dv_du, dw_dr]]), 1e-12)
+        chain = np.concatenate([grad_x[:-2], grad_x[-2:] * [dv_du, dw_dr]])
+        assert _close(module.gradient_accurate(z, p), chain, 1e-12)
         dz = module.rhs_accurate(z, p)
         assert _close(np.concatenate([dz[:-2], dz[-2:] * [dv_du, dw_dr]]), module.rhs(x, p), 1e-12)
         ev_z, ev_x = module.evaluate_accurate(z, p), module.evaluate(x, p)
@@ -193,7 +195,8 @@ def test_integration_in_both_coordinates_gives_the_same_trajectory(kernel_dir):
     fine = runner.run(sc, module=module, options=fine_opts).trajectory
     assert np.allclose(fine.t, a.t)
     error_estimate = np.max(np.abs(fine.x - a.x), axis=0)
-    assert np.all(np.max(np.abs(a.x - b.x), axis=0) <= 2 * error_estimate + 1e-12), (error_estimate, np.abs(a.x - b.x).max(0))
+    difference = np.max(np.abs(a.x - b.x), axis=0)
+    assert np.all(difference <= 2 * error_estimate + 1e-12), (error_estimate, difference)
     assert np.allclose(a.lyapunov, b.lyapunov, rtol=1e-7)
     assert b.state_names == tuple(module.STATE)  # records are in the original variables
     assert np.all(np.abs(b.x[:, -2]) < sc.limits.v_max)
@@ -202,3 +205,13 @@ def test_integration_in_both_coordinates_gives_the_same_trajectory(kernel_dir):
 def test_default_coordinates_are_accurate():
     assert integrate.IntegrationOptions().coordinates == "accurate"
     assert scenario.load(SCENARIO1).integration.coordinates == "accurate"
+
+
+def test_scenario_key_selects_the_coordinates():
+    data = tomllib.loads(SCENARIO1.read_text())
+    data["integration"]["coordinates"] = "direct"
+    assert scenario.parse(data, "s.toml").integration.coordinates == "direct"
+    for bad in ("polar", 1, ["direct"]):
+        data["integration"]["coordinates"] = bad
+        with pytest.raises(scenario.ScenarioError, match=r"s\.toml: integration\.coordinates: must be one of"):
+            scenario.parse(data, "s.toml")
