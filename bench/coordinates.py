@@ -4,9 +4,10 @@ For each scenario (the bundled files, and each with Table 1's delta1 = 10) both 
 systems run the same guarded RK4 from the same start; the table gives the outcome, the end
 time, the final distance to the target, the attempted steps and the time per attempted step:
 the best of ``--repeat`` runs of each, alternating between the two (compilation excluded).
-The ratio is accurate / direct.
+The ratio is accurate / direct. A second table follows the delta1 runs in accurate coordinates
+with a step floor of ``--follow-dt-min`` to where the solution ends.
 
-    python3 bench/coordinates.py [--repeat 3] [--delta1 10]
+    python3 bench/coordinates.py [--repeat 3] [--delta1 10] [--follow-dt-min 1e-60]
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--delta1", type=float, default=10.0, help="the Table 1 value also run (default 10)")
+    parser.add_argument("--follow-dt-min", type=float, default=1e-60,
+                        help="step floor for following the delta1 runs to their end (default 1e-60)")
     args = parser.parse_args()
     print("| scenario | delta1 | coordinates | outcome | t end (s) | final distance | steps | us/step | ratio |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -60,6 +63,19 @@ def main() -> int:
                       f"{row['distance']:.3g} | {row['steps']} | {row['per_step_us']:.1f} | {ratio:.3f} |")
                 if row["failure"]:
                     print(f"|  |  |  | ({row['failure']}) |  |  |  |  |  |")
+    print()
+    print(f"delta1 = {args.delta1:g}, accurate coordinates, dt_min = {args.follow_dt_min:g}: "
+          "how far the solution is followed")
+    print()
+    print("| scenario | outcome | t end (s) | smallest barrier (S1) | L at the end | L at the start |")
+    print("|---|---|---|---|---|---|")
+    for path in sorted(SCENARIOS.glob("scenario*.toml")):
+        base = scenario.load(path)
+        options = dataclasses.replace(base.integration, coordinates="accurate", dt_min=args.follow_dt_min)
+        sc = dataclasses.replace(base, control=dataclasses.replace(base.control, delta1=args.delta1))
+        traj = runner.run(sc, options=options).trajectory
+        print(f"| {base.name} | {traj.outcome} | {traj.t_end:.6f} | {traj.min_barrier.min():.3g} | "
+              f"{traj.lyapunov[-1]:.7g} | {traj.lyapunov[0]:.7g} |")
     return 0
 
 
