@@ -473,7 +473,7 @@ def _ops_per_evaluation(shape: Shape, ops: dict[str, int]) -> int:
     accumulate = 10  # per barrier: reciprocal, weight, 3 gradient updates
     per_body = q * (ops["_ellipse"] + 4 * accumulate) + m * (ops["_line"] + 4 * accumulate)
     per_body += ops["_walls"] + 8 * accumulate
-    state = sum(v for k, v in ops.items() if k.startswith("state:"))  # direct speed coordinates
+    state = sum(v for k, v in ops.items() if k.startswith("state:"))  # direct coordinates
     return nb * per_body + state
 
 

@@ -144,9 +144,9 @@ class AccurateFrame:
     """The integrator's state for ``coordinates = "accurate"``, and the maps to and from it.
 
     z = (x0 - tau1, y0 - tau2, theta0..thetan, u, r) with v = v_max tanh u, omega = omega_max tanh r
-    (tau, v_max, omega_max from the parameter vector). Near the target F = |x0 - tau|^2 / 2 keeps
-    its relative precision (x0 itself carries ~1e-14 absolute error, so F near 1e-12 carries
-    ~1% in x0), and S1 = v_max^2 / (2 cosh^2 u) keeps its relative precision as |v| -> v_max.
+    (tau, v_max, omega_max from the parameter vector). Near the target F = (ex^2 + ey^2) / 2 keeps
+    its relative precision (x0 near 50 carries ~1e-14 absolute error, so F computed from it near
+    1e-12 is off by ~1%), and S1 = v_max^2 / (2 cosh^2 u) keeps its relative precision as |v| -> v_max.
     """
 
     origin: tuple[float, float]
