@@ -13,6 +13,7 @@ and retried with dt halved, down to ``dt_min``; reaching that floor ends the run
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from types import ModuleType
@@ -59,6 +60,24 @@ HEUN = ButcherTableau("heun", a=((0.0, 0.0), (1.0, 0.0)), b=(0.5, 0.5), order=2)
 METHODS: dict[str, ButcherTableau] = {t.name: t for t in (RK4, HEUN, EULER)}
 
 
+class OptionError(ValueError):
+    """An integration option out of its documented range: ``field`` and one-line ``reason``."""
+
+    def __init__(self, field: str, reason: str) -> None:
+        super().__init__(f"{field}: {reason}")
+        self.field = field
+        self.reason = reason
+
+
+# Documented bounds (README, "Bad input"): what a run may ask for, checked before any work.
+MAX_T_FINAL = 1e7  # s
+MAX_NOMINAL_STEPS = 10**9  # t_final / dt
+MAX_STEPS = 10**9  # max_steps (accepted + rejected)
+MAX_RECORDS = 5 * 10**6  # t_final / (dt * record_every): bounds the memory a run can use
+MIN_DT_MIN = 1e-12  # s; also dt_min >= t_final * 1e-14 so that t + dt_min > t until t_final
+MAX_TOLERANCE = 1e6  # v_tol, w_tol, l_rtol, l_atol
+
+
 @dataclass(frozen=True)
 class IntegrationOptions:
     """Step control and stopping rules (all times in seconds of simulated time)."""
@@ -76,15 +95,49 @@ class IntegrationOptions:
     method: str = "rk4"
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {sorted(METHODS)}")
-        for name in ("dt", "t_final", "dt_min", "v_tol", "w_tol", "stall_time"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive")
+        if not isinstance(self.method, str) or self.method not in METHODS:
+            raise OptionError("method", f"must be one of {', '.join(sorted(METHODS))}")
+        for name in ("dt", "t_final", "dt_min", "v_tol", "w_tol", "stall_time", "l_rtol", "l_atol"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise OptionError(name, f"must be a finite number, got {value!r}")
+            if name in ("l_rtol", "l_atol"):
+                if not value >= 0:
+                    raise OptionError(name, f"must be non-negative, got {value:g}")
+            elif not value > 0:
+                raise OptionError(name, f"must be positive, got {value:g}")
+        for name in ("record_every", "max_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise OptionError(name, f"must be an integer >= 1, got {value!r}")
+        for name in ("v_tol", "w_tol", "l_rtol", "l_atol"):
+            if getattr(self, name) > MAX_TOLERANCE:
+                raise OptionError(name, f"must be at most {MAX_TOLERANCE:g}")
+        if self.t_final > MAX_T_FINAL:
+            raise OptionError("t_final", f"must be at most {MAX_T_FINAL:g} s, got {self.t_final:g}")
+        if self.stall_time > MAX_T_FINAL:
+            raise OptionError("stall_time", f"must be at most {MAX_T_FINAL:g} s, got {self.stall_time:g}")
         if self.dt_min > self.dt:
-            raise ValueError("dt_min must not exceed dt")
-        if self.record_every < 1:
-            raise ValueError("record_every must be >= 1")
+            raise OptionError("dt_min", f"must not exceed dt = {self.dt:g}, got {self.dt_min:g}")
+        floor = max(MIN_DT_MIN, self.t_final * 1e-14)
+        if self.dt_min < floor:
+            raise OptionError("dt_min", f"must be at least {floor:g} s (max(1e-12, t_final * 1e-14), so that "
+                                        f"time still advances), got {self.dt_min:g}")
+        if self.t_final / self.dt > MAX_NOMINAL_STEPS:
+            raise OptionError("dt", f"t_final / dt = {self.t_final / self.dt:.3g} nominal steps, more than the "
+                                    f"supported {MAX_NOMINAL_STEPS:.0e}: raise dt or lower t_final")
+        if self.max_steps > MAX_STEPS:
+            raise OptionError("max_steps", f"must be at most {MAX_STEPS:.0e}, got {self.max_steps:.3g}")
+        if self.record_every > MAX_STEPS:
+            raise OptionError("record_every", f"must be at most {MAX_STEPS:.0e}, got {self.record_every:.3g}")
+        if self.records_bound > MAX_RECORDS:
+            raise OptionError("record_every", f"t_final / (dt * record_every) = {self.records_bound:.3g} records, "
+                                              f"more than the supported {MAX_RECORDS:.0e}: raise record_every")
+
+    @property
+    def records_bound(self) -> int:
+        """Most records a run can write (the initial state, one per record interval, the end)."""
+        return int(self.t_final / (self.dt * self.record_every)) + 3
 
 
 @dataclass(frozen=True)
@@ -128,6 +181,15 @@ class Trajectory:
                        float(z["t_end"]), str(z["failure"]))
 
 
+FIRST_CHUNK_RECORDS = 1 << 16  # rows of the first record chunk (Scenario 1 needs 40,003)
+MAX_CHUNK_RECORDS = 1 << 20
+BUFFER_FULL = 4  # loop status: the record chunk is full, resume
+
+
+def _record_buffers(rows: int, nx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.empty(rows), np.empty((rows, nx)), np.empty((rows, 6))
+
+
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
               target_radius: float, options: IntegrationOptions = IntegrationOptions()) -> Trajectory:
     """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``."""
@@ -140,24 +202,39 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
         raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
-    capacity = int(np.floor(options.t_final / record_dt)) + 3
-    rec_t = np.empty(capacity)
-    rec_x = np.empty((capacity, shape.state_size))
-    rec_s = np.empty((capacity, 6))
-    counters = np.zeros(8)
+    counters = np.zeros(16)
     # A zero-length run first, so numba's compile or cache load is not counted as run time.
     start = time.perf_counter()
     module.integrate(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
                      options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1,
-                     rec_t, rec_x, rec_s, counters)
+                     *_record_buffers(2, shape.state_size), counters)
     compile_time = time.perf_counter() - start
-    start = time.perf_counter()
-    module.integrate(x0, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
-                     options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
-                     options.v_tol, options.w_tol, options.stall_time, options.max_steps,
-                     rec_t, rec_x, rec_s, counters)
-    wall = time.perf_counter() - start
-    nrec = int(counters[2])
+    # The record buffer grows with the run instead of being sized for t_final up front: the
+    # loop stops with status 4 when a chunk is full and is resumed from the recorded state.
+    capacity = min(options.records_bound, FIRST_CHUNK_RECORDS)
+    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    counters[:] = 0.0
+    x = x0
+    wall = 0.0
+    while True:
+        rec_t, rec_x, rec_s = _record_buffers(capacity, shape.state_size)
+        start = time.perf_counter()
+        module.integrate(x, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
+                         options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
+                         options.v_tol, options.w_tol, options.stall_time, options.max_steps,
+                         rec_t, rec_x, rec_s, counters)
+        wall += time.perf_counter() - start
+        filled = int(counters[2])
+        chunks.append((rec_t[:filled], rec_x[:filled], rec_s[:filled]))
+        if int(counters[3]) != BUFFER_FULL:
+            break
+        x = rec_x[filled - 1].copy()  # the loop stopped right after recording this state
+        counters[8] = 1.0  # resume with the carry (t, h, next record, slow-since) in counters[9:13]
+        capacity = min(2 * capacity, MAX_CHUNK_RECORDS)
+    if len(chunks) == 1:
+        rec_t, rec_x, rec_s = (a.copy() for a in chunks[0])
+    else:
+        rec_t, rec_x, rec_s = (np.concatenate([c[i] for c in chunks]) for i in range(3))
     outcome = OUTCOMES[int(counters[3])]
     failure = ""
     if outcome == "left-domain":
@@ -166,8 +243,8 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
         failure = f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: {where}"
         if kind == 2:
             failure += f" (L rose by {counters[7]:.3e})"
-    return Trajectory(shape, tuple(module.STATE), rec_t[:nrec].copy(), rec_x[:nrec].copy(),
-                      rec_s[:nrec, 0].copy(), rec_s[:nrec, 1].copy(), rec_s[:nrec, 2].copy(),
-                      rec_s[:nrec, 3].copy(), rec_s[:nrec, 4].copy(), rec_s[:nrec, 5].copy(),
+    return Trajectory(shape, tuple(module.STATE), rec_t, rec_x,
+                      rec_s[:, 0].copy(), rec_s[:, 1].copy(), rec_s[:, 2].copy(),
+                      rec_s[:, 3].copy(), rec_s[:, 4].copy(), rec_s[:, 5].copy(),
                       outcome, int(counters[0]), int(counters[1]), float(counters[5]), failure, wall,
                       compile_time)

@@ -16,13 +16,40 @@ from typing import Any
 import numpy as np
 
 from . import layout
-from .integrate import METHODS, IntegrationOptions
+from .integrate import METHODS, IntegrationOptions, OptionError
 from .layout import Shape
 from .model import MDT_MODES
 
 
 class ScenarioError(ValueError):
     """Invalid scenario: ``str(err)`` is '<file>: <field>: <reason>'."""
+
+
+# ----------------------------------------------------------------------------- documented limits
+# Sizes are checked before anything of that size is built (README, "Bad input").
+MAX_TRAILERS = 64  # generation + numba's first compile of a new shape stay under ~1 min (README: measured)
+MAX_ELLIPSES = 1000  # obstacles are runtime data: the cost per step grows as (n+1)(q+m)
+MAX_LINES = 1000
+MAX_FILE_BYTES = 512 * 1024  # tomllib parses ~1 MiB/s: a bigger file could not be refused within a second
+MAX_LENGTH = 1e6  # |coordinates|, lengths, semi-axes, workspace half sizes, speeds
+MIN_LENGTH = 1e-6  # smallest positive length, semi-axis, width, workspace half size, radius, v_max
+MAX_WEIGHT = 1e9  # control weights alpha, xi, varsigma, chi and delta1, delta2 ...
+MIN_WEIGHT = 1e-12  # ... lie in [MIN_WEIGHT, MAX_WEIGHT]
+MAX_ANGLE_DEG = 3600.0  # |start.angles_deg|
+MAX_TOL = 1e6  # v_tol, w_tol, l_rtol, l_atol
+TARGET_HEADINGS = 180  # target test: the tractor's rectangle at headings k * 1 deg, k < 180 (symmetric)
+
+
+def _show(value: Any, limit: int = 40) -> str:
+    """repr of a value, cut short: an error line must stay one short line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def display_path(path: str | Path) -> str:
+    """A path as it goes into an error line: repr'd if it holds control characters."""
+    text = str(path)
+    return text if text.isprintable() else repr(text)
 
 
 # ----------------------------------------------------------------------------- dataclasses
@@ -164,7 +191,7 @@ _TABLES: dict[str, tuple[set[str], set[str]]] = {
 
 class _Reader:
     def __init__(self, source: str) -> None:
-        self.source = source
+        self.source = display_path(source)
 
     def fail(self, where: str, reason: str) -> ScenarioError:
         return ScenarioError(f"{self.source}: {where}: {reason}")
@@ -175,32 +202,53 @@ class _Reader:
         required, optional = _TABLES[where.split("[")[0]]
         unknown = sorted(set(data) - required - optional)
         if unknown:
-            raise self.fail(f"{where}.{unknown[0]}", "unknown key")
+            raise self.fail(f"{where}.{display_path(unknown[0])}", "unknown key")
         missing = sorted(required - set(data))
         if missing:
             raise self.fail(f"{where}.{missing[0]}", "missing key")
         return data
 
-    def number(self, value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    def number(self, value: Any, where: str, *, positive: bool = False, nonneg: bool = False,
+               low: float | None = None, high: float | None = None) -> float:
+        """A finite number (bools refused); ``positive``/``nonneg`` and the range [low, high]:
+        ``low`` applies to positive values, ``high`` to the magnitude."""
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(where, f"must be a number, got {type(value).__name__} {value!r}")
-        value = float(value)
+            raise self.fail(where, f"must be a number, got {type(value).__name__} {_show(value)}")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.fail(where, "must be finite (an integer too large for a float)") from None
         if not math.isfinite(value):
             raise self.fail(where, "must be finite")
         if positive and value <= 0:
             raise self.fail(where, f"must be positive, got {value:g}")
         if nonneg and value < 0:
             raise self.fail(where, f"must be non-negative, got {value:g}")
+        if high is not None and abs(value) > high:
+            raise self.fail(where, f"must be at most {high:g} in magnitude, got {value:g}")
+        if low is not None and 0 < value < low:
+            raise self.fail(where, f"must be at least {low:g}, got {value:g}")
         return value
 
-    def integer(self, value: Any, where: str, *, minimum: int = 0) -> int:
+    def length(self, value: Any, where: str) -> float:
+        return self.number(value, where, positive=True, low=MIN_LENGTH, high=MAX_LENGTH)
+
+    def integer(self, value: Any, where: str, *, minimum: int = 0, maximum: int | None = None,
+                why: str = "") -> int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(where, f"must be an integer, got {type(value).__name__} {value!r}")
+            raise self.fail(where, f"must be an integer, got {type(value).__name__} {_show(value)}")
         if value < minimum:
-            raise self.fail(where, f"must be >= {minimum}, got {value}")
+            raise self.fail(where, f"must be >= {minimum}, got {_show(value)}")
+        if maximum is not None and value > maximum:
+            raise self.fail(where, f"must be at most {maximum}{why}, got {_show(value)}")
         return value
 
-    def vector(self, value: Any, where: str, length: int, **kw: bool) -> tuple[float, ...]:
+    def string(self, value: Any, where: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(where, f"must be a string, got {type(value).__name__} {_show(value)}")
+        return value
+
+    def vector(self, value: Any, where: str, length: int, **kw: Any) -> tuple[float, ...]:
         if not isinstance(value, list):
             raise self.fail(where, f"must be a list of {length} numbers, got {type(value).__name__}")
         if len(value) != length:
@@ -208,91 +256,118 @@ class _Reader:
         return tuple(self.number(v, f"{where}[{k}]", **kw) for k, v in enumerate(value))
 
     def weights(self, value: Any, where: str, shape: tuple[int, ...]) -> np.ndarray:
-        """A positive scalar (same for every index) or a nested list of exactly ``shape``."""
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return np.full(shape, self.number(value, where, positive=True))
-        try:
-            arr = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(where, f"must be a positive number or a nested list of shape {shape}") from None
-        if arr.shape != shape:
-            raise self.fail(where, f"must be a number or have shape {shape} (one value per index), got {arr.shape}")
-        if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-            raise self.fail(where, "every value must be positive and finite")
-        return arr
+        """A positive scalar (same for every index) or a nested list of exactly ``shape``,
+        checked element by element (a bool or a list where a number belongs is refused)."""
+        bounds = dict(positive=True, low=MIN_WEIGHT, high=MAX_WEIGHT)
+        if not isinstance(value, list):
+            return np.full(shape, self.number(value, where, **bounds))
+        flat: list[float] = []
+
+        def walk(item: Any, depth: int, path: str) -> None:
+            if depth == len(shape):
+                flat.append(self.number(item, path, **bounds))
+                return
+            if not isinstance(item, list):
+                raise self.fail(path, f"must be a list of {shape[depth]} (shape {shape}, one value per index), "
+                                      f"got {type(item).__name__}")
+            if len(item) != shape[depth]:
+                raise self.fail(path, f"must be a number or have shape {shape} (one value per index): "
+                                      f"{shape[depth]} entries here, got {len(item)}")
+            for k, sub in enumerate(item):
+                walk(sub, depth + 1, f"{path}[{k}]")
+
+        walk(value, 0, where)
+        return np.array(flat, dtype=float).reshape(shape)
 
 
 def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scenario:
     """Validate a TOML document (already parsed) and build a Scenario.
 
-    ``check=False`` skips the start-pose test (``check_start``), for callers such as sweeps
-    that check each distinct start once themselves.
+    Every size (n, q, m) is checked against its limit before anything of that size is
+    built, and every number against its documented range.  ``check=False`` skips the
+    start-pose and target tests (``check_start``, ``check_target``), for callers such as
+    sweeps that check each distinct start once themselves.
     """
     r = _Reader(source)
     if not isinstance(data, dict):
         raise r.fail("(top level)", "must be a table")
     unknown = sorted(set(data) - _TOP)
     if unknown:
-        raise r.fail(unknown[0], "unknown key")
+        raise r.fail(display_path(unknown[0]), "unknown key")
     missing = sorted(_REQUIRED_TOP - set(data))
     if missing:
         raise r.fail(missing[0], "missing table")
-    name = data.get("name", Path(source).stem)
-    if not isinstance(name, str):
-        raise r.fail("name", "must be a string")
-    mdt = data.get("mdt", "exact")
+    name = r.string(data.get("name", Path(source).stem), "name")
+    if "description" in data:
+        r.string(data["description"], "description")
+    mdt = r.string(data.get("mdt", "exact"), "mdt")
     if mdt not in MDT_MODES:
-        raise r.fail("mdt", f"must be one of {', '.join(MDT_MODES)}, got {mdt!r}")
+        raise r.fail("mdt", f"must be one of {', '.join(MDT_MODES)}, got {_show(mdt)}")
 
     rb = r.table(data["robot"], "robot")
-    n = r.integer(rb["trailers"], "robot.trailers")
+    n = r.integer(rb["trailers"], "robot.trailers", maximum=MAX_TRAILERS,
+                  why=" (the supported maximum: generation and numba's first compile grow with n)")
     if isinstance(rb["trailer_lengths"], list):
-        trailer_lengths = r.vector(rb["trailer_lengths"], "robot.trailer_lengths", n, positive=True)
+        trailer_lengths = r.vector(rb["trailer_lengths"], "robot.trailer_lengths", n, positive=True,
+                                   low=MIN_LENGTH, high=MAX_LENGTH)
     else:
-        trailer_lengths = (r.number(rb["trailer_lengths"], "robot.trailer_lengths", positive=True),) * n
-    robot = Robot(n, r.number(rb["tractor_length"], "robot.tractor_length", positive=True), trailer_lengths,
-                  r.number(rb["width"], "robot.width", positive=True),
-                  r.number(rb["clearance_length"], "robot.clearance_length", nonneg=True),
-                  r.number(rb["clearance_width"], "robot.clearance_width", nonneg=True))
+        trailer_lengths = (r.length(rb["trailer_lengths"], "robot.trailer_lengths"),) * n
+    robot = Robot(n, r.length(rb["tractor_length"], "robot.tractor_length"), trailer_lengths,
+                  r.length(rb["width"], "robot.width"),
+                  r.number(rb["clearance_length"], "robot.clearance_length", nonneg=True, high=MAX_LENGTH),
+                  r.number(rb["clearance_width"], "robot.clearance_width", nonneg=True, high=MAX_LENGTH))
+
+    ws = r.table(data["workspace"], "workspace")
+    workspace = (r.length(ws["eta1"], "workspace.eta1"), r.length(ws["eta2"], "workspace.eta2"))
+
+    def inside_workspace(where: str, xy: tuple[float, ...], what: str) -> None:
+        if abs(xy[0]) > workspace[0] or abs(xy[1]) > workspace[1]:
+            raise r.fail(where, f"{what} ({xy[0]:g}, {xy[1]:g}) lies outside the workspace "
+                                f"|x| <= {workspace[0]:g}, |y| <= {workspace[1]:g}")
 
     st = r.table(data["start"], "start")
     start_position = r.vector(st["position"], "start.position", 2)
-    angles = r.vector(st["angles_deg"], "start.angles_deg", n + 1)
-    start_v = r.number(st.get("v", 0.0), "start.v")
-    start_w = r.number(st.get("omega", 0.0), "start.omega")
+    inside_workspace("start.position", start_position, "the tractor centre")
+    angles = r.vector(st["angles_deg"], "start.angles_deg", n + 1, high=MAX_ANGLE_DEG)
+    start_v = r.number(st.get("v", 0.0), "start.v", high=MAX_LENGTH)
+    start_w = r.number(st.get("omega", 0.0), "start.omega", high=MAX_LENGTH)
 
     tg = r.table(data["target"], "target")
     target = r.vector(tg["position"], "target.position", 2)
-    radius = r.number(tg["radius"], "target.radius", positive=True)
+    inside_workspace("target.position", target, "the target centre")
+    radius = r.length(tg["radius"], "target.radius")
 
     lm = r.table(data["limits"], "limits")
-    limits = Limits(r.number(lm["v_max"], "limits.v_max", positive=True),
-                    math.radians(r.number(lm["phi_max_deg"], "limits.phi_max_deg", positive=True)),
-                    math.radians(r.number(lm["theta_max_deg"], "limits.theta_max_deg", positive=True)))
-    if limits.phi_max >= math.pi / 2:
-        raise r.fail("limits.phi_max_deg", "must be below 90 degrees")
+    phi_max_deg = r.number(lm["phi_max_deg"], "limits.phi_max_deg", positive=True)
+    if phi_max_deg > 89.9:  # omega_max = v_max tan(phi_max) / l0 must stay finite
+        raise r.fail("limits.phi_max_deg", f"must be below 90 degrees (at most 89.9), got {phi_max_deg:g}")
+    limits = Limits(r.length(lm["v_max"], "limits.v_max"), math.radians(phi_max_deg),
+                    math.radians(r.number(lm["theta_max_deg"], "limits.theta_max_deg", positive=True,
+                                          high=180.0)))
 
-    ws = r.table(data["workspace"], "workspace")
-    workspace = (r.number(ws["eta1"], "workspace.eta1", positive=True),
-                 r.number(ws["eta2"], "workspace.eta2", positive=True))
+    def obstacle_rows(key: str, limit: int, table: str) -> list:
+        raw = data.get(key, [])
+        if not isinstance(raw, list):
+            raise r.fail(key, f"must be an array of tables ({table})")
+        if len(raw) > limit:
+            raise r.fail(key, f"at most {limit} are supported, got {len(raw)}")
+        return [r.table(row, f"{key}[{k}]") for k, row in enumerate(raw)]
 
-    ellipses_raw = data.get("ellipses", [])
-    if not isinstance(ellipses_raw, list):
-        raise r.fail("ellipses", "must be an array of tables ([[ellipses]])")
     ellipses = []
-    for k, e in enumerate(ellipses_raw):
+    for k, e in enumerate(obstacle_rows("ellipses", MAX_ELLIPSES, "[[ellipses]]")):
         where = f"ellipses[{k}]"
-        e = r.table(e, where)
-        ellipses.append(Ellipse(r.vector(e["centre"], f"{where}.centre", 2),
-                                r.vector(e["semi_axes"], f"{where}.semi_axes", 2, positive=True)))
-    lines_raw = data.get("lines", [])
-    if not isinstance(lines_raw, list):
-        raise r.fail("lines", "must be an array of tables ([[lines]])")
+        if "note" in e:
+            r.string(e["note"], f"{where}.note")
+        ellipses.append(Ellipse(r.vector(e["centre"], f"{where}.centre", 2, high=MAX_LENGTH),
+                                r.vector(e["semi_axes"], f"{where}.semi_axes", 2, positive=True,
+                                         low=MIN_LENGTH, high=MAX_LENGTH)))
     lines = []
-    for k, seg in enumerate(lines_raw):
+    for k, seg in enumerate(obstacle_rows("lines", MAX_LINES, "[[lines]]")):
         where = f"lines[{k}]"
-        seg = r.table(seg, where)
-        a, b = r.vector(seg["from"], f"{where}.from", 2), r.vector(seg["to"], f"{where}.to", 2)
+        if "note" in seg:
+            r.string(seg["note"], f"{where}.note")
+        a = r.vector(seg["from"], f"{where}.from", 2, high=MAX_LENGTH)
+        b = r.vector(seg["to"], f"{where}.to", 2, high=MAX_LENGTH)
         if a == b:
             raise r.fail(where, "segment has zero length (from == to)")
         lines.append(Segment(a, b))
@@ -308,11 +383,26 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
         varsigma_star=r.weights(ct["varsigma_star"], "control.varsigma_star", (n + 1, 2, m)),
         chi=r.weights(ct["chi"], "control.chi", (n + 1, 4)),
         chi_star=r.weights(ct["chi_star"], "control.chi_star", (n + 1, 4)),
-        delta1=r.number(cv["delta1"], "convergence.delta1", positive=True),
-        delta2=r.number(cv["delta2"], "convergence.delta2", positive=True),
+        delta1=r.number(cv["delta1"], "convergence.delta1", positive=True, low=MIN_WEIGHT, high=MAX_WEIGHT),
+        delta2=r.number(cv["delta2"], "convergence.delta2", positive=True, low=MIN_WEIGHT, high=MAX_WEIGHT),
     )
 
-    ig = r.table(data["integration"], "integration")
+    integration = integration_options(data["integration"], r)
+
+    scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
+                        start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
+                        control, integration)
+    if check:
+        check_start(scenario)
+        check_target(scenario)
+    return scenario
+
+
+def integration_options(table: Any, reader: _Reader | str) -> IntegrationOptions:
+    """The ``[integration]`` table -> IntegrationOptions; its bounds live in IntegrationOptions,
+    so command-line overrides are held to exactly the same rules."""
+    r = reader if isinstance(reader, _Reader) else _Reader(reader)
+    ig = r.table(table, "integration")
     opts: dict[str, Any] = {}
     for key in ("dt", "t_final", "dt_min", "v_tol", "w_tol", "stall_time"):
         if key in ig:
@@ -324,20 +414,27 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
         if key in ig:
             opts[key] = r.integer(ig[key], f"integration.{key}", minimum=1)
     if "method" in ig:
-        if ig["method"] not in METHODS:
-            raise r.fail("integration.method", f"must be one of {', '.join(sorted(METHODS))}")
-        opts["method"] = ig["method"]
+        method = ig["method"]
+        if not isinstance(method, str) or method not in METHODS:
+            raise r.fail("integration.method", f"must be one of {', '.join(sorted(METHODS))}, got {_show(method)}")
+        opts["method"] = method
     try:
-        integration = IntegrationOptions(**opts)
-    except ValueError as err:
-        raise r.fail("integration", str(err)) from None
+        return IntegrationOptions(**opts)
+    except OptionError as err:
+        raise r.fail(f"integration.{err.field}", err.reason) from None
 
-    scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
-                        start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
-                        control, integration)
-    if check:
-        check_start(scenario)
-    return scenario
+
+def override_integration(scenario: Scenario, flags: dict[str, str], **changes: float) -> Scenario:
+    """``scenario`` with integration fields replaced (command-line overrides), validated by
+    the same rules as the file; ``flags`` maps a field to the option that set it (for the error)."""
+    from dataclasses import replace
+
+    try:
+        return replace(scenario, integration=replace(scenario.integration, **changes))
+    except OptionError as err:
+        flag = flags.get(err.field)
+        where = f"{flag} (integration.{err.field})" if flag else f"integration.{err.field}"
+        raise ScenarioError(f"{display_path(scenario.source)}: {where}: {err.reason}") from None
 
 
 def check_start(scenario: Scenario) -> None:
@@ -348,7 +445,7 @@ def check_start(scenario: Scenario) -> None:
     """
     from . import geometry
 
-    src = scenario.source
+    src = display_path(scenario.source)
     lim = scenario.limits
     if abs(scenario.start_velocity) >= lim.v_max:
         raise ScenarioError(f"{src}: start.v: |v| = {abs(scenario.start_velocity):g} "
@@ -378,17 +475,73 @@ def check_start(scenario: Scenario) -> None:
     raise ScenarioError(f"{src}: start.position: {who} (with clearances) touches lines[{report.index}]")
 
 
+def check_target(scenario: Scenario) -> None:
+    """Refuse a target the tractor cannot reach collision-free.
+
+    Rule (README): the tractor's protective rectangle, centred at the target centre, must be
+    clear of every ellipse, every segment and the walls (true clearance > 0, independent
+    geometry) for at least one heading among k * 1 deg, k = 0..179 (a rectangle is symmetric
+    under a half turn, so these cover every heading at 1 deg spacing).  Otherwise the run
+    could only stall or leave the domain.  The reason names what blocks the best heading.
+    """
+    from . import geometry
+
+    rb = scenario.robot
+    tractor = geometry.RobotGeometry.of(rb.lengths[:1], rb.half_lengths[:1], rb.half_width)
+    headings = np.arange(TARGET_HEADINGS) * (math.pi / TARGET_HEADINGS)
+    states = np.zeros((TARGET_HEADINGS, 5))
+    states[:, 0], states[:, 1], states[:, 2] = scenario.target[0], scenario.target[1], headings
+    eta1, eta2 = scenario.workspace
+    ell, lin = scenario.ellipse_array(), scenario.line_array()
+    per_heading = geometry.trajectory_clearance(states, tractor, ell, lin, eta1, eta2).per_record
+    best = int(np.argmax(per_heading))
+    if per_heading[best] > 0.0:
+        return
+    report = geometry.clearance_report(states[best], tractor, ell, lin, eta1, eta2)
+    what = {geometry.KIND_WORKSPACE: "crosses the workspace boundary",
+            geometry.KIND_ELLIPSE: f"overlaps ellipses[{report.index}]",
+            geometry.KIND_LINE: f"touches lines[{report.index}]"}[report.kind]
+    raise ScenarioError(
+        f"{display_path(scenario.source)}: target.position: unreachable: the tractor's rectangle (with clearances) "
+        f"centred at the target {what} at every heading (tested every {180 / TARGET_HEADINGS:g} deg)")
+
+
 def read_toml(path: str | Path, error: type[Exception] = ScenarioError) -> dict:
-    """Parse a TOML file as data; failures become one-line ``error``s naming the file."""
+    """Parse a TOML file as data; every failure becomes one one-line ``error`` naming the file.
+
+    Bounded: files above ``MAX_FILE_BYTES`` are refused unread; the bytes must be UTF-8
+    (a UTF-8 byte-order mark is allowed); whatever the parser raises (a syntax error,
+    nesting too deep for the recursive parser, an integer beyond Python's 4,300-digit
+    conversion limit, ...) is reported as the file not being valid TOML.
+    """
     path = Path(path)
+    shown = display_path(path)
     try:
-        text = path.read_text()
+        if path.exists() and not path.is_file():  # a folder, FIFO or device: never block on it
+            raise error(f"{shown}: cannot read: not a regular file")
+        with path.open("rb") as handle:
+            raw = handle.read(MAX_FILE_BYTES + 1)
     except OSError as err:
-        raise error(f"{path}: cannot read: {err.strerror or err}") from None
+        raise error(f"{shown}: cannot read: {err.strerror or err}") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise error(f"{shown}: too large: more than {MAX_FILE_BYTES // 1024} KiB, the supported maximum")
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise error(f"{shown}: not UTF-8 text: byte 0x{raw[err.start]:02x} at offset {err.start}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise error(f"{path}: not valid TOML: {err}") from None
+        raise error(f"{shown}: not valid TOML: {_one_line(str(err))}") from None
+    except RecursionError:
+        raise error(f"{shown}: not valid TOML: arrays or tables nested too deeply") from None
+    except Exception as err:  # noqa: BLE001 - e.g. ValueError for integers over 4,300 digits
+        raise error(f"{shown}: not valid TOML: {_one_line(str(err)) or type(err).__name__}") from None
+
+
+def _one_line(text: str, limit: int = 160) -> str:
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def load(path: str | Path) -> Scenario:

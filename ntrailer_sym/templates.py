@@ -124,8 +124,11 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
 
     rec_s columns: L, L-dot, sigma1, sigma2, smallest barrier, step used.
     counters out: accepted, rejected, records, status (0 converged, 1 left-domain,
-    2 stalled, 3 timeout), failing barrier index, t_end, failure kind (0 barrier,
-    1 non-finite, 2 L increase), L increase at failure.
+    2 stalled, 3 timeout, 4 record buffer full), failing barrier index, t_end, failure
+    kind (0 barrier, 1 non-finite, 2 L increase), L increase at failure; with 16 entries
+    also the carry [9..12] = t, h, next record time, slow-since.  Status 4 stops right
+    after a record filled the buffer; called again with x_init = that state, counters[8] = 1
+    and the carry in place, it continues into fresh buffers exactly as if never stopped.
     """
     nx = x_init.shape[0]
     ns = tab_b.shape[0]
@@ -145,6 +148,7 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
     fail_index = -1
     fail_kind = -1
     fail_rise = 0.0
+    resume = counters.shape[0] >= 16 and counters[8] > 0.0
     L, ldot, s1, s2, minb, am = _rhs(x, p, grad, work, k[0], nobar)
     t = 0.0
     if not (minb > 0.0) or not np.isfinite(L) or not _all_finite(k[0]):
@@ -162,6 +166,11 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
     next_rec = record_dt
     h = dt
     slow_since = -1.0
+    if resume:  # continue a run stopped by a full buffer: its state x is already recorded
+        accepted, rejected = int(counters[0]), int(counters[1])
+        t, h, next_rec, slow_since = counters[9], counters[10], counters[11], counters[12]
+        nrec = 0
+    t_start = t
     while True:
         if t >= t_final * (1.0 - 1e-14):
             status = 3
@@ -241,8 +250,11 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
                 break
         else:
             slow_since = -1.0
+        if nrec == cap:
+            status = 4
+            break
     # always keep the final state
-    if nrec < cap and rec_t[nrec - 1] != t:
+    if nrec < cap and (rec_t[nrec - 1] if nrec > 0 else t_start) != t:
         Lf, ldf, s1f, s2f, mbf, _ = _rhs(x, p, grad, work, knew, nobar)
         _record(rec_t, rec_x, rec_s, nrec, t, x, Lf, ldf, s1f, s2f, mbf, h)
         nrec += 1
@@ -253,4 +265,9 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
     counters[4] = fail_index
     counters[5] = t
     counters[6] = fail_kind
-    counters[7] = fail_rise'''
+    counters[7] = fail_rise
+    if counters.shape[0] >= 16:
+        counters[9] = t
+        counters[10] = h
+        counters[11] = next_rec
+        counters[12] = slow_since'''

@@ -74,7 +74,7 @@ def run_loop(mod, x0, p, *, dt, t_final, dt_min=1e-9, tableau=integrate.RK4, tar
     a, b = tableau.arrays()
     record_dt = record_dt or dt
     cap = int(t_final / record_dt) + 3
-    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, 6)), np.zeros(8)
+    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, 6)), np.zeros(16)
     mod.integrate(np.asarray(x0, float), np.asarray(p, float), a, b, dt, t_final, dt_min, record_dt, l_rtol,
                   1e-15, 0.0, 0.0, target_radius, v_tol, w_tol, stall_time, 10**8, rec_t, rec_x, rec_s, counters)
     n = int(counters[2])

@@ -95,6 +95,7 @@ def test_start_touching_a_line_is_refused(base):
 
 def test_start_outside_the_workspace_is_refused(base):
     base["workspace"]["eta1"] = 40.0  # the train reaches x ~ -52
+    base["target"]["position"] = [30.0, -50.0]  # keep the target inside
     expect_error(base, "start.position", "outside the workspace")
 
 
