@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -11,26 +12,77 @@ from pathlib import Path
 from . import __version__
 
 EXIT_BAD_INPUT = 2
+MAX_CHECK_STATES = 10_000
 
 
 class InputError(Exception):
     """One-line user-facing error; printed without a traceback, exit code 2."""
 
 
-def _positive_int(text: str) -> int:
+class _Parser(argparse.ArgumentParser):
+    """argparse with the project's one-line error: ``ntrailer: error: command line: ...``, exit 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        text = " ".join(message.split())
+        self.exit(EXIT_BAD_INPUT, f"ntrailer: error: command line: {self.prog}: {text} (see {self.prog} --help)\n")
+
+
+def _count(maximum: int, minimum: int = 0, why: str = ""):  # noqa: ANN202
+    """argparse type: an integer in [minimum, maximum], checked before anything is built."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer, got {text[:40]!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        if value > maximum:
+            raise argparse.ArgumentTypeError(f"must be at most {maximum}{why}, got {str(value)[:40]}")
+        return value
+    return parse
+
+
+def _number(text: str) -> float:
     try:
-        value = int(text)
+        return float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
+        raise argparse.ArgumentTypeError(f"must be a number, got {text[:40]!r}") from None
+
+
+def output_folder(text: str, option: str = "--out") -> Path:
+    """Check an output folder before any work: non-empty, not a file, creatable and writable.
+
+    Nothing is created here; the folder is made when results are written.
+    """
+    from .scenario import display_path
+
+    shown = display_path(text)
+    if not text.strip():
+        raise InputError(f"{shown!r}: {option}: must not be empty")
+    try:
+        path = Path(text)
+        if path.exists():
+            if not path.is_dir():
+                raise InputError(f"{shown}: {option}: exists and is not a folder")
+            if not os.access(path, os.W_OK | os.X_OK):
+                raise InputError(f"{shown}: {option}: folder is not writable")
+            return path
+        parent = path.absolute().parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+    except (OSError, ValueError) as err:
+        raise InputError(f"{shown}: {option}: not a usable path ({err})") from None
+    if not parent.is_dir():
+        raise InputError(f"{shown}: {option}: cannot be created: {display_path(parent)} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise InputError(f"{shown}: {option}: cannot be created: {display_path(parent)} is not writable")
+    return path
 
 
 def cmd_gen(args: argparse.Namespace) -> int:
     from . import codegen, kernels
 
-    directory = Path(args.out) if args.out else kernels.generated_dir()
+    directory = output_folder(args.out) if args.out is not None else kernels.generated_dir()
     start = time.perf_counter()
     path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
@@ -41,23 +93,28 @@ def cmd_run(args: argparse.Namespace) -> int:
     from . import runner, scenario
 
     sc = scenario.load(args.scenario)
-    if args.t_final is not None or args.dt is not None:
-        from dataclasses import replace
-        changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
-        try:
-            sc = replace(sc, integration=replace(sc.integration, **changes))
-        except ValueError as err:
-            raise InputError(f"{args.scenario}: integration: {err}") from None
-    result = runner.run(sc)
-    out = Path(args.out)
-    npz, js = runner.write_outputs(result, out)
-    written = [npz, js]
-    if args.plot or args.animate:
-        from . import plots
-        if args.plot:
-            written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
-        if args.animate:
-            written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
+    if changes:  # held to exactly the rules of the file's [integration] table
+        sc = scenario.override_integration(sc, {"t_final": "--t-final", "dt": "--dt"}, **changes)
+    out = output_folder(args.out)
+    module = runner.kernels_for(sc)
+    scenario.check_first_step(sc, module)
+    try:  # made now, after every check, so that refused input leaves nothing behind
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot create: {err.strerror or err}") from None
+    result = runner.run(sc, module=module)
+    try:
+        npz, js = runner.write_outputs(result, out)
+        written = [npz, js]
+        if args.plot or args.animate:
+            from . import plots
+            if args.plot:
+                written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
+            if args.animate:
+                written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+    except OSError as err:
+        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
     print(runner.one_line(result.summary))
     if args.verbose:
         print(json.dumps(result.summary, indent=2))
@@ -97,19 +154,23 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from .scenario import MAX_ELLIPSES, MAX_LINES, MAX_TRAILERS
+
+    n_type = _count(MAX_TRAILERS, why=" (the supported maximum, see README)")
+    q_type, m_type = _count(MAX_ELLIPSES), _count(MAX_LINES)
+    parser = _Parser(
         prog="ntrailer",
         description="LbCS for a standard n-trailer robot: generate numba kernels from SymPy, run scenarios, "
                     "check the derivation, sweep parameters.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
                          description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model. "
                                      "Byte-identical on an unchanged generator.")
-    gen.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
-    gen.add_argument("--q", type=_positive_int, default=6, help="number of ellipses (default 6)")
-    gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
+    gen.add_argument("--n", type=n_type, required=True, help=f"number of trailers (0..{MAX_TRAILERS})")
+    gen.add_argument("--q", type=q_type, default=6, help=f"number of ellipses (default 6, at most {MAX_ELLIPSES})")
+    gen.add_argument("--m", type=m_type, default=5, help=f"number of line segments (default 5, at most {MAX_LINES})")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
     gen.add_argument("--out", help="output folder (default: generated/ or $NTRAILER_GENERATED_DIR)")
@@ -126,8 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
     run.add_argument("--animate", action="store_true",
                      help="write an animation of the train (MP4 where ffmpeg exists, else GIF)")
-    run.add_argument("--t-final", type=float, help="override integration.t_final (s)")
-    run.add_argument("--dt", type=float, help="override integration.dt (s)")
+    run.add_argument("--t-final", type=_number, help="override integration.t_final (s; same bounds as the file)")
+    run.add_argument("--dt", type=_number, help="override integration.dt (s; same bounds as the file)")
     run.add_argument("--strict", action="store_true", help="exit 1 unless the outcome is converged")
     run.add_argument("-v", "--verbose", action="store_true", help="print the summary and written files")
     run.set_defaults(func=cmd_run)
@@ -137,12 +198,13 @@ def build_parser() -> argparse.ArgumentParser:
                                      "central finite differences of the generated L, and check "
                                      "L-dot = -delta1 v^2 - delta2 omega^2 to relative 1e-9 under the generated "
                                      "controllers. Prints the largest errors; exit 1 on failure.")
-    chk.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
-    chk.add_argument("--q", type=_positive_int, default=1, help="number of ellipses (default 1)")
-    chk.add_argument("--m", type=_positive_int, default=1, help="number of line segments (default 1)")
+    chk.add_argument("--n", type=n_type, required=True, help=f"number of trailers (0..{MAX_TRAILERS})")
+    chk.add_argument("--q", type=q_type, default=1, help=f"number of ellipses (default 1, at most {MAX_ELLIPSES})")
+    chk.add_argument("--m", type=m_type, default=1, help=f"number of line segments (default 1, at most {MAX_LINES})")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
-    chk.add_argument("--states", type=int, default=20, help="random states (default 20)")
-    chk.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    chk.add_argument("--states", type=_count(MAX_CHECK_STATES, minimum=1), default=20,
+                     help=f"random states (default 20, 1..{MAX_CHECK_STATES})")
+    chk.add_argument("--seed", type=_count(2**63 - 1), default=0, help="random seed (default 0, >= 0)")
     chk.set_defaults(func=cmd_check)
 
     sw = sub.add_parser("sweep", help="parameter sweep (parallel, resumable)",

@@ -506,6 +506,71 @@ def check_target(scenario: Scenario) -> None:
         f"centred at the target {what} at every heading (tested every {180 / TARGET_HEADINGS:g} deg)")
 
 
+def barrier_weights(scenario: Scenario) -> np.ndarray:
+    """The weight of every barrier term in the kernels' order (``layout.barrier_name``)."""
+    ct, shape = scenario.control, scenario.shape
+    per_body = []
+    for i in range(shape.bodies):
+        for l in range(shape.q):
+            per_body += [ct.xi[i, 0, l], ct.xi[i, 1, l], ct.xi_star[i, 0, l], ct.xi_star[i, 1, l]]
+        for k in range(shape.m):
+            per_body += [ct.varsigma[i, 0, k], ct.varsigma[i, 1, k], ct.varsigma_star[i, 0, k],
+                         ct.varsigma_star[i, 1, k]]
+        for j in range(4):
+            per_body += [ct.chi[i, j], ct.chi_star[i, j]]
+    return np.array([*ct.alpha, *per_body], dtype=float)
+
+
+def _barrier_cause(shape: Shape, index: int) -> tuple[str, str]:
+    """(scenario field, what) a barrier index stands for, in the file's own terms."""
+    if index == 0:
+        return "start.v", "the speed limit v_max"
+    if index == 1:
+        return "start.omega", "the turn-rate limit v_max tan(phi_max)/l0"
+    if index < 2 + shape.n:
+        return f"start.angles_deg[{index - 1}]", f"the bending limit theta_max of hitch {index - 1}"
+    body, local = divmod(index - 2 - shape.n, layout.barriers_per_body(shape))
+    who = layout.body_label(body)
+    if local < 4 * shape.q:
+        return "start.position", f"the {who} is too close to ellipses[{local // 4}]"
+    local -= 4 * shape.q
+    if local < 4 * shape.m:
+        return "start.position", f"the {who} is too close to lines[{local // 4}]"
+    return "start.position", f"the {who} is too close to the workspace walls"
+
+
+def check_first_step(scenario: Scenario, module: Any) -> None:
+    """Refuse a start from which the guarded integrator cannot take a single step.
+
+    A start that is clear but very close to an obstacle (say 1e-6) has a tiny barrier there,
+    so its term w / barrier dominates L and the controllers' first accelerations are enormous
+    (|sigma1| ~ 1e14 at 1e-6 from an ellipse in Scenario 1): every step down to dt_min then
+    overshoots the speed or turn-rate limit, and the run would end ``left-domain`` at t = 0
+    blaming S1 or S2.  The real cause is the barrier whose term w / value dominates L at the
+    start; it is named, with the field to change.
+    """
+    from dataclasses import replace
+
+    from .integrate import integrate
+
+    opts = replace(scenario.integration, t_final=scenario.integration.dt, max_steps=256)
+    x0, p = scenario.initial_state(), scenario.params()
+    traj = integrate(module, x0, p, target=scenario.target, target_radius=scenario.target_radius, options=opts)
+    if traj.outcome != "left-domain" or traj.steps_accepted > 0:
+        return
+    values = np.asarray(module.barriers(x0, p), dtype=float)
+    with np.errstate(all="ignore"):
+        share = np.where(values > 0.0, barrier_weights(scenario) / values, np.inf)
+    index = int(np.argmax(np.nan_to_num(share, nan=np.inf)))
+    field, what = _barrier_cause(scenario.shape, index)
+    _, _, sigma1, sigma2, _, _ = module.evaluate(x0, p)
+    raise ScenarioError(
+        f"{display_path(scenario.source)}: {field}: the run cannot leave the start: {what} (its barrier is "
+        f"{values[index]:.3g}, so its term dominates L and the first accelerations |sigma1| = {abs(sigma1):.3g}, "
+        f"|sigma2| = {abs(sigma2):.3g} fail every step down to "
+        f"dt_min = {scenario.integration.dt_min:g})")
+
+
 def read_toml(path: str | Path, error: type[Exception] = ScenarioError) -> dict:
     """Parse a TOML file as data; every failure becomes one one-line ``error`` naming the file.
 
