@@ -142,6 +142,7 @@ class TermKernel:
     doc: str
     count: int
     block: Block
+    post: tuple[str, ...] = ()  # lines run after the values are computed (exact overrides)
 
 
 def _local_kernel(name: str, doc: str, barriers: list[model.Barrier | sp.Expr], body: model.BodySymbols,
@@ -191,10 +192,24 @@ def term_kernels(mdt: str) -> list[TermKernel]:
     return [
         _local_kernel("_ellipse", f"W_i1l, W_i2l, W*_i1l, W*_i2l of one body vs ellipse l (eqs 6-7), mdt={mdt}",
                       ellipse, body, [o1, o2, a, b]),
-        _local_kernel("_line", "R_i1k, R_i2k, R*_i1k, R*_i2k: half squared exact distance of each side "
-                      "to segment k (eqs 9-10 corrected)", line, body, [a1, b1, a2, b2]),
+        _with_crossing_test(_local_kernel(
+            "_line", "R_i1k, R_i2k, R*_i1k, R*_i2k: half squared exact distance of each side to segment k "
+            "(eqs 9-10 corrected); exactly 0 where a side meets the segment", line, body, [a1, b1, a2, b2])),
         _local_kernel("_walls", "U_ij, U*_ij for corners j = 1..4 (eq 14, floor(j/2))", walls, body, [eta1, eta2]),
     ]
+
+
+def _with_crossing_test(kernel: TermKernel) -> TermKernel:
+    """Set R = 0 where side k meets the segment, decided exactly (templates: _side_meets_segment).
+
+    Where a side properly crosses a segment the distance is 0 but the rounded closest-pair
+    formula can return a tiny positive value; only the value is overridden (the gradient
+    there is never used: a step with a zero barrier is rejected).
+    """
+    post = ("if _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):",) + tuple(
+        line for k in range(kernel.count) for line in (
+            f"    if _side_meets_segment(X, Y, c, s, A, B, {k}, a1, b1, a2, b2):", f"        v{k} = 0.0"))
+    return TermKernel(kernel.name, kernel.args, kernel.doc, kernel.count, kernel.block, post)
 
 
 def _emit_term_kernel(kernel: TermKernel) -> list[str]:
@@ -208,6 +223,7 @@ def _emit_term_kernel(kernel: TermKernel) -> list[str]:
            f"{kernel.block.ops} ops.",
            '    """']
     out += [f"    {line}" for line in kernel.block.lines]
+    out += [f"    {line}" for line in kernel.post]
     out.append(f"    return ({returns})")
     return out
 

@@ -27,7 +27,132 @@ def _gdiv(num, den):
     # den vanishes only when a side and a segment are parallel; the clamp that follows
     # makes any value in [0, 1] correct there (errata, eqs 9-10), so return 0 and keep
     # every derivative finite.
-    return 0.0 if abs(den) < 1e-100 else num / den'''
+    return 0.0 if abs(den) < 1e-100 else num / den
+
+
+# Exact segment-crossing test for the segment barriers (R, R*).  Rounding can leave R a
+# tiny positive number (4.4e-34 was seen) where a side properly crosses a segment, so the
+# kernel sets R = 0 whenever the side, with the floating-point endpoints computed by
+# _side_end below, meets the segment.  Orientation signs are exact: Shewchuk's filter,
+# then an error-free expansion (Dekker products, Knuth sums) when the filter cannot decide.
+# Exact as long as no product of two coordinates underflows (|product| > 2^-969 or 0).
+# Not inlined and compiled without fastmath, so no FMA contraction can alter the
+# error-free transformations.
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _two_sum(a, b):
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _two_prod(a, b):
+    p = a * b
+    t = 134217729.0 * a
+    ah = t - (t - a)
+    al = a - ah
+    t = 134217729.0 * b
+    bh = t - (t - b)
+    bl = b - bh
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _orient_exact(ax, ay, bx, by, cx, cy):
+    # (b - a) x (c - a) = bx cy - bx ay - ax cy - by cx + by ax + ay cx, summed exactly
+    terms = np.empty(12)
+    terms[0], terms[1] = _two_prod(bx, cy)
+    terms[2], terms[3] = _two_prod(-bx, ay)
+    terms[4], terms[5] = _two_prod(-ax, cy)
+    terms[6], terms[7] = _two_prod(-by, cx)
+    terms[8], terms[9] = _two_prod(by, ax)
+    terms[10], terms[11] = _two_prod(ay, cx)
+    h = np.zeros(12)  # Shewchuk's grow-expansion: nonoverlapping, increasing magnitude
+    for i in range(12):
+        q = terms[i]
+        for j in range(i):
+            q, h[j] = _two_sum(q, h[j])
+        h[i] = q
+    for j in range(11, -1, -1):
+        if h[j] != 0.0:
+            return 1.0 if h[j] > 0.0 else -1.0
+    return 0.0
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _orient(ax, ay, bx, by, cx, cy):
+    """Exact sign of the orientation of (a, b, c): +1 counter-clockwise, -1 clockwise, 0 collinear."""
+    left = (ax - cx) * (by - cy)
+    right = (ay - cy) * (bx - cx)
+    det = left - right
+    if left > 0.0:
+        if right <= 0.0:
+            return 1.0 if det > 0.0 else (-1.0 if det < 0.0 else 0.0)
+        detsum = left + right
+    elif left < 0.0:
+        if right >= 0.0:
+            return 1.0 if det > 0.0 else (-1.0 if det < 0.0 else 0.0)
+        detsum = -left - right
+    else:
+        return _orient_exact(ax, ay, bx, by, cx, cy)
+    if abs(det) >= 3.3306690738754716e-16 * detsum:  # Shewchuk's ccwerrboundA = (3 + 16 eps) eps
+        return 1.0 if det > 0.0 else -1.0
+    return _orient_exact(ax, ay, bx, by, cx, cy)
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _segments_meet(px, py, qx, qy, ax, ay, bx, by):
+    """Whether the closed segments pq and ab share a point (exact for these floats)."""
+    if max(px, qx) < min(ax, bx) or max(ax, bx) < min(px, qx):
+        return False
+    if max(py, qy) < min(ay, by) or max(ay, by) < min(py, qy):
+        return False
+    d1 = _orient(ax, ay, bx, by, px, py)
+    d2 = _orient(ax, ay, bx, by, qx, qy)
+    if d1 * d2 > 0.0:
+        return False
+    d3 = _orient(px, py, qx, qy, ax, ay)
+    d4 = _orient(px, py, qx, qy, bx, by)
+    # collinear (all four 0): the bounding boxes overlap, so the segments do
+    return d3 * d4 <= 0.0
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _side_end(X, Y, c, s, A, B, k, end):
+    """Endpoint end (+1 or -1) of side k of a body's rectangle: k = 0, 1 short sides j = 1, 2
+    (centre C - (-1)^j A u), k = 2, 3 long sides j = 1, 2 (centre C + (-1)^j B m)."""
+    sgn = -1.0 if k % 2 == 0 else 1.0
+    if k < 2:
+        cx = X - sgn * (A * c)
+        cy = Y - sgn * (A * s)
+        hx = B * s
+        hy = -(B * c)
+    else:
+        cx = X + sgn * (B * s)
+        cy = Y - sgn * (B * c)
+        hx = A * c
+        hy = A * s
+    return cx + end * hx, cy + end * hy
+
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):
+    """False only if no side of the rectangle can meet the segment: the segment's bounding
+    box misses the rectangle's, widened by a bound on the rounding of _side_end."""
+    ex = A * abs(c) + B * abs(s)
+    ey = A * abs(s) + B * abs(c)
+    pad = 1e-15 * (abs(X) + abs(Y) + A + B) + 1e-300
+    if min(a1, a2) > X + ex + pad or max(a1, a2) < X - ex - pad:
+        return False
+    return not (min(b1, b2) > Y + ey + pad or max(b1, b2) < Y - ey - pad)
+
+
+@njit(cache=True, nogil=True, error_model='numpy')
+def _side_meets_segment(X, Y, c, s, A, B, k, a1, b1, a2, b2):
+    px, py = _side_end(X, Y, c, s, A, B, k, 1.0)
+    qx, qy = _side_end(X, Y, c, s, A, B, k, -1.0)
+    return _segments_meet(px, py, qx, qy, a1, b1, a2, b2)'''
 
 PUBLIC_API = '''
 
