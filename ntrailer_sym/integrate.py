@@ -78,6 +78,11 @@ MIN_DT_MIN = 1e-12  # s; also dt_min >= t_final * 1e-14 so that t + dt_min > t u
 MAX_TOLERANCE = 1e6  # v_tol, w_tol, l_rtol, l_atol
 
 
+def _short(value: int) -> str:
+    text = str(value)
+    return text if len(text) <= 24 else f"{text[:6]}... ({len(text)} digits)"
+
+
 @dataclass(frozen=True)
 class IntegrationOptions:
     """Step control and stopping rules (all times in seconds of simulated time)."""
@@ -109,7 +114,7 @@ class IntegrationOptions:
         for name in ("record_every", "max_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise OptionError(name, f"must be an integer >= 1, got {value!r}")
+                raise OptionError(name, f"must be an integer >= 1, got {_short(value) if isinstance(value, int) else repr(value)[:40]}")
         for name in ("v_tol", "w_tol", "l_rtol", "l_atol"):
             if getattr(self, name) > MAX_TOLERANCE:
                 raise OptionError(name, f"must be at most {MAX_TOLERANCE:g}")
@@ -117,6 +122,8 @@ class IntegrationOptions:
             raise OptionError("t_final", f"must be at most {MAX_T_FINAL:g} s, got {self.t_final:g}")
         if self.stall_time > MAX_T_FINAL:
             raise OptionError("stall_time", f"must be at most {MAX_T_FINAL:g} s, got {self.stall_time:g}")
+        if self.dt > self.t_final:
+            raise OptionError("dt", f"must not exceed t_final = {self.t_final:g}, got {self.dt:g}")
         if self.dt_min > self.dt:
             raise OptionError("dt_min", f"must not exceed dt = {self.dt:g}, got {self.dt_min:g}")
         floor = max(MIN_DT_MIN, self.t_final * 1e-14)
@@ -127,9 +134,9 @@ class IntegrationOptions:
             raise OptionError("dt", f"t_final / dt = {self.t_final / self.dt:.3g} nominal steps, more than the "
                                     f"supported {MAX_NOMINAL_STEPS:.0e}: raise dt or lower t_final")
         if self.max_steps > MAX_STEPS:
-            raise OptionError("max_steps", f"must be at most {MAX_STEPS:.0e}, got {self.max_steps:.3g}")
+            raise OptionError("max_steps", f"must be at most {MAX_STEPS:.0e}, got {_short(self.max_steps)}")
         if self.record_every > MAX_STEPS:
-            raise OptionError("record_every", f"must be at most {MAX_STEPS:.0e}, got {self.record_every:.3g}")
+            raise OptionError("record_every", f"must be at most {MAX_STEPS:.0e}, got {_short(self.record_every)}")
         if self.records_bound > MAX_RECORDS:
             raise OptionError("record_every", f"t_final / (dt * record_every) = {self.records_bound:.3g} records, "
                                               f"more than the supported {MAX_RECORDS:.0e}: raise record_every")

@@ -590,17 +590,22 @@ def read_toml(path: str | Path, error: type[Exception] = ScenarioError) -> dict:
         raise error(f"{shown}: cannot read: {err.strerror or err}") from None
     if len(raw) > MAX_FILE_BYTES:
         raise error(f"{shown}: too large: more than {MAX_FILE_BYTES // 1024} KiB, the supported maximum")
+    bom = 3 if raw.startswith(b"\xef\xbb\xbf") else 0  # a UTF-8 byte-order mark is allowed
     try:
-        text = raw.decode("utf-8-sig")
+        text = raw[bom:].decode("utf-8")
     except UnicodeDecodeError as err:
-        raise error(f"{shown}: not UTF-8 text: byte 0x{raw[err.start]:02x} at offset {err.start}") from None
+        at = bom + err.start
+        raise error(f"{shown}: not UTF-8 text: byte 0x{raw[at]:02x} at offset {at}") from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise error(f"{shown}: not valid TOML: {_one_line(str(err))}") from None
     except RecursionError:
         raise error(f"{shown}: not valid TOML: arrays or tables nested too deeply") from None
-    except Exception as err:  # noqa: BLE001 - e.g. ValueError for integers over 4,300 digits
+    except ValueError as err:  # not a TOMLDecodeError: Python's limit on integer digits
+        reason = "an integer with more than 4,300 digits" if "digits" in str(err) else _one_line(str(err))
+        raise error(f"{shown}: not valid TOML: {reason}") from None
+    except Exception as err:  # noqa: BLE001 - whatever else the parser may raise is still bad input
         raise error(f"{shown}: not valid TOML: {_one_line(str(err)) or type(err).__name__}") from None
 
 
