@@ -138,8 +138,8 @@ class IntegrationOptions:
         if self.record_every > MAX_STEPS:
             raise OptionError("record_every", f"must be at most {MAX_STEPS:.0e}, got {_short(self.record_every)}")
         if self.records_bound > MAX_RECORDS:
-            raise OptionError("record_every", f"t_final / (dt * record_every) = {self.records_bound:.3g} records, "
-                                              f"more than the supported {MAX_RECORDS:.0e}: raise record_every")
+            raise OptionError("record_every", f"t_final / (dt * record_every) + 3 = {self.records_bound:,} records, "
+                                              f"more than the supported {MAX_RECORDS:,}: raise record_every")
 
     @property
     def records_bound(self) -> int:
