@@ -32,7 +32,7 @@ class CheckReport:
     seconds: float
 
     def passed(self, tol_sympy: float = 1e-9, tol_fd: float = 1e-5, tol_ldot: float = 1e-9) -> bool:
-        return (self.max_rel_L <= tol_sympy and self.max_rel_grad_sympy <= tol_sympy
+        return (self.states >= 1 and self.max_rel_L <= tol_sympy and self.max_rel_grad_sympy <= tol_sympy
                 and self.max_rel_rhs_sympy <= tol_sympy and self.max_rel_grad_fd <= tol_fd
                 and self.max_rel_ldot <= tol_ldot)
 
@@ -81,6 +81,10 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, seed: int = 0,
               directory: Path | None = None) -> CheckReport:
+    if isinstance(states, bool) or not isinstance(states, int) or states < 1:
+        raise ValueError(f"states must be an integer >= 1 (a check of no states checks nothing), got {states!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     start = time.perf_counter()
     shape = Shape(n, q, m)
     module = kernels.load(n, q, m, mdt, directory=directory)

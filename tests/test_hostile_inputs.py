@@ -142,3 +142,14 @@ def test_in_a_separate_process_there_is_no_traceback_and_memory_is_bounded(tmp_p
         assert proc.stdout == ""
     assert not (tmp_path / "out").exists()
     assert not any(generated_dir.iterdir())
+
+
+def test_a_check_of_no_states_cannot_pass():
+    from ntrailer_sym import check
+    from ntrailer_sym.layout import Shape
+
+    for states in (0, -5, True, 2.5):
+        with pytest.raises(ValueError, match="states must be an integer >= 1"):
+            check.run_check(1, 1, 1, states=states)
+    assert not check.CheckReport(Shape(1, 1, 1), "exact", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
+    assert check.CheckReport(Shape(1, 1, 1), "exact", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
