@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +30,7 @@ class ScenarioError(ValueError):
 MAX_TRAILERS = 64  # generation + numba's first compile of a new shape stay under ~1 min (README: measured)
 MAX_ELLIPSES = 1000  # obstacles are runtime data: the cost per step grows as (n+1)(q+m)
 MAX_LINES = 1000
-MAX_FILE_BYTES = 512 * 1024  # tomllib parses ~1 MiB/s: a bigger file could not be refused within a second
+MAX_FILE_BYTES = 256 * 1024  # tomllib parses ~0.7 MiB/s here (less under load): refused within a second
 MAX_LENGTH = 1e6  # |coordinates|, lengths, semi-axes, workspace half sizes, speeds
 MIN_LENGTH = 1e-6  # smallest positive length, semi-axis, width, workspace half size, radius, v_max
 MAX_WEIGHT = 1e9  # control weights alpha, xi, varsigma, chi and delta1, delta2 ...
@@ -427,7 +427,6 @@ def integration_options(table: Any, reader: _Reader | str) -> IntegrationOptions
 def override_integration(scenario: Scenario, flags: dict[str, str], **changes: float) -> Scenario:
     """``scenario`` with integration fields replaced (command-line overrides), validated by
     the same rules as the file; ``flags`` maps a field to the option that set it (for the error)."""
-    from dataclasses import replace
 
     try:
         return replace(scenario, integration=replace(scenario.integration, **changes))
@@ -461,11 +460,23 @@ def check_start(scenario: Scenario) -> None:
     rb = scenario.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     eta1, eta2 = scenario.workspace
-    # one vectorised pass over every (body, obstacle) pair; name the worst violation
-    report = geometry.clearance_report(scenario.initial_state(), robot, scenario.ellipse_array(),
-                                       scenario.line_array(), eta1, eta2)
+    x0 = scenario.initial_state()
+    # Only obstacles whose bounding box meets some body's bounding box can touch it (the
+    # others are at a positive distance), so the exact clearances are computed for those
+    # alone: bounded time with up to MAX_ELLIPSES + MAX_LINES obstacles.
+    cx, cy, th = geometry.body_centres(x0, rb.lengths)
+    ac, as_ = np.abs(np.cos(th)), np.abs(np.sin(th))
+    ex = rb.half_lengths * ac + rb.half_width * as_
+    ey = rb.half_lengths * as_ + rb.half_width * ac
+    ell_keep, lin_keep = _obstacles_near(scenario, np.column_stack([cx - ex, cx + ex, cy - ey, cy + ey]))
+    report = geometry.clearance_report(x0, robot, scenario.ellipse_array()[ell_keep],
+                                       scenario.line_array()[lin_keep], eta1, eta2)
     if report.clear:
         return
+    if report.kind == geometry.KIND_ELLIPSE:
+        report = replace(report, index=int(ell_keep[report.index]))
+    elif report.kind == geometry.KIND_LINE:
+        report = replace(report, index=int(lin_keep[report.index]))
     who = layout.body_label(report.body)
     if report.kind == geometry.KIND_WORKSPACE:
         raise ScenarioError(f"{src}: start.position: {who} (with clearances) lies outside the workspace "
@@ -473,6 +484,24 @@ def check_start(scenario: Scenario) -> None:
     if report.kind == geometry.KIND_ELLIPSE:
         raise ScenarioError(f"{src}: start.position: {who} (with clearances) overlaps ellipses[{report.index}]")
     raise ScenarioError(f"{src}: start.position: {who} (with clearances) touches lines[{report.index}]")
+
+
+def _obstacles_near(scenario: Scenario, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ellipses and segments whose bounding boxes meet any of ``boxes``
+    (rows xmin, xmax, ymin, ymax); every other obstacle is at a positive distance from them."""
+    def near(obstacle_boxes: np.ndarray) -> np.ndarray:
+        if obstacle_boxes.shape[0] == 0:
+            return np.zeros(0, dtype=int)
+        o, b = obstacle_boxes[:, None, :], boxes[None, :, :]
+        meets = (o[..., 0] <= b[..., 1]) & (b[..., 0] <= o[..., 1]) & (o[..., 2] <= b[..., 3]) & (b[..., 2] <= o[..., 3])
+        return np.flatnonzero(meets.any(axis=1))
+
+    ell, lin = scenario.ellipse_array(), scenario.line_array()
+    ell_boxes = np.column_stack([ell[:, 0] - ell[:, 2], ell[:, 0] + ell[:, 2], ell[:, 1] - ell[:, 3],
+                                 ell[:, 1] + ell[:, 3]])
+    lin_boxes = np.column_stack([np.minimum(lin[:, 0], lin[:, 2]), np.maximum(lin[:, 0], lin[:, 2]),
+                                 np.minimum(lin[:, 1], lin[:, 3]), np.maximum(lin[:, 1], lin[:, 3])])
+    return near(ell_boxes), near(lin_boxes)
 
 
 def check_target(scenario: Scenario) -> None:
@@ -492,12 +521,20 @@ def check_target(scenario: Scenario) -> None:
     states = np.zeros((TARGET_HEADINGS, 5))
     states[:, 0], states[:, 1], states[:, 2] = scenario.target[0], scenario.target[1], headings
     eta1, eta2 = scenario.workspace
-    ell, lin = scenario.ellipse_array(), scenario.line_array()
+    # at any heading the rectangle lies in the disk of radius hypot(A, B) around the target:
+    # obstacles whose bounding box misses that disk's box cannot touch it
+    reach = math.hypot(rb.half_lengths[0], rb.half_width)
+    tx, ty = scenario.target
+    ell_keep, lin_keep = _obstacles_near(scenario, np.array([[tx - reach, tx + reach, ty - reach, ty + reach]]))
+    ell, lin = scenario.ellipse_array()[ell_keep], scenario.line_array()[lin_keep]
     per_heading = geometry.trajectory_clearance(states, tractor, ell, lin, eta1, eta2).per_record
     best = int(np.argmax(per_heading))
     if per_heading[best] > 0.0:
         return
     report = geometry.clearance_report(states[best], tractor, ell, lin, eta1, eta2)
+    if report.kind in (geometry.KIND_ELLIPSE, geometry.KIND_LINE):
+        keep = ell_keep if report.kind == geometry.KIND_ELLIPSE else lin_keep
+        report = replace(report, index=int(keep[report.index]))
     what = {geometry.KIND_WORKSPACE: "crosses the workspace boundary",
             geometry.KIND_ELLIPSE: f"overlaps ellipses[{report.index}]",
             geometry.KIND_LINE: f"touches lines[{report.index}]"}[report.kind]
@@ -549,7 +586,6 @@ def check_first_step(scenario: Scenario, module: Any) -> None:
     blaming S1 or S2.  The real cause is the barrier whose term w / value dominates L at the
     start; it is named, with the field to change.
     """
-    from dataclasses import replace
 
     from .integrate import integrate
 

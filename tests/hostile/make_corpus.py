@@ -248,6 +248,13 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
          "robot.trailers"),
         ("trailers-1e6", _set("robot.trailers", 10**6), "robot.trailers"),
         ("trailers-65", _all(_set("robot.trailers", 65), _set("start.angles_deg", [0.0] * 66)), "robot.trailers"),
+        # the most obstacles allowed, the culprit last: the start and target tests stay bounded
+        ("start-on-ellipse-999-of-1000", _set("ellipses", [{"centre": [55.0, 55.0 - 0.01 * k], "semi_axes": [0.1, 0.1]}
+                                                         for k in range(999)]
+                                           + [{"centre": [-32.0, 50.0], "semi_axes": [1.0, 1.0]}]), "ellipses[999]"),
+        ("target-on-line-999-of-1000", _set("lines", [{"from": [-55.0, -55.0 + 0.01 * k], "to": [-54.0, -55.0]}
+                                                       for k in range(999)]
+                                            + [{"from": [48.0, -50.0], "to": [52.0, -50.0]}]), "lines[999]"),
         ("ellipses-1001", _set("ellipses", [{"centre": [55.0, 55.0], "semi_axes": [0.1, 0.1]}] * 1001), "ellipses"),
         ("lines-1001", _set("lines", [{"from": [55.0, 55.0], "to": [56.0, 56.0]}] * 1001), "lines"),
         # time and steps
@@ -318,7 +325,7 @@ def raw_cases() -> list[tuple[str, bytes, str]]:
         ("duplicate-key.toml", (text + "\n[robot]\ntrailers = 2\n").encode(), "not valid TOML"),
         ("empty.toml", b"", "missing table"),
         ("only-comments.toml", b"# nothing here\n", "missing table"),
-        ("too-large.toml", (text + "#" + "x" * (600 * 1024) + "\n").encode(), "too large"),
+        ("too-large.toml", (text + "#" + "x" * (300 * 1024) + "\n").encode(), "too large"),
         ("stray-control-char.toml", text.replace("trailers = 4", "trailers = 4\x07").encode(), "not valid TOML"),
         ("bom-utf8-then-junk.toml", b"\xef\xbb\xbf" + b"\xff\xfe", "not UTF-8"),
     ]
