@@ -114,7 +114,8 @@ class IntegrationOptions:
         for name in ("record_every", "max_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise OptionError(name, f"must be an integer >= 1, got {_short(value) if isinstance(value, int) else repr(value)[:40]}")
+                shown = _short(value) if isinstance(value, int) else repr(value)[:40]
+                raise OptionError(name, f"must be an integer >= 1, got {shown}")
         for name in ("v_tol", "w_tol", "l_rtol", "l_atol"):
             if getattr(self, name) > MAX_TOLERANCE:
                 raise OptionError(name, f"must be at most {MAX_TOLERANCE:g}")

@@ -493,7 +493,8 @@ def _obstacles_near(scenario: Scenario, boxes: np.ndarray) -> tuple[np.ndarray, 
         if obstacle_boxes.shape[0] == 0:
             return np.zeros(0, dtype=int)
         o, b = obstacle_boxes[:, None, :], boxes[None, :, :]
-        meets = (o[..., 0] <= b[..., 1]) & (b[..., 0] <= o[..., 1]) & (o[..., 2] <= b[..., 3]) & (b[..., 2] <= o[..., 3])
+        meets = ((o[..., 0] <= b[..., 1]) & (b[..., 0] <= o[..., 1])
+                 & (o[..., 2] <= b[..., 3]) & (b[..., 2] <= o[..., 3]))
         return np.flatnonzero(meets.any(axis=1))
 
     ell, lin = scenario.ellipse_array(), scenario.line_array()

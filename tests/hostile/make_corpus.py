@@ -206,9 +206,9 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
         if kind in ("length", "weight"):
             cases.append((f"{shown}-subnormal", _set(path, 5e-324), shown))
     for path, shown in VECTOR_FIELDS:
-        cases += [(f"{shown}-short", _set(path, [1.0]), shown), (f"{shown}-scalar", _set(path, 1.0), shown),
-                  (f"{shown}-bool", _set(path, [True, 0.0]), shown), (f"{shown}-nested", _set(path, [[1.0], 2.0]), shown),
-                  (f"{shown}-1e308", _set(path, [1e308, 1e308]), shown), (f"{shown}-nan", _set(path, [math.nan, 0.0]), shown)]
+        for label, bad in (("short", [1.0]), ("scalar", 1.0), ("bool", [True, 0.0]), ("nested", [[1.0], 2.0]),
+                           ("1e308", [1e308, 1e308]), ("nan", [math.nan, 0.0])):
+            cases.append((f"{shown}-{label}", _set(path, bad), shown))
     for path, shown in INT_FIELDS:
         cases += [(f"{shown}-float", _set(path, 2.5), shown), (f"{shown}-bool", _set(path, True), shown),
                   (f"{shown}-str", _set(path, "4"), shown), (f"{shown}-negative", _set(path, -3), shown),
@@ -298,7 +298,8 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
         ("target-in-narrow-slot", _all(
             _set("target.position", [50.0, -50.0]),
             _set("lines", [{"from": [40.0, -51.0], "to": [58.0, -51.0]}, {"from": [40.0, -49.0], "to": [58.0, -49.0]},
-                           {"from": [49.0, -40.0], "to": [49.0, -58.0]}, {"from": [51.0, -40.0], "to": [51.0, -58.0]}])),
+                           {"from": [49.0, -40.0], "to": [49.0, -58.0]},
+                           {"from": [51.0, -40.0], "to": [51.0, -58.0]}])),
          "target.position"),
     ]
     return cases
