@@ -90,13 +90,15 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import runner, scenario
+    from . import scenario  # no SymPy or numba import until the input has passed every check
 
     sc = scenario.load(args.scenario)
     changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
     if changes:  # held to exactly the rules of the file's [integration] table
         sc = scenario.override_integration(sc, {"t_final": "--t-final", "dt": "--dt"}, **changes)
     out = output_folder(args.out)
+    from . import runner
+
     module = runner.kernels_for(sc)
     scenario.check_first_step(sc, module)
     try:  # made now, after every check, so that refused input leaves nothing behind
@@ -225,26 +227,33 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    from .kernels import KernelError
+def _one_line_errors() -> tuple[type[BaseException], ...]:
+    """Exception types printed as one line. KernelError and SweepError can only have been
+    raised if their modules were imported, so they are looked up, never imported: refusing
+    bad input must not wait for SymPy's or numba's import."""
     from .scenario import ScenarioError
 
+    found: tuple[type[BaseException], ...] = (ScenarioError, InputError)
+    for module, name in (("ntrailer_sym.kernels", "KernelError"), ("ntrailer_sym.sweep", "SweepError")):
+        error = getattr(sys.modules.get(module), name, None)
+        if isinstance(error, type) and issubclass(error, BaseException):
+            found += (error,)
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handled: tuple[type[BaseException], ...] = (ScenarioError, InputError, KernelError)
-    try:
-        from .sweep import SweepError
-        handled += (SweepError,)
-    except ImportError:
-        pass
     try:
         return args.func(args)
-    except handled as err:
-        print(f"ntrailer: error: {err}", file=sys.stderr)
-        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("ntrailer: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:
+        if not isinstance(err, _one_line_errors()):
+            raise
+        print(f"ntrailer: error: {err}", file=sys.stderr)
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -18,7 +18,10 @@ import numpy as np
 from . import layout
 from .integrate import METHODS, IntegrationOptions, OptionError
 from .layout import Shape
-from .model import MDT_MODES
+
+# = model.MDT_MODES (a test keeps them equal): not imported from model, so that loading and
+# refusing a file never waits for SymPy's import (about a second, several under load)
+MDT_MODES = ("exact", "paper")
 
 
 class ScenarioError(ValueError):

@@ -44,16 +44,18 @@ def generated_dir(tmp_path, monkeypatch):
 
 
 def run_main(argv: list[str], capsys) -> tuple[int, list[str], float]:
-    """cli.main in-process, with every warning an error; returns (code, stderr lines, seconds)."""
+    """cli.main in-process, with every warning an error; returns (code, stderr lines, seconds).
+
+    Seconds of this process's CPU time, so that other jobs on a shared machine do not count."""
     capsys.readouterr()
-    start = time.perf_counter()
+    start = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # an overflow warning before the error line is a failure
         try:
             code = cli.main(argv)
         except SystemExit as exc:  # argparse
             code = exc.code
-    seconds = time.perf_counter() - start
+    seconds = time.process_time() - start
     err = capsys.readouterr().err
     return code, err.splitlines(), seconds
 
@@ -153,3 +155,18 @@ def test_a_check_of_no_states_cannot_pass():
             check.run_check(1, 1, 1, states=states)
     assert not check.CheckReport(Shape(1, 1, 1), "exact", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
     assert check.CheckReport(Shape(1, 1, 1), "exact", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
+
+
+def test_refusing_a_file_imports_neither_sympy_nor_numba(tmp_path):
+    """The loader's own copy of the ellipse modes matches the model's, and refusing bad input in
+    a fresh process never waits for SymPy or numba to import."""
+    from ntrailer_sym import model
+
+    assert scenario.MDT_MODES == model.MDT_MODES
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(SCENARIO1.read_bytes().replace(b"width = 3.0", b"width = true"))
+    code = ("import sys\nfrom ntrailer_sym import cli\ncode = cli.main(['run', sys.argv[1], '--out', sys.argv[2]])\n"
+            "print(code, 'sympy' in sys.modules, 'numba' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code, str(bad), str(tmp_path / "out")], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.stdout.split() == ["2", "False", "False"], proc.stdout + proc.stderr
