@@ -141,3 +141,9 @@ def barrier_name(shape: Shape, index: int) -> str:
     corner, k = divmod(local, 2)
     wall = "U (walls x = +-eta1)" if k == 0 else "U* (walls y = +-eta2)"
     return f"{who} corner {corner + 1} vs workspace: {wall}"
+
+
+# Coordinates of the integrator's state: "accurate" (target offset, v = v_max tanh u,
+# omega = omega_max tanh r) or "direct" (x as the paper writes it). Here, not in model.py, so
+# that loading a scenario never imports SymPy.
+STATE_COORDINATES: tuple[str, ...] = ("accurate", "direct")

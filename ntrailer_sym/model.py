@@ -398,7 +398,7 @@ def closed_loop_rhs(system: SymbolicSystem) -> tuple[sp.Expr, ...]:
 
 
 # ----------------------------------------------------------------------------- accurate coordinates
-STATE_COORDINATES: tuple[str, ...] = ("accurate", "direct")
+from .layout import STATE_COORDINATES  # noqa: E402,F401  (re-exported)
 
 
 def tanh_speed(u: sp.Expr, bound: sp.Expr) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
