@@ -1,4 +1,4 @@
-"""The ``ntrailer`` command: gen, run, check, sweep."""
+"""The ``ntrailer`` command: gen, run, check, sweep, scenarios."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def _positive_int(text: str) -> int:
 def cmd_gen(args: argparse.Namespace) -> int:
     from . import codegen, kernels
 
-    directory = Path(args.out) if args.out else kernels.generated_dir()
+    directory = Path(args.out) if args.out else kernels.default_gen_dir()
     start = time.perf_counter()
     path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
@@ -96,6 +96,36 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    import shutil
+
+    from . import resources
+
+    source = resources.scenarios_dir()
+    files = sorted(p.relative_to(source) for p in source.rglob("*.toml"))
+    if args.copy is None:
+        print(source)
+        for rel in files:
+            print(f"  {rel}")
+        return 0
+    if not args.copy.strip():
+        raise InputError("--copy: the folder name is empty")
+    dest = Path(args.copy)
+    if dest.exists() and not dest.is_dir():
+        raise InputError(f"--copy: {dest}: exists and is not a folder")
+    clashes = [str(dest / rel) for rel in files if (dest / rel).exists()]
+    if clashes:
+        raise InputError(f"--copy: {clashes[0]}: exists; nothing copied (choose an empty folder)")
+    try:
+        for rel in files:
+            (dest / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(source / rel, dest / rel)
+            print(f"wrote {dest / rel}")
+    except OSError as err:
+        raise InputError(f"--copy: {dest}: {err.strerror or err}") from None
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ntrailer",
@@ -105,14 +135,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
-                         description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model. "
-                                     "Byte-identical on an unchanged generator.")
+                         description="Generate lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model into --out, "
+                                     "else $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, else "
+                                     "the per-user cache folder. Byte-identical on an unchanged generator.")
     gen.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
     gen.add_argument("--q", type=_positive_int, default=6, help="number of ellipses (default 6)")
     gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
-    gen.add_argument("--out", help="output folder (default: generated/ or $NTRAILER_GENERATED_DIR)")
+    gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, "
+                          "else the per-user cache folder)")
     gen.set_defaults(func=cmd_gen)
 
     run = sub.add_parser("run", help="run a scenario",
@@ -160,6 +192,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--x-axis", help="summary: field on the x axis of the success map")
     sw.add_argument("--y-axis", help="summary: field on the y axis of the success map")
     sw.set_defaults(func=cmd_sweep)
+
+    scn = sub.add_parser("scenarios", help="show or copy the bundled scenario files",
+                         description="Print the folder holding the bundled scenarios (the paper's three and the "
+                                     "example sweep spec), inside the installed package or the source checkout; "
+                                     "--copy DIR copies them into DIR (keeping sweeps/ beside them, so the spec's "
+                                     "relative base path still works) and refuses to overwrite a file.")
+    scn.add_argument("--copy", metavar="DIR", help="copy the bundled scenario files into DIR")
+    scn.set_defaults(func=cmd_scenarios)
     return parser
 
 

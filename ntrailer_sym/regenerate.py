@@ -1,6 +1,7 @@
 """Regenerate the committed kernel modules: one per shape used by a bundled scenario.
 
-``python -m ntrailer_sym.regenerate [--out DIR]`` writes them (default: generated/);
+``python -m ntrailer_sym.regenerate [--out DIR]`` writes them (default: the checkout's generated/;
+outside a source checkout --out is required);
 the golden test writes them into a temporary folder and diffs against the committed files.
 """
 
@@ -10,9 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import codegen, kernels, scenario
+from . import codegen, resources, scenario
 
-SCENARIO_DIR = kernels.PROJECT_ROOT / "scenarios"
+SCENARIO_DIR = resources.scenarios_dir()
 
 
 def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, int, str]]:
@@ -25,8 +26,12 @@ def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, in
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=kernels.generated_dir(), help="output folder")
+    root = resources.source_root()
+    parser.add_argument("--out", type=Path, default=root / "generated" if root else None,
+                        help="output folder (default: generated/ of this source checkout)")
     args = parser.parse_args(argv)
+    if args.out is None:
+        parser.error("not a source checkout: give --out DIR")
     for n, q, m, mdt in bundled_shapes():
         path = codegen.write_module(n, q, m, mdt, args.out)
         print(f"wrote {path}")

@@ -40,12 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import geometry, layout, runner
+from . import geometry, layout, resources, runner
 from .integrate import Trajectory
-from .kernels import PROJECT_ROOT
 from .scenario import Scenario, ScenarioError, load
 
-SCENARIO_DIR = PROJECT_ROOT / "scenarios"
+SCENARIO_DIR = resources.scenarios_dir()
 DEFAULT_SCENARIOS = ("scenario1", "scenario2", "scenario3")
 BAY_NOTE = "parking bay"
 
