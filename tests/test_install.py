@@ -1,0 +1,179 @@
+"""Installed like a library: what a wheel holds, where kernels are looked up, a read-only install.
+
+The wheel test builds a wheel from a copy of the project's files, installs it into a temporary
+virtual environment (its dependencies come from this interpreter's site-packages through a .pth
+file, so nothing is downloaded), makes the environment read-only and runs a bundled scenario from
+another folder.  CI runs as root, for whom chmod does not stop writes, so "nothing was written into
+the install" is checked by comparing a listing of every file (size, mtime) before and after.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from ntrailer_sym import codegen, kernels, resources
+
+ROOT = Path(__file__).resolve().parent.parent
+COMMITTED = sorted((ROOT / "generated").glob("lbcs_*.py"))
+
+
+# ----------------------------------------------------------------------------- loader order
+@pytest.fixture()
+def clean_env(monkeypatch, tmp_path):
+    monkeypatch.delenv(resources.GENERATED_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg-cache"))
+    return tmp_path
+
+
+def test_search_order_in_a_source_checkout(clean_env, monkeypatch):
+    cache = clean_env / "xdg-cache" / "ntrailer_sym" / "generated"
+    assert resources.user_cache_dir() == cache
+    assert kernels.search_path() == [ROOT / "generated", cache]
+    assert kernels.default_gen_dir() == ROOT / "generated"  # ntrailer gen keeps the project's layout
+    override = clean_env / "mine"
+    monkeypatch.setenv(resources.GENERATED_ENV, str(override))
+    assert kernels.search_path() == [override, ROOT / "generated"]
+    assert kernels.on_demand_dir() == override and kernels.default_gen_dir() == override
+
+
+def test_installed_package_modules_are_copied_to_the_cache_and_never_written(clean_env, monkeypatch):
+    """Outside a checkout a shipped module is imported from a copy in the cache (numba writes
+    __pycache__ beside the imported file); the installed copy is not touched."""
+    packaged = clean_env / "site" / "ntrailer_sym" / "generated"
+    packaged.mkdir(parents=True)
+    source = COMMITTED[0]
+    shutil.copy(source, packaged / source.name)
+    before = sorted(p.name for p in packaged.iterdir())
+    monkeypatch.setattr(resources, "source_root", lambda: None)
+    monkeypatch.setattr(resources, "shipped_generated_dir", lambda: packaged)
+    n, q, m, mdt = parse_name(source)
+    assert kernels.default_gen_dir() == resources.user_cache_dir()
+    path = kernels._resolve(n, q, m, mdt, None, False, True)
+    assert path == resources.user_cache_dir() / source.name
+    assert path.read_bytes() == source.read_bytes()
+    assert sorted(p.name for p in packaged.iterdir()) == before
+
+
+def test_stale_and_missing_modules_are_not_used(clean_env, monkeypatch):
+    override = clean_env / "mine"
+    override.mkdir()
+    source = COMMITTED[0]
+    n, q, m, mdt = parse_name(source)
+    stale = source.read_text().replace(codegen.generator_hash(), "0" * len(codegen.generator_hash()), 1)
+    (override / source.name).write_text(stale)
+    monkeypatch.setenv(resources.GENERATED_ENV, str(override))
+    # a stale module in the first folder is skipped for the current one shipped with the project
+    assert kernels._resolve(n, q, m, mdt, None, False, True) == ROOT / "generated" / source.name
+    with pytest.raises(kernels.KernelError, match="no current kernels"):
+        kernels._resolve(n, q, m, mdt, override, False, True)
+    with pytest.raises(kernels.KernelError, match=r"no kernels for n=0, q=0, m=0.*ntrailer gen --n 0"):
+        kernels._resolve(0, 0, 0, "exact", None, False, True)
+
+
+def test_unwritable_cache_is_a_one_line_kernel_error(clean_env, monkeypatch):
+    blocker = clean_env / "a-file"
+    blocker.write_text("")
+    monkeypatch.setenv(resources.GENERATED_ENV, str(blocker / "sub"))
+    with pytest.raises(kernels.KernelError, match=f"cannot write kernels into .*{resources.GENERATED_ENV}"):
+        kernels._resolve(0, 0, 0, "exact", None, True, True)
+
+
+def parse_name(path: Path) -> tuple[int, int, int, str]:
+    n, q, m, mdt = path.stem.removeprefix("lbcs_").split("_")
+    return int(n[1:]), int(q[1:]), int(m[1:]), mdt
+
+
+# ----------------------------------------------------------------------------- the wheel
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    """A wheel built (offline, with this interpreter's setuptools) from a copy of the project files."""
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.nbi", "*.nbc", "*.tmp")
+    for name in ("ntrailer_sym", "generated", "scenarios"):
+        shutil.copytree(ROOT / name, src / name, ignore=ignore)
+    dist = tmp_path_factory.mktemp("dist")
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "--no-index",
+                           "-q", "-w", str(dist), str(src)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    (path,) = dist.glob("ntrailer_sym-*.whl")
+    return path
+
+
+def test_wheel_ships_modules_and_scenarios_inside_the_package(wheel):
+    names = zipfile.ZipFile(wheel).namelist()
+    tops = {name.split("/")[0] for name in names}
+    assert tops == {"ntrailer_sym", next(t for t in tops if t.endswith(".dist-info"))}, tops
+    assert not any(name.startswith("generated/") for name in names)
+    for module in COMMITTED:
+        assert f"ntrailer_sym/generated/{module.name}" in names
+    for scenario in sorted((ROOT / "scenarios").rglob("*.toml")):
+        assert f"ntrailer_sym/scenarios/{scenario.relative_to(ROOT / 'scenarios').as_posix()}" in names
+
+
+def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    return {str(p.relative_to(root)): (p.lstat().st_size, p.lstat().st_mtime_ns) for p in root.rglob("*")}
+
+
+def _chmod_tree(root: Path, writable: bool) -> None:
+    for path in [root, *root.rglob("*")]:
+        if path.is_symlink():
+            continue
+        mode = path.stat().st_mode
+        write = stat.S_IWUSR | stat.S_IWGRP | stat.S_IWOTH
+        path.chmod(mode | stat.S_IWUSR if writable else mode & ~write)
+
+
+def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(wheel, tmp_path):
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
+    python = venv / "bin" / "python"
+    proc = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index",
+                           "-q", str(wheel)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    assert not (site / "generated").exists()
+    # dependencies (numba, sympy, ...) from this interpreter; .pth lines are not processed as site
+    # folders, so an editable ntrailer_sym of this interpreter is not picked up
+    deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
+    (site / "_test_deps.pth").write_text("\n".join(sorted(deps)) + "\n")
+
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", resources.GENERATED_ENV)}
+    env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
+    before = _snapshot(venv)
+    _chmod_tree(venv, writable=False)
+    try:
+        where = subprocess.run([str(python), "-c", "import ntrailer_sym; print(ntrailer_sym.__file__)"],
+                               capture_output=True, text=True, env=env, cwd=work, timeout=60)
+        assert Path(where.stdout.strip()).is_relative_to(site), where
+        ntrailer = str(venv / "bin" / "ntrailer")
+        listed = subprocess.run([ntrailer, "scenarios", "--copy", "scenarios"], capture_output=True, text=True,
+                                env=env, cwd=work, timeout=60)
+        assert listed.returncode == 0, listed.stderr
+        run = subprocess.run([ntrailer, "run", "scenarios/scenario1.toml", "--out", "out", "--t-final", "1.0"],
+                             capture_output=True, text=True, env=env, cwd=work, timeout=600)
+    finally:
+        _chmod_tree(venv, writable=True)
+    assert run.returncode == 0, run.stderr[-3000:]
+    line = run.stdout.strip().splitlines()[-1]
+    assert line.startswith("scenario1: timeout at t=1.00 s"), line
+    summary = json.loads((work / "out" / "summary.json").read_text())
+    assert summary["outcome"] == "timeout" and summary["time"] == pytest.approx(1.0)
+    assert _snapshot(venv) == before, "the run wrote into the installation"
+    cached = tmp_path / "cache" / "ntrailer_sym" / "generated"
+    assert (cached / "lbcs_n4_q8_m4_exact.py").read_bytes() == (ROOT / "generated" / "lbcs_n4_q8_m4_exact.py").read_bytes()
+    assert list((cached / "__pycache__").glob("*.nbi")), "numba's cache is not beside the module"
