@@ -1,5 +1,14 @@
 # ntrailer_sym: common tasks.  Defaults: N=4 trailers, Q=6 ellipses, M=5 segments, MDT=exact.
-PYTHON ?= python3
+#
+# Everything runs in the project's own virtual environment .venv/ (ignored by git): `make setup`
+# (and `make demo`) create it with $(BOOTSTRAP_PYTHON) and install the project into it; every other
+# target uses $(PYTHON) = .venv/bin/python and sets the environment up first if it is missing or older
+# than pyproject.toml.  To use another environment instead: make test PYTHON=/path/to/python
+# (then nothing is created or installed).
+BOOTSTRAP_PYTHON ?= python3
+VENV ?= .venv
+PYTHON ?= $(VENV)/bin/python
+EXTRAS ?= dev,dask,parquet
 N ?= 4
 Q ?= 6
 M ?= 5
@@ -9,39 +18,50 @@ CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
+VENV_STAMP := $(VENV)/.ntrailer-installed
+# targets that run Python depend on the venv only while PYTHON is the venv's own python
+ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
+
 .PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
 
-setup:            ## install the project and its test tools (editable)
-	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
+$(VENV_STAMP): pyproject.toml
+	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --upgrade pip
+	$(VENV)/bin/python -m pip install -e '.[$(EXTRAS)]'
+	touch $@
+
+setup:            ## create .venv/ and install the project with its test tools (editable)
+	rm -f $(VENV_STAMP)
+	$(MAKE) --no-print-directory $(VENV_STAMP)
 
 demo: setup       ## set up and run the bundled Scenario 1 with figures into out/demo
 	$(NTRAILER) run $(SCENARIO) --out out/demo --plot
 
-gen:              ## generate kernels: make gen N=12 [Q=6 M=5 MDT=exact]
+gen: $(ENV_READY)  ## generate kernels into generated/: make gen N=12 [Q=6 M=5 MDT=exact]
 	$(NTRAILER) gen --n $(N) --q $(Q) --m $(M) --mdt $(MDT)
 
-gen-all:          ## regenerate every committed module in generated/
+gen-all: $(ENV_READY)  ## regenerate every committed module in generated/
 	$(PYTHON) -m ntrailer_sym.regenerate
 
-test:             ## the default test suite (what CI runs)
+test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -m pytest -q
 	$(PYTHON) -m pytest -q
 
-test-slow:        ## full scenario runs and other long tests
+test-slow: $(ENV_READY)  ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
 
-check:            ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
+check: $(ENV_READY)  ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
 	$(NTRAILER) check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)
 
-lint:
+lint: $(ENV_READY)
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
 
-bench:            ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
+bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
 
-scenarios:        ## the paper's three scenarios with figures and a summary table
+scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
 
-clean:
-	rm -rf out .pytest_cache
-	find . -name __pycache__ -type d -prune -exec rm -rf {} +
+clean:            ## remove outputs and caches (not .venv/: rm -rf .venv for that)
+	rm -rf out .pytest_cache build
+	find . -path ./$(VENV) -prune -o -name __pycache__ -type d -prune -exec rm -rf {} +
