@@ -143,8 +143,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
-    gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, "
-                          "else the per-user cache folder)")
+    gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a "
+                                   "source checkout, else the per-user cache folder)")
     gen.set_defaults(func=cmd_gen)
 
     run = sub.add_parser("run", help="run a scenario",

@@ -6,7 +6,8 @@
   bodies drawn as their protective rectangles (with clearances eps1, eps2) at regular
   intervals of the tractor's path length, plus the final configuration;
 * ``velocities``: v and omega against time (Figs. 4a, 7a, 9a);
-* ``controllers``: sigma1 and sigma2 against time (Figs. 4b, 7b, 9b);
+* ``controllers``: sigma1 and sigma2 against time (Figs. 4b, 7b, 9b), and below them the implied
+  steering angle atan(l0 omega / v) against +-phi_max (not in the paper; see ``steering``);
 * ``lyapunov``: L and L-dot against time, with -delta1 v^2 - delta2 omega^2 for
   comparison (Figs. 5, 10, 11).
 
@@ -28,7 +29,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Polygon, Rectangle
 
-from . import geometry
+from . import geometry, steering
 from .integrate import Trajectory
 from .scenario import Scenario
 
@@ -153,17 +154,29 @@ def velocities_figure(scenario: Scenario, trajectory: Trajectory) -> Figure:
 
 
 def controllers_figure(scenario: Scenario, trajectory: Trajectory) -> Figure:
-    fig = _figure(7.0, 3.6)
-    ax = fig.add_subplot()
+    """sigma1, sigma2 (top) and the implied steering angle atan(l0 omega / v) against +-phi_max (bottom)."""
+    fig = _figure(7.0, 5.2)
+    ax, steer = fig.subplots(2, 1, sharex=True, height_ratios=(3, 2))
     t = trajectory.t
     ax.plot(t, trajectory.sigma1, color=V_COLOUR, lw=1.2, label=r"$\sigma_1 = \dot v$ (units/s$^2$)")
     ax.plot(t, trajectory.sigma2, color=W_COLOUR, lw=1.2, label=r"$\sigma_2 = \dot\omega$ (rad/s$^2$)")
     ax.axhline(0.0, color="0.6", lw=0.6)
-    ax.set_xlabel("time $t$ (s)")
     ax.set_ylabel("acceleration")
     ax.set_title(f"{scenario.name}: nonlinear acceleration controllers (eq. 18)", fontsize=10)
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
+    phi = np.degrees(steering.implied_steering_angle(trajectory.x[:, -2], trajectory.x[:, -1],
+                                                     scenario.robot.tractor_length))
+    phi_max = np.degrees(scenario.limits.phi_max)
+    steer.plot(t, phi, color="black", lw=1.1, label=r"implied steering $\phi = \arctan(\ell_0\omega/v)$")
+    steer.axhline(phi_max, color="tab:orange", lw=0.9, ls="--", label=rf"$\pm\phi_{{max}}$ = {phi_max:g} deg")
+    steer.axhline(-phi_max, color="tab:orange", lw=0.9, ls="--")
+    steer.set_ylim(-95, 95)
+    steer.set_yticks([-90, -45, 0, 45, 90])
+    steer.set_xlabel("time $t$ (s)")
+    steer.set_ylabel(r"$\phi$ (deg)")
+    steer.legend(fontsize=8, loc="best")
+    steer.grid(alpha=0.3)
     return fig
 
 

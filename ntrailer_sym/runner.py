@@ -13,7 +13,7 @@ from types import ModuleType
 
 import numpy as np
 
-from . import kernels
+from . import kernels, steering
 from .integrate import IntegrationOptions, Trajectory, integrate
 from .scenario import Scenario
 
@@ -47,6 +47,8 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
     d1, d2 = scenario.control.delta1, scenario.control.delta2
     ldot_target = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2
     scale = np.maximum(1.0, np.abs(ldot_target))
+    steer = steering.steering_report(traj.t, traj.x[:, -2], traj.x[:, -1], scenario.robot.tractor_length,
+                                     scenario.limits.phi_max)
     return {
         "scenario": scenario.name,
         "source": scenario.source,
@@ -64,6 +66,7 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
         "L_max_rise": float(np.max(np.diff(traj.lyapunov), initial=0.0)),
         "Ldot_max_rel_deviation": float(np.max(np.abs(traj.lyapunov_dot - ldot_target) / scale)),
         "path_length": path,
+        **steer,
         "steps_accepted": traj.steps_accepted,
         "steps_rejected": traj.steps_rejected,
         "records": int(len(traj.t)),
@@ -72,11 +75,22 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
     }
 
 
+def _steering_text(summary: dict) -> str:
+    largest = summary.get("max_implied_steering_deg")
+    if largest is None:
+        return ""
+    text = f", implied steering up to {largest:.1f} deg"
+    if summary["time_beyond_phi_max"] > 0:
+        text += f" (beyond phi_max {summary['phi_max_deg']:g} deg for {summary['time_beyond_phi_max']:.2f} s)"
+    return text
+
+
 def one_line(summary: dict) -> str:
     extra = f" ({summary['failure']})" if summary["failure"] else ""
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
-            f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}, "
-            f"steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "
+            f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}"
+            + _steering_text(summary) +
+            f", steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "
             f"wall {summary['wall_time']:.2f} s"
             + (f" (+{summary['compile_time']:.1f} s numba compile/load)" if summary["compile_time"] > 0.05 else ""))
 

@@ -175,5 +175,6 @@ def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(whe
     assert summary["outcome"] == "timeout" and summary["time"] == pytest.approx(1.0)
     assert _snapshot(venv) == before, "the run wrote into the installation"
     cached = tmp_path / "cache" / "ntrailer_sym" / "generated"
-    assert (cached / "lbcs_n4_q8_m4_exact.py").read_bytes() == (ROOT / "generated" / "lbcs_n4_q8_m4_exact.py").read_bytes()
+    module = "lbcs_n4_q8_m4_exact.py"  # Scenario 1's shape
+    assert (cached / module).read_bytes() == (ROOT / "generated" / module).read_bytes()
     assert list((cached / "__pycache__").glob("*.nbi")), "numba's cache is not beside the module"
