@@ -9,13 +9,17 @@ the install" is checked by comparing a listing of every file (size, mtime) befor
 
 from __future__ import annotations
 
+import ast
+import importlib.metadata
 import json
 import os
+import re
 import shutil
 import stat
 import subprocess
 import sys
 import sysconfig
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -25,6 +29,63 @@ from ntrailer_sym import codegen, kernels, resources
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = sorted((ROOT / "generated").glob("lbcs_*.py"))
+
+
+# ----------------------------------------------------------------------------- declared dependencies
+def _dist_name(requirement: str) -> tuple[str, list[str]]:
+    match = re.match(r"\s*([A-Za-z0-9_.-]+)\s*(?:\[([^\]]*)\])?", requirement)
+    assert match, requirement
+    extras = [e.strip() for e in (match.group(2) or "").split(",") if e.strip()]
+    return re.sub(r"[-_.]+", "-", match.group(1)).lower(), extras
+
+
+def _declared_distributions() -> set[str]:
+    """Distributions that `pip install -e '.[dev,dask,parquet]'` (make setup) asks for, with the
+    distributions an extra like dask[distributed] pulls in."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    requirements = list(project["dependencies"])
+    for extra in ("dev", "dask", "parquet"):
+        requirements += project["optional-dependencies"][extra]
+    declared = set()
+    for requirement in requirements:
+        name, extras = _dist_name(requirement)
+        declared.add(name)
+        for line in importlib.metadata.requires(name) or [] if extras else []:
+            if any(re.search(rf"extra\s*==\s*['\"]{e}['\"]", line) for e in extras):
+                declared.add(_dist_name(line)[0])
+    return declared
+
+
+def _imported_top_level_modules(folder: Path) -> set[str]:
+    names = set()
+    for path in folder.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names.update(alias.name.split(".")[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names
+
+
+def test_every_third_party_import_of_the_package_and_tests_is_declared():
+    """A fresh venv gets only what pyproject declares (tests/test_integrator.py once imported scipy
+    without declaring it). Scans the package, the committed modules and the tests; bench/ has its
+    own extra.
+    """
+    local = {"ntrailer_sym", *(p.stem for p in (ROOT / "tests").glob("*.py"))}
+    imported = set()
+    for folder in ("ntrailer_sym", "tests", "generated"):
+        imported |= _imported_top_level_modules(ROOT / folder)
+    third_party = sorted(imported - set(sys.stdlib_module_names) - local)
+    assert {"numpy", "sympy", "numba", "scipy"} <= set(third_party)
+    providers = importlib.metadata.packages_distributions()
+    declared = _declared_distributions()
+    missing = {}
+    for module in third_party:
+        dists = {_dist_name(d)[0] for d in providers.get(module, [])}
+        if not dists & declared:
+            missing[module] = sorted(dists) or "not installed"
+    assert not missing, f"imported but not declared in pyproject.toml: {missing}"
 
 
 # ----------------------------------------------------------------------------- loader order
@@ -86,6 +147,26 @@ def test_unwritable_cache_is_a_one_line_kernel_error(clean_env, monkeypatch):
     monkeypatch.setenv(resources.GENERATED_ENV, str(blocker / "sub"))
     with pytest.raises(kernels.KernelError, match=f"cannot write kernels into .*{resources.GENERATED_ENV}"):
         kernels._resolve(0, 0, 0, "exact", None, True, True)
+
+
+def test_scenarios_command_lists_and_copies_without_overwriting(tmp_path, capsys):
+    from ntrailer_sym import cli
+
+    assert cli.main(["scenarios"]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    assert Path(listing[0]) == resources.scenarios_dir() == ROOT / "scenarios"
+    bundled = sorted(p.relative_to(ROOT / "scenarios").as_posix() for p in (ROOT / "scenarios").rglob("*.toml"))
+    assert sorted(line.strip() for line in listing[1:]) == bundled
+    dest = tmp_path / "copies"
+    assert cli.main(["scenarios", "--copy", str(dest)]) == 0
+    for rel in bundled:
+        assert (dest / rel).read_bytes() == (ROOT / "scenarios" / rel).read_bytes()
+    (dest / bundled[0]).write_text("mine")
+    capsys.readouterr()
+    assert cli.main(["scenarios", "--copy", str(dest)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "exists; nothing copied" in err
+    assert (dest / bundled[0]).read_text() == "mine"
 
 
 def parse_name(path: Path) -> tuple[int, int, int, str]:
