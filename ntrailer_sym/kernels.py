@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -80,16 +79,19 @@ def is_current(path: Path) -> bool:
     return f"generator source hash {codegen.generator_hash()}" in head
 
 
-def _copy_atomic(source: Path, target: Path) -> None:
+def _write_atomic(target: Path, data: bytes) -> Path:
+    """Write via a temporary file of this process: a reader never sees half a module, and two
+    processes writing the same module at once do not clash."""
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.stem + ".", suffix=".py.tmp")
     try:
-        with os.fdopen(fd, "wb") as f, open(source, "rb") as src:
-            shutil.copyfileobj(src, f)
-        os.replace(tmp, target)  # a reader never sees half a module
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    return target
 
 
 def _resolve(n: int, q: int, m: int, mdt: str, directory: Path | None, generate_missing: bool,
@@ -107,8 +109,9 @@ def _resolve(n: int, q: int, m: int, mdt: str, directory: Path | None, generate_
             if packaged is None or folder != packaged:
                 return path
             target = target_dir / name
-            if not (target.exists() and target.read_bytes() == path.read_bytes()):
-                _copy_atomic(path, target)
+            data = path.read_bytes()
+            if not (target.exists() and target.read_bytes() == data):
+                _write_atomic(target, data)
             return target
         target = target_dir / name
         if not generate_missing:
@@ -118,7 +121,7 @@ def _resolve(n: int, q: int, m: int, mdt: str, directory: Path | None, generate_
                 f"{', '.join(map(str, folders))}; run: ntrailer gen --n {n} --q {q} --m {m} --mdt {mdt}")
         if not quiet:
             print(f"ntrailer: generating kernels for n={n}, q={q}, m={m}, mdt={mdt} -> {target}", file=sys.stderr)
-        return codegen.write_module(n, q, m, mdt, target_dir)
+        return _write_atomic(target, codegen.generate(n, q, m, mdt).source.encode())
     except OSError as err:
         raise KernelError(f"cannot write kernels into {target_dir}: {err.strerror or err}; "
                           f"set {resources.GENERATED_ENV} to a writable folder") from None
