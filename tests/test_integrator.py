@@ -44,6 +44,15 @@ def _rhs(x, p, grad, work, dx, bar_out):
         dx[3] = 0.0
         L = 0.0
         minb = 1.0 - x[0]
+    elif kind == 3:
+        # x0' = 1, and every value turns NaN once x0 passes p[1]
+        bad = x[0] > p[1]
+        dx[0] = np.nan if bad else 1.0
+        dx[1] = 0.0
+        dx[2] = 0.0
+        dx[3] = 0.0
+        L = np.nan if bad else 1.0
+        minb = 1.0
     else:
         # speeds decay, position frozen away from the origin: a stall
         dx[0] = 0.0
@@ -111,15 +120,21 @@ def test_guard_rejects_and_refines_a_step_that_raises_L(loop_module):
     assert counters[1] > 0, "the unstable step must have been rejected"
     assert counters[3] == 3  # finished the interval
     assert np.all(np.diff(s[:, 0]) <= 1e-12 * np.abs(s[:-1, 0]) + 1e-15)
-    assert np.max(np.abs(x[-1])) < 1e-6  # unguarded: |x| grows by 5.67 per step, to ~3e7
+    assert np.max(np.abs(x[-1])) < 1e-6  # unguarded: |x| grows by 5 per step, to ~1e7
     assert np.min(s[:, 5]) < 0.1  # some recorded step was below nominal
 
 
-def test_unguarded_step_would_have_raised_L():
-    # The premise of the previous test: one plain RK4 step at k dt = 4 raises |x|.
+def test_unguarded_step_would_have_raised_L(loop_module):
+    # The premise of the previous test, on the same loop: with the L guard switched off
+    # (l_rtol = inf) RK4 at k dt = 4 takes every step and |x| grows by R(-4) = 5 per step.
+    A = -40.0 * np.eye(4)
+    x0 = np.array([1.0, 1.0, 1.0, 1.0])
+    t, x, s, counters = run_loop(loop_module, x0, linear_params(A), dt=0.1, t_final=1.0, l_rtol=np.inf)
+    assert counters[1] == 0 and counters[3] == 3  # nothing rejected, ran to t_final
+    assert np.all(np.diff(s[:, 0]) > 0)  # L rose at every step
     z = -4.0
-    growth = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
-    assert abs(growth) > 1
+    growth = 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24  # RK4's stability function R(z)
+    assert np.max(np.abs(x[-1])) == pytest.approx(abs(growth) ** 10, rel=1e-9)
 
 
 def test_left_domain_names_the_barrier_index(loop_module):
@@ -129,6 +144,14 @@ def test_left_domain_names_the_barrier_index(loop_module):
     assert counters[6] == 0  # failure kind: barrier
     assert counters[5] == pytest.approx(1.0, abs=1e-5)  # stopped where the domain ends
     assert np.all(x[:, 0] < 1.0)  # never recorded outside
+
+
+def test_non_finite_value_is_its_own_failure_kind(loop_module):
+    t, x, s, counters = run_loop(loop_module, [0.0, 0.0, 0.0, 0.0], [3.0, 0.5], dt=0.01, t_final=5.0, dt_min=1e-6)
+    assert counters[3] == 1 and counters[6] == 1  # left-domain, kind: non-finite
+    assert counters[4] == -1  # no barrier to blame
+    assert counters[5] == pytest.approx(0.5, abs=1e-5)  # where the values turn NaN
+    assert np.all(x[:, 0] <= 0.5) and np.all(np.isfinite(s[:, 0]))  # nothing non-finite recorded
 
 
 def test_converged_outcome(loop_module):
