@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import tomllib
 
 import numpy as np
 import pytest
@@ -91,12 +90,16 @@ def test_help_for_every_command():
 
 
 def test_gen_writes_a_byte_identical_module(tmp_path, capsys):
-    assert cli.main(["gen", "--n", "2", "--q", "1", "--m", "1", "--out", str(tmp_path)]) == 0
-    path = tmp_path / f"{codegen.module_name(2, 1, 1, 'exact')}.py"
-    first = path.read_bytes()
-    assert cli.main(["gen", "--n", "2", "--q", "1", "--m", "1", "--out", str(tmp_path)]) == 0
-    assert path.read_bytes() == first
+    assert cli.main(["gen", "--n", "2", "--q", "1", "--m", "1", "--out", str(tmp_path / "a")]) == 0
     assert "wrote" in capsys.readouterr().out
+    # the same command in a fresh interpreter (other hash seed) writes the same bytes
+    env = dict(os.environ, PYTHONHASHSEED="12345")
+    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "gen", "--n", "2", "--q", "1", "--m", "1",
+                           "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env,
+                          cwd=PROJECT_ROOT, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    name = f"{codegen.module_name(2, 1, 1, 'exact')}.py"
+    assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes()
 
 
 def test_gen_rejects_negative_n(capsys):
@@ -110,7 +113,9 @@ def test_run_writes_npz_and_summary_and_prints_outcome(env, tiny, tmp_path, caps
     assert cli.main(["run", str(tiny), "--out", str(out)]) == 0
     line = capsys.readouterr().out.strip().splitlines()[-1]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] in line and summary["outcome"] in ("converged", "left-domain", "stalled", "timeout")
+    # 3 s is too short to reach the target, and the run stays admissible: a timeout at t_final
+    assert summary["outcome"] == "timeout" and summary["time"] == pytest.approx(3.0), summary
+    assert line.startswith("tiny: timeout at t=3.00 s")
     for key in ("outcome", "time", "final_distance", "min_barrier", "L_start", "L_end", "steps_accepted",
                 "steps_rejected"):
         assert key in summary
@@ -120,7 +125,6 @@ def test_run_writes_npz_and_summary_and_prints_outcome(env, tiny, tmp_path, caps
 
 
 def test_run_bad_scenario_is_one_line_exit_2(env, tiny, tmp_path):
-    doc = tomllib.loads(TINY)
     bad = tmp_path / "bad.toml"
     bad.write_text(TINY.replace("width = 1.0", "width = -1.0"))
     proc = ntrailer("run", str(bad), "--out", str(tmp_path / "o"), env_dir=env)
@@ -129,7 +133,7 @@ def test_run_bad_scenario_is_one_line_exit_2(env, tiny, tmp_path):
     assert "bad.toml: robot.width: must be positive" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists()  # no partial output
-    assert doc["robot"]["width"] == 1.0
+    assert proc.stdout == ""  # and no result line
 
 
 def test_run_missing_file_exit_2(tmp_path):

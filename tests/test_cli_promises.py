@@ -35,15 +35,14 @@ def ntrailer(*args: str, gen_dir: Path, cwd: Path = PROJECT_ROOT) -> subprocess.
 
 
 @pytest.fixture(scope="module")
-def gen_dir(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("generated")
+def gen_dir(cli_kernel_dir) -> Path:
+    return cli_kernel_dir
 
 
 @pytest.fixture(scope="module")
-def first_run(gen_dir, tmp_path_factory):
-    """The first `ntrailer run` into an empty kernel folder: kernels are generated on demand."""
-    out = tmp_path_factory.mktemp("run") / "out"
-    return ntrailer("run", str(TINY), "--out", str(out), gen_dir=gen_dir), out
+def first_run(cli_first_run):
+    """The first `ntrailer run` into an empty kernel folder (conftest): kernels generated on demand."""
+    return cli_first_run[:2]
 
 
 # ----------------------------------------------------------------------------- ntrailer run
@@ -98,9 +97,6 @@ def test_run_options_strict_verbose_t_final_dt_plot_format_animate(first_run, ge
 def test_strict_exits_0_when_converged(first_run, gen_dir, tmp_path):
     proc = ntrailer("run", str(TINY), "--out", str(tmp_path / "o"), "--strict", gen_dir=gen_dir)
     assert proc.returncode == 0 and proc.stdout.startswith("sweep_tiny: converged"), (proc.stdout, proc.stderr)
-    # and without --strict an unconverged run exits 0
-    proc = ntrailer("run", str(TINY), "--out", str(tmp_path / "p"), "--t-final", "0.2", gen_dir=gen_dir)
-    assert proc.returncode == 0 and proc.stdout.startswith("sweep_tiny: timeout")
 
 
 @pytest.mark.parametrize("flag, value, reason", [("--dt", "-0.01", "dt must be positive"),

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import ast
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -38,8 +41,13 @@ def test_regeneration_matches_committed_files(tmp_path):
 
 def test_generation_is_byte_identical_and_has_no_timestamp(tmp_path):
     a = codegen.generate(2, 1, 1, "paper").source
-    b = codegen.generate(2, 1, 1, "paper").source
-    assert a == b
+    # a fresh interpreter with another hash seed (set and dict order, SymPy caches) writes the same text
+    script = "import sys; from ntrailer_sym import codegen; sys.stdout.write(codegen.generate(2, 1, 1, 'paper').source)"
+    env = dict(os.environ, PYTHONHASHSEED="4242",
+               PYTHONPATH=os.pathsep.join([str(kernels.PROJECT_ROOT), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == a
     assert not re.search(r"20\d\d-\d\d-\d\d|\d\d:\d\d:\d\d", a)
 
 

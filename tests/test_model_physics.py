@@ -130,13 +130,14 @@ def corner(c: np.ndarray, th: float, A: float, B: float, j: int) -> np.ndarray:
                      c[1] + s_lat * B * math.cos(th) + s_lon * A * math.sin(th)])
 
 
+BODY = r"body (\d+) \((tractor|trailer \d+)\)"
 NAME_PATTERNS = {
     "S1": re.compile(r"S1: speed limit \|v\| < v_max$"),
     "S2": re.compile(r"S2: turn-rate limit \|omega\| < v_max tan\(phi_max\)/l0$"),
     "hitch": re.compile(r"S(\d+): bending angle of hitch (\d+) \(\|theta(\d+) - theta(\d+)\| < theta_max\)$"),
-    "ellipse": re.compile(r"body (\d+) \((tractor|trailer \d+)\) vs ellipse (\d+): (W\*?) \((short|long) side j=(\d)\)$"),
-    "line": re.compile(r"body (\d+) \((tractor|trailer \d+)\) vs line (\d+): (R\*?) \((short|long) side j=(\d)\)$"),
-    "corner": re.compile(r"body (\d+) \((tractor|trailer \d+)\) corner (\d) vs workspace: (U\*?) \(walls ([xy]) = \+-eta([12])\)$"),
+    "ellipse": re.compile(BODY + r" vs ellipse (\d+): (W\*?) \((short|long) side j=(\d)\)$"),
+    "line": re.compile(BODY + r" vs line (\d+): (R\*?) \((short|long) side j=(\d)\)$"),
+    "corner": re.compile(BODY + r" corner (\d) vs workspace: (U\*?) \(walls ([xy]) = \+-eta([12])\)$"),
 }
 
 

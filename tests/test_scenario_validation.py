@@ -117,9 +117,10 @@ def test_unreadable_and_malformed_files(tmp_path):
         scenario.load(bad)
 
 
-def test_files_are_data_not_code(tmp_path):
+def test_files_are_data_not_code(tmp_path, monkeypatch):
     """TOML is parsed as data: a string that looks like code stays a (rejected) string."""
     doc = tomllib.loads(BASE_PATH.read_text())
     doc["robot"]["width"] = "__import__('os').system('touch pwned')"
+    monkeypatch.chdir(tmp_path)  # where `touch pwned` would write, had the string been run
     expect_error(doc, "robot.width", "must be a number")
     assert not (tmp_path / "pwned").exists()

@@ -1,7 +1,9 @@
 """The paper's scenarios: convergence, collision-freedom by independent geometry, Lyapunov facts.
 
 The default suite runs a shortened Scenario 1 (the first 40 s, which include the start turn and
-the passage beside the square); ``-m slow`` (``make test-slow``) runs the three full scenarios.
+the passage beside the square) with the complete per-record report, and the three full scenarios
+with the pruned exact clearance; ``-m slow`` (``make test-slow``) adds the complete report of each
+full scenario.
 The geometric test never looks at a barrier value: it measures the true distance between the
 actual rectangle of every body (with clearances eps1, eps2) and every ellipse, segment and wall
 at every recorded step, and bounds the motion between records.
@@ -15,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ntrailer_sym import reproduce, runner
+from ntrailer_sym import geometry, reproduce, runner
 from ntrailer_sym.scenario import load
 
 SCENARIOS = reproduce.SCENARIO_DIR
@@ -161,29 +163,66 @@ def test_figures_and_animation(tmp_path, short_scenario1, capsys):
 
 
 # ----------------------------------------------------------------------------- full scenarios
+# The full runs integrate in well under a second each; their checks use the pruned exact
+# clearance (geometry.min_trajectory_clearance, equal to the per-record minimum of
+# trajectory_clearance) so they fit the default suite. `make test-slow` adds the complete
+# per-record verification (reproduce.verify) of each.
 @pytest.fixture(scope="module", params=["scenario1", "scenario2", "scenario3"])
 def full_run(request):
-    return run_verified(request.param)
+    sc = load(SCENARIOS / f"{request.param}.toml")
+    result = runner.run(sc)
+    g = reproduce.robot_geometry(sc)
+    clearance = geometry.min_trajectory_clearance(result.trajectory.x, g, sc.ellipse_array(), sc.line_array(),
+                                                  *sc.workspace)
+    return sc, result, clearance, reproduce.record_motion(sc, result.trajectory)
 
 
-@pytest.mark.slow
 def test_full_scenario_converges(full_run):
-    sc, result, v, *_ = full_run
+    sc, result, *_ = full_run
     traj = result.trajectory
     assert traj.outcome == "converged", f"{sc.name}: {traj.outcome} {traj.failure}"
     x = traj.x[-1]
     assert np.hypot(x[0] - sc.target[0], x[1] - sc.target[1]) <= sc.target_radius
     assert abs(x[-2]) < sc.integration.v_tol and abs(x[-1]) < sc.integration.w_tol
     if sc.name == "scenario3":
-        assert v["parked"]["inside"], v["parked"]
+        bay = reproduce.bay_lines(sc)
+        assert bay is not None and reproduce.inside_bay(sc, x, bay)["inside"]
 
 
-@pytest.mark.slow
 def test_full_scenario_collision_free_by_geometry(full_run):
-    assert_collision_free(*full_run)
+    sc, result, clearance, motion = full_run
+    traj = result.trajectory
+    assert clearance > 0.0, f"{sc.name}: a body meets an obstacle or wall (clearance {clearance:.3e})"
+    # records are every accepted step, and no rectangle point moves more than a small fraction of
+    # the clearance between records, so (c_k + c_k+1 - d_k)/2 > 0: nothing is crossed in between
+    assert np.max(np.diff(traj.t)) <= sc.integration.dt * sc.integration.record_every * (1 + 1e-9)
+    assert motion.shape == (len(traj.t) - 1,) and motion.max() < 0.25 * clearance, (motion.max(), clearance)
+    # the pruned minimum is the true one: never above the full per-record clearance of a sample
+    sample = traj.x[::100]
+    tc = geometry.trajectory_clearance(sample, reproduce.robot_geometry(sc), sc.ellipse_array(), sc.line_array(),
+                                       *sc.workspace)
+    assert clearance <= tc.minimum + 1e-12
+
+
+def test_full_scenario_lyapunov_facts(full_run):
+    sc, result, *_ = full_run
+    traj = result.trajectory
+    opts = sc.integration
+    rises = np.diff(traj.lyapunov)
+    assert np.all(rises <= opts.l_rtol * np.abs(traj.lyapunov[:-1]) + opts.l_atol), \
+        f"L rose by {rises.max():.3e} between records"
+    assert traj.lyapunov[-1] < 1e-3 * traj.lyapunov[0]
+    d1, d2 = sc.control.delta1, sc.control.delta2
+    target = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2
+    dev = np.abs(traj.lyapunov_dot - target) / np.maximum(1.0, np.abs(target))
+    assert dev.max() < 1e-9, f"L-dot deviates from -d1 v^2 - d2 w^2 by {dev.max():.3e}"
 
 
 @pytest.mark.slow
-def test_full_scenario_lyapunov_facts(full_run):
-    assert_lyapunov_facts(*full_run)
-    assert full_run[2]["ok"]
+@pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3"])
+def test_full_scenario_complete_verification(name):
+    """The per-record report that `make scenarios` writes (verification.json) says ok."""
+    sc, result, v, tc, motion = run_verified(name)
+    assert_collision_free(sc, result, v, tc, motion)
+    assert_lyapunov_facts(sc, result, v)
+    assert v["ok"], v

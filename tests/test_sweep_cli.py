@@ -60,8 +60,8 @@ def rows(out: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def gen_dir(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("generated")
+def gen_dir(cli_kernel_dir) -> Path:
+    return cli_kernel_dir
 
 
 @pytest.fixture(scope="module")
