@@ -9,7 +9,7 @@ CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
-.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
+.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios clean
 
 setup:            ## install the project and its test tools (editable)
 	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
@@ -28,6 +28,9 @@ test:             ## the default test suite (what CI runs)
 
 test-slow:        ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
+
+mutation-check:   ## three model mutations, each must fail a default-suite test (minutes; not in CI)
+	PYTHON=$(PYTHON) tests/mutation_check.sh
 
 check:            ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
 	$(NTRAILER) check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)

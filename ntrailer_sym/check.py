@@ -4,7 +4,8 @@ At random admissible states (every barrier > 0) of random but plausible scenes:
 1. the generated gradient against SymPy's own exact derivative of the full L(x),
    lambdified and evaluated independently of the generated code;
 2. the generated gradient against central finite differences of the generated L;
-3. L-dot = grad L . x' under the generated controllers against -delta1 v^2 - delta2 omega^2.
+3. L-dot = grad L . x' under the generated controllers against -delta1 v^2 - delta2 omega^2,
+   measured by ``ldot_deviation`` (tolerance 1e-9).
 """
 
 from __future__ import annotations
@@ -17,6 +18,15 @@ import numpy as np
 
 from . import kernels, layout, model
 from .layout import Shape
+
+LDOT_TOL = 1e-9
+
+
+def ldot_deviation(ldot, target):  # noqa: ANN001, ANN201 - scalars or arrays
+    """|L-dot - target| / max(|target|, 1): the relative error where |target| >= 1 and the
+    absolute error below (the target -delta1 v^2 - delta2 omega^2 is 0 at rest, where no
+    relative error exists). ``ntrailer check`` and the run summaries both use this measure."""
+    return np.abs(ldot - target) / np.maximum(np.abs(target), 1.0)
 
 
 @dataclass(frozen=True)
@@ -31,7 +41,7 @@ class CheckReport:
     max_rel_ldot: float
     seconds: float
 
-    def passed(self, tol_sympy: float = 1e-9, tol_fd: float = 1e-5, tol_ldot: float = 1e-9) -> bool:
+    def passed(self, tol_sympy: float = 1e-9, tol_fd: float = 1e-5, tol_ldot: float = LDOT_TOL) -> bool:
         return (self.max_rel_L <= tol_sympy and self.max_rel_grad_sympy <= tol_sympy
                 and self.max_rel_rhs_sympy <= tol_sympy and self.max_rel_grad_fd <= tol_fd
                 and self.max_rel_ldot <= tol_ldot)
@@ -110,6 +120,6 @@ def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, s
         ldot = module.evaluate(x, p)[1]
         d1, d2 = p[dl.offset], p[dl.offset + 1]
         target = -d1 * x[-2] ** 2 - d2 * x[-1] ** 2
-        worst["ldot"] = max(worst["ldot"], abs(ldot - target) / max(abs(target), 1.0))
+        worst["ldot"] = max(worst["ldot"], float(ldot_deviation(ldot, target)))
     return CheckReport(shape, mdt, states, worst["L"], worst["grad"], worst["rhs"], worst["fd"],
                        worst["ldot"], time.perf_counter() - start)

@@ -76,7 +76,8 @@ def cmd_check(args: argparse.Namespace) -> int:
     print(f"  grad L       generated vs SymPy diff     max rel error {report.max_rel_grad_sympy:.2e}  (tol 1e-9)")
     print(f"  closed loop  generated vs SymPy rhs      max rel error {report.max_rel_rhs_sympy:.2e}  (tol 1e-9)")
     print(f"  grad L       generated vs central FD     max rel error {report.max_rel_grad_fd:.2e}  (tol 1e-5)")
-    print(f"  L-dot        vs -d1 v^2 - d2 w^2         max rel error {report.max_rel_ldot:.2e}  (tol 1e-9)")
+    print(f"  L-dot        vs -d1 v^2 - d2 w^2         max error    {report.max_rel_ldot:.2e}  "
+          "(tol 1e-9 max(1, |target|))")
     ok = report.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
@@ -135,8 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     chk = sub.add_parser("check", help="check the derivation at random admissible states",
                          description="Compare the generated gradient with SymPy's own derivative of L and with "
                                      "central finite differences of the generated L, and check "
-                                     "L-dot = -delta1 v^2 - delta2 omega^2 to relative 1e-9 under the generated "
-                                     "controllers. Prints the largest errors; exit 1 on failure.")
+                                     "L-dot = -delta1 v^2 - delta2 omega^2 to 1e-9 max(1, |target|) under the "
+                                     "generated controllers. Prints the largest errors; exit 1 on failure.")
     chk.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
     chk.add_argument("--q", type=_positive_int, default=1, help="number of ellipses (default 1)")
     chk.add_argument("--m", type=_positive_int, default=1, help="number of line segments (default 1)")

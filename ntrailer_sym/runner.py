@@ -14,6 +14,7 @@ from types import ModuleType
 import numpy as np
 
 from . import kernels
+from .check import ldot_deviation
 from .integrate import IntegrationOptions, Trajectory, integrate
 from .scenario import Scenario
 
@@ -46,7 +47,6 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
     path = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
     d1, d2 = scenario.control.delta1, scenario.control.delta2
     ldot_target = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2
-    scale = np.maximum(1.0, np.abs(ldot_target))
     return {
         "scenario": scenario.name,
         "source": scenario.source,
@@ -62,7 +62,8 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
         "L_start": float(traj.lyapunov[0]),
         "L_end": float(traj.lyapunov[-1]),
         "L_max_rise": float(np.max(np.diff(traj.lyapunov), initial=0.0)),
-        "Ldot_max_rel_deviation": float(np.max(np.abs(traj.lyapunov_dot - ldot_target) / scale)),
+        # |L-dot - target| / max(|target|, 1), the measure `ntrailer check` uses (check.ldot_deviation)
+        "Ldot_max_rel_deviation": float(np.max(ldot_deviation(traj.lyapunov_dot, ldot_target))),
         "path_length": path,
         "steps_accepted": traj.steps_accepted,
         "steps_rejected": traj.steps_rejected,

@@ -178,3 +178,28 @@ def test_start_omega_at_or_beyond_omega_max_is_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith(f"ntrailer: error: {bad}: start.omega: ")
     assert not (tmp_path / "o").exists()
+
+
+# ----------------------------------------------------------------------------- the L-dot tolerance
+def test_ldot_tolerance_is_the_documented_one(first_run):
+    """README: L-dot must match -delta1 v^2 - delta2 omega^2 to within 1e-9 max(1, |target|), in
+    `ntrailer check` and in run summaries alike (relative for |target| >= 1, absolute below)."""
+    from dataclasses import replace
+
+    from ntrailer_sym import check, layout, runner
+
+    report = check.CheckReport(layout.Shape(0, 1, 1), "exact", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert report.passed() and not replace(report, max_rel_ldot=2e-9).passed()
+    assert replace(report, max_rel_ldot=0.9e-9).passed()
+    _, out = first_run
+    sc = scenario.load(TINY)
+    traj = Trajectory.load(out / "trajectory.npz")
+    target = -sc.control.delta1 * traj.x[:, -2] ** 2 - sc.control.delta2 * traj.x[:, -1] ** 2
+    assert target[0] == 0.0 and abs(target).max() > 10.0  # starts at rest, then drives
+    k = int(np.argmax(abs(target)))
+    for index, error, expected in ((0, 5e-10, 5e-10), (k, 5e-10 * abs(target[k]), 5e-10)):
+        ldot = target.copy()
+        ldot[index] += error
+        summary = runner.summarize(sc, replace(traj, lyapunov_dot=ldot))
+        assert summary["Ldot_max_rel_deviation"] == pytest.approx(expected, rel=1e-6)
+        assert float(np.max(check.ldot_deviation(ldot, target))) == pytest.approx(expected, rel=1e-6)
