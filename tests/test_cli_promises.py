@@ -122,12 +122,12 @@ def corrupt_kinematics(source: str) -> str:
 def test_check_fails_on_a_corrupted_module(tmp_path):
     """`ntrailer check` finds a wrong coefficient in generated code: exit 1 and FAIL."""
     gen = tmp_path / "generated"
-    path = codegen.write_module(0, 1, 1, "exact", gen)
+    path = codegen.write_module(0, 0, 0, "exact", gen)  # the smallest shape: the quickest compile
     good = path.read_text()
     bad = corrupt_kinematics(good)
     assert bad != good and bad.splitlines()[:20] == good.splitlines()[:20]  # header (and its hash) intact
     path.write_text(bad)
-    proc = ntrailer("check", "--n", "0", "--q", "1", "--m", "1", "--states", "2", gen_dir=gen)
+    proc = ntrailer("check", "--n", "0", "--q", "0", "--m", "0", "--states", "2", gen_dir=gen)
     assert proc.returncode == 1, (proc.stdout, proc.stderr)
     lines = proc.stdout.strip().splitlines()
     assert lines[-1] == "FAIL"
