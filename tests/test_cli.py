@@ -60,10 +60,10 @@ record_every = 5
 
 
 @pytest.fixture(scope="module")
-def env(tmp_path_factory):
-    gen = tmp_path_factory.mktemp("generated")
-    os.environ["NTRAILER_GENERATED_DIR"] = str(gen)
-    yield gen
+def env(cli_kernel_dir):
+    # the session's CLI kernel folder (conftest): TINY has the tiny shape compiled there
+    os.environ["NTRAILER_GENERATED_DIR"] = str(cli_kernel_dir)
+    yield cli_kernel_dir
     os.environ.pop("NTRAILER_GENERATED_DIR", None)
 
 
