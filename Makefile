@@ -22,7 +22,7 @@ VENV_STAMP := $(VENV)/.ntrailer-installed
 # targets that run Python depend on the venv only while PYTHON is the venv's own python
 ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
 
-.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
+.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios clean
 
 $(VENV_STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
@@ -48,6 +48,9 @@ test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -
 
 test-slow: $(ENV_READY)  ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
+
+mutation-check: $(ENV_READY)  ## three model mutations, each must fail a default-suite test (minutes; not in CI)
+	PYTHON=$(PYTHON) tests/mutation_check.sh
 
 check: $(ENV_READY)  ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
 	$(NTRAILER) check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)

@@ -17,8 +17,7 @@ import numpy as np
 
 from . import layout
 from .integrate import METHODS, IntegrationOptions, OptionError
-from .layout import Shape
-from .layout import STATE_COORDINATES
+from .layout import STATE_COORDINATES, Shape
 
 # = model.MDT_MODES (a test keeps them equal): not imported from model, so that loading and
 # refusing a file never waits for SymPy's import (about a second, several under load)
