@@ -99,13 +99,15 @@ def test_strict_exits_0_when_converged(first_run, gen_dir, tmp_path):
     assert proc.returncode == 0 and proc.stdout.startswith("sweep_tiny: converged"), (proc.stdout, proc.stderr)
 
 
-@pytest.mark.parametrize("flag, value, reason", [("--dt", "-0.01", "dt must be positive"),
-                                                 ("--t-final", "0", "t_final must be positive")])
-def test_bad_option_values_are_one_line_errors(gen_dir, tmp_path, capsys, flag, value, reason):
+@pytest.mark.parametrize("flag, value, field", [("--dt", "-0.01", "integration.dt"),
+                                                ("--t-final", "0", "integration.t_final")])
+def test_bad_option_values_are_one_line_errors(gen_dir, tmp_path, capsys, flag, value, field):
+    """An option is held to the file field's rule and named as both: '--dt (integration.dt)'."""
     out = tmp_path / "o"
     assert cli.main(["run", str(TINY), "--out", str(out), flag, value]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and f"{TINY}: integration: {reason}" in err
+    assert err.count("\n") == 0 and err.startswith("ntrailer: error: "), err
+    assert TINY.name in err and f"{flag} ({field}): must be positive" in err, err
     assert not out.exists()
 
 
