@@ -96,6 +96,27 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .tune import run_tune
+
+    m = run_tune(Path(args.spec), Path(args.out), trials=args.trials, workers=args.workers,
+                 storage_url=args.storage, progress=not args.no_progress)
+    best = m["best"]
+    if best is None:
+        print(f"tune {m['study']}: no finished trial")
+        return 0
+    mean = f", mean time to target {best['mean_time']:.2f} s" if best["mean_time"] is not None else ""
+    print(f"tune {m['study']}: {m['trials_done']} trials ({m['trials_this_call']} this call, "
+          f"{m['wall_time_this_call']:.1f} s); best trial #{best['trial']}: {best['reached']}/{best['scenes']} "
+          f"scenes reached{mean}; params {json.dumps(best['params'])}")
+    if m.get("holdout"):
+        h = m["holdout"]
+        print(f"held-out scenes ({h['scenes']}): defaults reach {h['defaults']['reached']}, "
+              f"tuned reach {h['tuned']['reached']}")
+    print(f"outputs: {Path(args.out) / 'best.toml'}, {Path(args.out) / 'trials.csv'}, figures in {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ntrailer",
@@ -160,6 +181,19 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--x-axis", help="summary: field on the x axis of the success map")
     sw.add_argument("--y-axis", help="summary: field on the y axis of the success map")
     sw.set_defaults(func=cmd_sweep)
+
+    tu = sub.add_parser("tune", help="tune scenario parameters with Optuna (resumable, parallel)",
+                        description="Search the spec's parameters (TPE by default; CMA-ES, NSGA-II) for reaching "
+                                    "the target on as many scenes as possible, then the shortest mean time. The "
+                                    "study is kept in DIR/study.db (or --storage): rerunning continues it. Writes "
+                                    "best.toml, trials.csv and figures into DIR.")
+    tu.add_argument("spec", help="tune spec TOML (schema in README)")
+    tu.add_argument("--out", required=True, help="output folder (holds the study unless --storage)")
+    tu.add_argument("--trials", type=int, help="finished trials the study should hold (default: the spec's, else 50)")
+    tu.add_argument("--workers", type=int, help="parallel worker processes on this machine (default 1)")
+    tu.add_argument("--storage", help="Optuna RDB URL shared by several processes (default sqlite:///DIR/study.db)")
+    tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tu.set_defaults(func=cmd_tune)
     return parser
 
 

@@ -1,0 +1,13 @@
+"""``ntrailer tune``: Optuna studies over scenario parameters (README, "Tuning").
+
+- ``spec``: the spec file (scenes, search space, objective, study options) -> TuneSpec
+- ``evaluate``: one trial = every scene run once, scored lexicographically
+- ``study``: Optuna storage, resume, local workers, progress
+- ``report``: best scenario TOML, trials table, figures, held-out check
+- ``_sweep``: the only place the sweep code is imported from
+"""
+
+from .spec import TuneError, TuneSpec, load_spec, parse_spec
+from .study import run_tune
+
+__all__ = ["TuneError", "TuneSpec", "load_spec", "parse_spec", "run_tune"]

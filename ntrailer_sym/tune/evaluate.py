@@ -1,0 +1,77 @@
+"""One trial: a parameter set run on every scene, scored lexicographically.
+
+score = (scenes not reached) + (mean time to target over the reached scenes) / time_scale,
+where time_scale is a little more than the longest horizon, so the time term stays in [0, 1):
+one more scene reached always beats any saving in time, and among equal counts the shorter
+mean time wins (floor(score) is the number of scenes missed).  With no scene reached the time
+term is its largest value (every scene as if it took the whole horizon).  A scene counts as
+reached if its run converged and, with ``clearance = "constraint"``, its smallest true
+clearance (the sweeps' ``min_clearance``: independent geometry over the recorded states) is
+at least ``min_clearance``.  With ``clearance = "maximize"`` the smallest clearance over the
+scenes is a second objective (-1 when no run produced a trajectory).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from ._sweep import run_scene, scene_context
+from .spec import Scene, TuneSpec
+
+NO_CLEARANCE = -1.0
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    rows: tuple[dict, ...]
+    reached: int
+    scenes: int
+    mean_time: float | None
+    min_clearance: float | None
+    score: float
+
+    def values(self, spec: TuneSpec) -> list[float]:
+        if spec.multi_objective:
+            return [self.score, self.min_clearance if self.min_clearance is not None else NO_CLEARANCE]
+        return [self.score]
+
+
+def contexts(spec: TuneSpec, scenes: tuple[Scene, ...], generated_dir: str | None) -> list[dict]:
+    return [scene_context(s.doc, s.source, clearance=spec.clearance_mode != "ignore", generated_dir=generated_dir)
+            for s in scenes]
+
+
+def reached(spec: TuneSpec, row: dict) -> bool:
+    if row.get("outcome") != "converged":
+        return False
+    if spec.clearance_mode == "constraint":
+        c = row.get("min_clearance")
+        return c is not None and c >= spec.min_clearance
+    return True
+
+
+def score(spec: TuneSpec, rows: list[dict]) -> tuple[int, float | None, float]:
+    ok = [r for r in rows if reached(spec, r)]
+    times = [float(r["time_to_converge"]) for r in ok]
+    mean_time = sum(times) / len(times) if times else None
+    longest = max(float(s.doc["integration"]["t_final"]) for s in spec.scenes)
+    term = (mean_time if mean_time is not None else longest) / spec.time_scale
+    return len(ok), mean_time, (len(rows) - len(ok)) + min(term, 1.0 - 1e-12)
+
+
+def evaluate(spec: TuneSpec, scene_contexts: list[dict], scenes: tuple[Scene, ...],
+             assignment: list[tuple[str, Any]], label: str) -> Evaluation:
+    """Run every scene with ``assignment`` ((field, value) pairs, e.g. ``spec.assignment(params)``;
+    empty for the scenes as they are) in this process, kernels already loaded.  Rows are the
+    sweeps' rows with ``run_id`` = '<label>:<scene index>' and a ``scene`` column."""
+    rows = []
+    for i, (scene, ctx) in enumerate(zip(scenes, scene_contexts)):
+        row = run_scene(ctx, f"{label}:{i}", assignment)
+        row["scene"] = scene.name
+        rows.append(row)
+    n_ok, mean_time, value = score(spec, rows)
+    clearances = [r["min_clearance"] for r in rows if r.get("min_clearance") is not None
+                  and math.isfinite(r["min_clearance"])]
+    return Evaluation(tuple(rows), n_ok, len(rows), mean_time, min(clearances) if clearances else None, value)

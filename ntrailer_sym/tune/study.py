@@ -1,0 +1,545 @@
+"""Running a tune study on Optuna: storage, resume, local workers, progress.
+
+The study lives in an Optuna RDB storage (``sqlite:///DIR/study.db`` unless ``--storage``
+names another URL), which is the only record: the trials table, the best scenario and the
+figures are derived from it at the end of every call.  ``--trials N`` is the number of
+finished trials the study should hold; running the command again continues a study that
+has fewer (and does nothing more for one that has N).
+
+Every worker (a forked process, or this one for ``--workers 1``) loops: under a lock,
+reclaim dead trials, count, ``study.ask()``; outside it, evaluate and ``study.tell()``.
+A trial in flight is RUNNING in the storage and sends Optuna heartbeats; one whose process
+died is failed and re-enqueued with the same parameters (``RetryFailedTrialCallback``):
+at once if the process ran on this machine (its pid is recorded), else when its heartbeat
+is older than ``GRACE_PERIOD``.  So a kill -9 loses only the trials in flight, and those are
+run again on resume.  Several ``ntrailer tune`` processes may share one study through one
+storage URL; on one machine they also share the lock (next to an SQLite file, else in DIR),
+so together they stop at exactly N; on several machines each checks the count before every
+trial, so the study can end up to one trial per process above N.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from .. import kernels
+from . import evaluate as ev
+from .spec import Param, TuneError, TuneSpec, load_spec
+
+STUDY_DB = "study.db"
+LOCK_NAME = ".tune.lock"
+DEFAULT_TRIALS = 50
+HEARTBEAT_INTERVAL = 2  # s between heartbeats of a trial in flight (Optuna RDB heartbeat)
+GRACE_PERIOD = 30  # s without a heartbeat before a trial of another machine counts as dead
+MAX_RETRY = 3  # a trial whose process died is re-enqueued at most this often
+MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crashes every time)
+NSGA2_POPULATION = 20
+
+
+def _optuna():  # noqa: ANN202 - imported late: `ntrailer run` does not need it
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
+    # we run Optuna's heartbeat ourselves around ask/tell (study.optimize is not used)
+    warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
+    warnings.filterwarnings("ignore", message="PedAnovaImportanceEvaluator computes the importances")
+    return optuna
+
+
+# ============================================================================ storage and study
+def default_storage(out_dir: Path) -> str:
+    return f"sqlite:///{(out_dir / STUDY_DB).resolve()}"
+
+
+def sqlite_file(url: str) -> Path | None:
+    if url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
+        return Path(url[len("sqlite:///"):])
+    return None
+
+
+def open_storage(url: str):  # noqa: ANN201
+    """An Optuna RDBStorage with heartbeats and retry of dead trials; TuneError if unusable."""
+    optuna = _optuna()
+    kwargs: dict[str, Any] = {}
+    db = sqlite_file(url)
+    if db is not None:
+        if not db.parent.is_dir():
+            raise TuneError(f"--storage {url}: folder {db.parent} does not exist")
+        kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}  # wait for another writer, not fail
+    import inspect
+
+    # Optuna >= 4.9 renamed the retry callback and its argument (the old names are deprecated)
+    retry_class = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or \
+        optuna.storages.RetryFailedTrialCallback
+    retry = retry_class(max_retry=MAX_RETRY)
+    names = inspect.signature(optuna.storages.RDBStorage).parameters
+    kwargs["heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names
+           else "failed_trial_callback"] = retry
+    try:
+        return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
+                                          **kwargs)
+    except Exception as err:  # noqa: BLE001 - any driver or URL problem is one line
+        raise TuneError(f"--storage {url}: cannot open the Optuna storage: "
+                        f"{' '.join(str(err).split())[:300]}") from None
+
+
+def fingerprint(spec: TuneSpec) -> str:
+    """What makes two calls the same study: scenes, search space and objective."""
+    blob = json.dumps({"scenes": [s.doc for s in spec.scenes],
+                       "params": [[p.name, p.fields, p.kind, p.low, p.high, p.log, p.step, list(p.choices)]
+                                  for p in spec.params],
+                       "objective": [spec.clearance_mode, spec.min_clearance, spec.time_scale]},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def make_sampler(spec: TuneSpec, seed: int):  # noqa: ANN201
+    optuna = _optuna()
+    if spec.sampler == "tpe":
+        return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
+    if spec.sampler == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    if spec.sampler == "nsga2":
+        return optuna.samplers.NSGAIISampler(seed=seed, population_size=NSGA2_POPULATION)
+    return optuna.samplers.RandomSampler(seed=seed)
+
+
+def process_seed(spec: TuneSpec, trials_before: int, worker: int) -> int:
+    """A fresh random stream per process and call: a resumed or second process must not
+    replay the first one's random start-up points."""
+    digest = hashlib.sha256(f"{spec.seed}:{trials_before}:{worker}".encode()).digest()
+    return int.from_bytes(digest[:4], "little")
+
+
+@contextlib.contextmanager
+def file_lock(path: Path) -> Iterator[None]:
+    import fcntl
+
+    with open(path, "a+") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def lock_path(url: str, out_dir: Path) -> Path:
+    db = sqlite_file(url)
+    return db.with_name(db.name + ".lock") if db is not None else out_dir / LOCK_NAME
+
+
+def open_study(spec: TuneSpec, url: str, storage: Any, sampler: Any):  # noqa: ANN201
+    """Create the study (enqueueing the spec's [[enqueue]] points) or load it; refuse a
+    study of the same name made from a different spec."""
+    optuna = _optuna()
+    study = optuna.create_study(study_name=spec.name, storage=storage, sampler=sampler,
+                                directions=spec.directions, load_if_exists=True)
+    attrs = study.user_attrs
+    fp = fingerprint(spec)
+    if "ntrailer_fingerprint" not in attrs:
+        if study.get_trials(deepcopy=False):
+            raise TuneError(f"--storage {url}: study {spec.name!r} exists and was not made by ntrailer tune")
+        study.set_user_attr("ntrailer_fingerprint", fp)
+        study.set_user_attr("ntrailer_spec", str(Path(spec.source).resolve()))
+        for point in spec.enqueue:
+            study.enqueue_trial(point, user_attrs={"enqueued": True}, skip_if_exists=True)
+    elif attrs["ntrailer_fingerprint"] != fp:
+        raise TuneError(f"--storage {url}: study {spec.name!r} was made from a different spec (scenes, search "
+                        f"space or objective differ from {spec.source}); use another --out, --storage or name")
+    if [d.name.lower() for d in study.directions] != spec.directions:
+        raise TuneError(f"--storage {url}: study {spec.name!r} has other objectives")
+    return study
+
+
+# ============================================================================ trial bookkeeping
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+_HOST = socket.gethostname()
+
+
+def reclaim_dead_trials(study: Any, storage: Any) -> int:
+    """Fail (and re-enqueue, via the storage's retry callback) RUNNING trials whose process
+    is gone: by pid for this machine, by heartbeat age for others.  Returns how many."""
+    optuna = _optuna()
+    from optuna.trial import TrialState
+
+    count = 0
+    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        owner = t.user_attrs.get("worker", "")
+        host, _, pid = owner.rpartition(":")
+        if host != _HOST or not pid.isdigit() or _alive(int(pid)):
+            continue
+        trial_id = storage.get_trial_id_from_study_id_trial_number(study._study_id, t.number)
+        try:
+            if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
+                count += 1
+                getter = getattr(storage, "get_heartbeat_stale_trial_callback", None) or \
+                    storage.get_failed_trial_callback
+                callback = getter()
+                if callback is not None:
+                    callback(study, storage.get_trial(trial_id))
+        except optuna.exceptions.UpdateFinishedTrialError:
+            pass
+    before = len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,)))
+    optuna.storages.fail_stale_trials(study)
+    return count + len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,))) - before
+
+
+def counts(study: Any) -> tuple[int, int, int]:
+    """(done, running, waiting): done = complete trials plus trials whose objective raised
+    (marked, not retried); running = in flight anywhere; waiting = enqueued or retries."""
+    from optuna.trial import TrialState
+
+    done = running = waiting = 0
+    for t in study.get_trials(deepcopy=False):
+        if t.state == TrialState.COMPLETE or (t.state == TrialState.FAIL and "error" in t.user_attrs):
+            done += 1
+        elif t.state == TrialState.RUNNING:
+            running += 1
+        elif t.state == TrialState.WAITING:
+            waiting += 1
+    return done, running, waiting
+
+
+def suggest(trial: Any, params: tuple[Param, ...]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for p in params:
+        if p.kind == "categorical":
+            out[p.name] = trial.suggest_categorical(p.name, list(p.choices))
+        elif p.kind == "int":
+            out[p.name] = trial.suggest_int(p.name, int(p.low), int(p.high), step=int(p.step or 1), log=p.log)
+        else:
+            out[p.name] = trial.suggest_float(p.name, float(p.low), float(p.high), step=p.step, log=p.log)
+    return out
+
+
+_RUN_KEYS = ("run_id", "scene")
+
+
+def compact_rows(rows: tuple[dict, ...]) -> list[dict]:
+    """The per-scene rows kept with a trial (its parameters are the trial's own)."""
+    from ._sweep import RESULT_COLUMNS
+
+    return [{k: r.get(k) for k in (*_RUN_KEYS, *RESULT_COLUMNS)} for r in rows]
+
+
+class _Heartbeat:
+    """Optuna's heartbeat for one trial, from a thread (numba runs hold the GIL, so beats can
+    be late by one run; GRACE_PERIOD is far longer than a run)."""
+
+    def __init__(self, storage: Any, trial_id: int) -> None:
+        self.storage, self.trial_id = storage, trial_id
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._beat, daemon=True)
+        self.thread.start()
+
+    def _beat(self) -> None:
+        while not self.stop.wait(HEARTBEAT_INTERVAL):
+            try:
+                self.storage.record_heartbeat(self.trial_id)
+            except Exception:  # noqa: BLE001 - a missed beat only makes the trial look older
+                pass
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+# ============================================================================ workers
+def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path, contexts: list[dict],
+                seed: int, report: Callable[[tuple], None]) -> int:
+    """Run trials until the study holds ``n_target`` done or in-flight trials."""
+    from optuna.trial import TrialState
+
+    storage = open_storage(url)
+    study = open_study(spec, url, storage, make_sampler(spec, seed))
+    owner = f"{_HOST}:{os.getpid()}"
+    ran = 0
+    while True:
+        with file_lock(lock):
+            reclaim_dead_trials(study, storage)
+            done, running, _ = counts(study)
+            if done + running >= n_target:
+                break
+            trial = study.ask()
+            trial_id = trial._trial_id
+            storage.record_heartbeat(trial_id)
+            trial.set_user_attr("worker", owner)
+        beat = _Heartbeat(storage, trial_id)
+        state, values = TrialState.COMPLETE, None
+        try:
+            params = suggest(trial, spec.params)
+            result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{trial.number}")
+            values = result.values(spec)
+            trial.set_user_attr("runs", compact_rows(result.rows))
+            trial.set_user_attr("reached", result.reached)
+            trial.set_user_attr("scenes", result.scenes)
+            trial.set_user_attr("mean_time", result.mean_time)
+            trial.set_user_attr("min_clearance", result.min_clearance)
+        except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done
+            state = TrialState.FAIL
+            trial.set_user_attr("error", f"{type(err).__name__}: {' '.join(str(err).split())[:300]}")
+        finally:
+            beat.close()
+        if state == TrialState.COMPLETE:
+            study.tell(trial, values)
+            report((trial.number, values, result.reached, result.scenes, result.mean_time))
+        else:
+            study.tell(trial, state=TrialState.FAIL)
+            report((trial.number, None, 0, len(spec.scenes), None))
+        ran += 1
+    storage.remove_session()
+    return ran
+
+
+def _child_main(queue: Any, args: tuple) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):  # pragma: no cover
+            pass
+    try:
+        worker_loop(*args, report=queue.put)
+        code = 0
+    except BaseException as err:  # noqa: BLE001
+        queue.put(("error", f"{type(err).__name__}: {err}"))
+        code = 1
+    queue.close()
+    queue.join_thread()
+    os._exit(code)
+
+
+# ============================================================================ kernels
+def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: bool) -> None:
+    """Generate (if missing), import and compile every shape in this process before any
+    worker is forked, so each worker starts with its kernels compiled."""
+    from ._sweep import run_scene
+
+    mdt_choices: list[Any] = [None]
+    for p in spec.params:
+        if "mdt" in p.fields:
+            mdt_choices = list(p.choices)
+    seen: set[tuple] = set()
+    for scene, ctx in zip(scenes, contexts):
+        for mdt in mdt_choices:
+            doc = scene.doc
+            key = (doc["robot"]["trailers"], len(doc.get("ellipses", [])), len(doc.get("lines", [])),
+                   mdt or doc.get("mdt", "exact"))
+            if key in seen:
+                continue
+            seen.add(key)
+            kernels.load(*key, quiet=quiet)
+            dt = float(doc["integration"]["dt"])
+            warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
+            run_scene(ctx, "warm-up", warm)
+
+
+# ============================================================================ progress
+class Progress:
+    def __init__(self, spec: TuneSpec, total: int, initial: int, best: str, enabled: bool) -> None:
+        self.spec, self.enabled = spec, enabled
+        self.best_value = math.inf
+        self.front: list[list[float]] = []
+        self.bar = None
+        self.best_text = best
+        if enabled:
+            from tqdm import tqdm
+
+            class _Bar(tqdm):  # no monitor thread: workers are forked after this
+                monitor_interval = 0
+
+            self.bar = _Bar(total=total, initial=min(initial, total), unit="trial", desc=f"tune {spec.name}",
+                            file=sys.stderr, dynamic_ncols=True)
+            self.bar.set_postfix_str(best, refresh=True)
+
+    def update(self, event: tuple) -> None:
+        _number, values, n_ok, n_scenes, mean_time = event
+        if values is not None:
+            if not self.spec.multi_objective and values[0] < self.best_value:
+                self.best_value = values[0]
+                mt = f", mean {mean_time:.1f} s" if mean_time is not None else ""
+                self.best_text = f"best {values[0]:.4f} ({n_ok}/{n_scenes} reached{mt})"
+            elif self.spec.multi_objective:
+                if not any(f[0] <= values[0] and f[1] >= values[1] for f in self.front):
+                    self.front = [f for f in self.front if not (values[0] <= f[0] and values[1] >= f[1])]
+                    self.front.append(values)
+                self.best_text = f"pareto front {len(self.front)} (this call)"
+        if self.bar is not None:
+            self.bar.set_postfix_str(self.best_text, refresh=False)
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def best_summary(study: Any, spec: TuneSpec) -> str:
+    from . import report
+
+    best = report.best_trial(study, spec)
+    if best is None:
+        return "no finished trial yet"
+    ua = best.user_attrs
+    mt = f", mean {ua['mean_time']:.1f} s" if ua.get("mean_time") is not None else ""
+    return f"best {best.values[0]:.4f} ({ua.get('reached')}/{ua.get('scenes')} reached{mt})"
+
+
+# ============================================================================ the command
+def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None = None, workers: int | None = None,
+             storage_url: str | None = None, progress: bool = True) -> dict:
+    """Run (or continue) the study of ``spec_path``; write its outputs into ``out_dir``.
+
+    Returns the manifest (also DIR/tune.json).  Raises TuneError for a bad spec, bad
+    arguments or an unusable storage, before anything is written."""
+    for name, value in (("--trials", trials), ("--workers", workers)):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise TuneError(f"{name}: must be a positive integer, got {value!r}")
+    spec = load_spec(spec_path)
+    out_dir = Path(out_dir)
+    n_target = trials or spec.trials or DEFAULT_TRIALS
+    n_workers = workers or spec.workers or 1
+    url = storage_url or default_storage(out_dir)
+    if storage_url is not None and "://" not in storage_url:
+        raise TuneError(f"--storage: {storage_url!r} is not a database URL (e.g. sqlite:///path/study.db, "
+                        f"postgresql://user@host/db)")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise TuneError(f"{out_dir}: cannot create the output folder: {err.strerror or err}") from None
+    t_start = time.perf_counter()
+    lock = lock_path(url, out_dir)
+    storage = open_storage(url)
+    with file_lock(lock):
+        study = open_study(spec, url, storage, make_sampler(spec, spec.seed))
+        reclaim_dead_trials(study, storage)
+    trials_before = len(study.get_trials(deepcopy=False))
+    done0, _, _ = counts(study)
+
+    gdir = kernels.generated_dir()
+    contexts = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
+    t_compile = time.perf_counter()
+    if done0 < n_target:
+        prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
+    t_compile = time.perf_counter() - t_compile
+    bar = Progress(spec, n_target, done0, best_summary(study, spec), progress and done0 < n_target)
+    storage.remove_session()
+    storage.engine.dispose()  # forked workers open their own connections
+    ran = 0
+    t_trials = time.perf_counter()
+    try:
+        for round_ in range(MAX_ROUNDS):
+            done, running, _ = counts(study)
+            if done >= n_target:
+                break
+            if done + running >= n_target:  # in flight elsewhere, or dead and not yet reclaimed
+                time.sleep(0.5)
+                with file_lock(lock):
+                    reclaim_dead_trials(study, storage)
+                continue
+            want = n_target - done - running
+            k = max(1, min(n_workers, want))
+            seeds = [process_seed(spec, trials_before, round_ * 1000 + w) for w in range(k)]
+            if k == 1:
+                ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update)
+            else:
+                ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds)
+        else:
+            # still short after MAX_ROUNDS: wait for trials in flight elsewhere, if any
+            deadline = time.monotonic() + GRACE_PERIOD + 5
+            while time.monotonic() < deadline and counts(study)[1] and counts(study)[0] < n_target:
+                time.sleep(1.0)
+                with file_lock(lock):
+                    reclaim_dead_trials(study, storage)
+    finally:
+        bar.close()
+    t_trials = time.perf_counter() - t_trials
+    from . import report
+
+    manifest = report.write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=ev.contexts,
+                                    generated_dir=str(gdir) if gdir else None)
+    done, running, _ = counts(study)
+    manifest.update(trials_this_call=ran, wall_time_this_call=time.perf_counter() - t_start,
+                    trial_time_this_call=t_trials, compile_time_this_call=t_compile, workers=n_workers)
+    report.write_manifest(out_dir, manifest)
+    storage.remove_session()
+    return manifest
+
+
+def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: list[dict], bar: Progress,
+                seeds: list[int]) -> int:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("fork")
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_child_main, args=(queue, (spec, url, n_target, w, lock, contexts, seeds[w])),
+                         daemon=False) for w in range(len(seeds))]
+    for p in procs:
+        p.start()
+    ran = 0
+    errors: list[str] = []
+    try:
+        while True:
+            try:
+                event = queue.get(timeout=0.2)
+            except Exception:  # noqa: BLE001 - queue.Empty
+                if not any(p.is_alive() for p in procs):
+                    break
+                continue
+            if event and event[0] == "error":
+                errors.append(event[1])
+                continue
+            ran += 1
+            bar.update(event)
+        while True:  # events sent just before exiting
+            try:
+                event = queue.get_nowait()
+            except Exception:  # noqa: BLE001
+                break
+            if event and event[0] != "error":
+                ran += 1
+                bar.update(event)
+            elif event:
+                errors.append(event[1])
+    except BaseException:
+        for p in procs:
+            if p.is_alive():
+                p.kill()
+        for p in procs:
+            p.join()
+        raise
+    for p in procs:
+        p.join()
+    for message in errors:
+        if "TuneError" in message:
+            raise TuneError(message.split(": ", 1)[1])
+        print(f"tune: a worker stopped: {message}", file=sys.stderr)
+    return ran
+
+
+def run(spec_path: str | Path, out_dir: str | Path, **kwargs: Any) -> dict:
+    return run_tune(spec_path, out_dir, **kwargs)
