@@ -61,8 +61,21 @@ def pareto_front(trials: list) -> list:
 _BARE = re.compile(r"[A-Za-z0-9_-]+")
 
 
+def _string(text: str) -> str:
+    """A TOML basic string: quote, backslash and control characters (DEL too) escaped."""
+    out = ['"']
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return "".join(out) + '"'
+
+
 def _key(k: str) -> str:
-    return k if _BARE.fullmatch(k) else json.dumps(k)
+    return k if _BARE.fullmatch(k) else _string(k)
 
 
 def _value(v: Any) -> str:
@@ -75,7 +88,7 @@ def _value(v: Any) -> str:
             raise ValueError(f"cannot write {v} to TOML")
         return repr(v)
     if isinstance(v, str):
-        return json.dumps(v)
+        return _string(v)
     if isinstance(v, list):
         return "[" + ", ".join(_value(x) for x in v) + "]"
     if isinstance(v, dict):

@@ -414,6 +414,8 @@ def _parse_param(r: _Reader, raw: Any, where: str, scenes: list[Scene], seen: di
             raise r.fail(fwhere, str(err)) from None
         if fpath in seen:
             raise r.fail(fwhere, f"{format_path(fpath)} is already set by parameter {seen[fpath]!r}")
+        if fpath in paths:
+            raise r.fail(fwhere, f"{format_path(fpath)} is listed twice")
         if fpath == ("robot", "trailers"):
             raise r.fail(fwhere, "robot.trailers cannot be tuned (the scenes fix the train)")
         for sc in scenes:

@@ -287,10 +287,12 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
             trial_id = trial._trial_id
             storage.record_heartbeat(trial_id)
             trial.set_user_attr("worker", owner)
+            # parameters chosen under the lock: the next ask sees them (constant liar), and a
+            # trial killed in flight always has parameters to retry
+            params = suggest(trial, spec.params)
         beat = _Heartbeat(storage, trial_id)
         state, values = TrialState.COMPLETE, None
         try:
-            params = suggest(trial, spec.params)
             result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{trial.number}")
             values = result.values(spec)
             trial.set_user_attr("runs", compact_rows(result.rows))
@@ -452,7 +454,8 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     ran = 0
     t_trials = time.perf_counter()
     try:
-        for round_ in range(MAX_ROUNDS):
+        rounds = 0
+        while True:
             done, running, _ = counts(study)
             if done >= n_target:
                 break
@@ -461,20 +464,16 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
                 with file_lock(lock):
                     reclaim_dead_trials(study, storage)
                 continue
+            if rounds == MAX_ROUNDS:  # workers keep dying: leave the study incomplete
+                break
             want = n_target - done - running
             k = max(1, min(n_workers, want))
-            seeds = [process_seed(spec, trials_before, round_ * 1000 + w) for w in range(k)]
+            seeds = [process_seed(spec, trials_before, rounds * 1000 + w) for w in range(k)]
+            rounds += 1
             if k == 1:
                 ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update)
             else:
                 ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds)
-        else:
-            # still short after MAX_ROUNDS: wait for trials in flight elsewhere, if any
-            deadline = time.monotonic() + GRACE_PERIOD + 5
-            while time.monotonic() < deadline and counts(study)[1] and counts(study)[0] < n_target:
-                time.sleep(1.0)
-                with file_lock(lock):
-                    reclaim_dead_trials(study, storage)
     finally:
         bar.close()
     t_trials = time.perf_counter() - t_trials
