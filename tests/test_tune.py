@@ -326,7 +326,8 @@ def test_study_outputs_and_plain_optuna(tiny_study):
 def test_other_spec_on_the_same_study_is_refused(tiny_study, tmp_path):
     out, _ = tiny_study
     other = tmp_path / "other.toml"
-    other.write_text(TINY_SPEC.read_text().replace("high = 6.0", "high = 5.0").replace('"sweep_tiny.toml"', f'"{TINY}"'))
+    text = TINY_SPEC.read_text().replace("high = 6.0", "high = 5.0")
+    other.write_text(text.replace('"sweep_tiny.toml"', f'"{TINY}"'))
     with pytest.raises(TuneError, match="made from a different spec"):
         run_tune(other, out, progress=False)
 
