@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ._sweep import RESULT_COLUMNS
+from .study import trial_result
 from .spec import Scene, TuneSpec
 
 TRIALS_CSV = "trials.csv"
@@ -129,7 +130,7 @@ def _fmt(v: Any) -> str:
 def best_comment(spec: TuneSpec, trial: Any, scene: Scene, n_done: int) -> str:
     import optuna
 
-    ua = trial.user_attrs
+    ua = trial_result(trial)
     mt = f"{ua['mean_time']:.2f} s" if ua.get("mean_time") is not None else "none reached"
     values = "; ".join(f"{' = '.join(p.fields)} = {_fmt(trial.params[p.name])}" for p in spec.params)
     extra = ""
@@ -190,14 +191,14 @@ def trial_rows(spec: TuneSpec, study: Any) -> list[dict]:
     rows = []
     for t in sorted(study.get_trials(deepcopy=False), key=lambda t: t.number):
         if t.state == TrialState.COMPLETE:
-            runs = t.user_attrs.get("runs", [])
-        elif t.state == TrialState.FAIL and "error" in t.user_attrs:
+            runs = trial_result(t).get("runs", [])
+        elif t.state == TrialState.PRUNED and "error" in t.user_attrs:
             runs = [{"run_id": f"t{t.number}", "scene": "", "outcome": "error", "message": t.user_attrs["error"]}]
         else:
             continue
         fields = {f: t.params.get(p.name) for p in spec.params for f in p.fields}
         for run in runs:
-            row = {"trial": t.number, **fields, **run, "reached": t.user_attrs.get("reached"),
+            row = {"trial": t.number, **fields, **run, "reached": trial_result(t).get("reached"),
                    "params": json.dumps(t.params, sort_keys=True)}
             if t.values:
                 row["objective"] = t.values[0]
@@ -365,7 +366,7 @@ def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_targ
                   generated_dir: str | None) -> dict:
     from .study import counts, fingerprint
 
-    done, running, waiting = counts(study)
+    done, running, waiting = counts(study, study._storage)
     best = best_trial(study, spec)
     files = write_table(spec, study, out_dir)
     if best is not None:
@@ -387,8 +388,7 @@ def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_targ
         "status": "complete" if done >= n_target else "incomplete",
         "best": None if best is None else {
             "trial": best.number, "values": best.values, "params": best.params,
-            "reached": best.user_attrs.get("reached"), "scenes": best.user_attrs.get("scenes"),
-            "mean_time": best.user_attrs.get("mean_time"), "min_clearance": best.user_attrs.get("min_clearance")},
+            **{k: trial_result(best).get(k) for k in ("reached", "scenes", "mean_time", "min_clearance")}},
         "importances": imp, "importances_note": imp_note, "holdout": holdout,
         "files": [str(f) for f in files], "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }

@@ -47,6 +47,13 @@ GRACE_PERIOD = 30  # s without a heartbeat before a trial of another machine cou
 MAX_RETRY = 3  # a trial whose process died is re-enqueued at most this often
 MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crashes every time)
 NSGA2_POPULATION = 20
+RECLAIM_INTERVAL = 2.0  # s: a worker looks for dead trials at most this often (and before it stops)
+RESULT_ATTR = "ntrailer"  # the trial's user attribute holding its scenes' results
+
+
+def trial_result(trial: Any) -> dict:
+    """What a finished trial recorded: reached, scenes, mean_time, min_clearance, runs."""
+    return trial.user_attrs.get(RESULT_ATTR, {})
 
 
 def _optuna():  # noqa: ANN202 - imported late: `ntrailer run` does not need it
@@ -90,11 +97,29 @@ def open_storage(url: str):  # noqa: ANN201
     kwargs["heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names
            else "failed_trial_callback"] = retry
     try:
-        return optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
-                                          **kwargs)
+        storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
+                                             **kwargs)
     except Exception as err:  # noqa: BLE001 - any driver or URL problem is one line
         raise TuneError(f"--storage {url}: cannot open the Optuna storage: "
                         f"{' '.join(str(err).split())[:300]}") from None
+    if db is not None:
+        _sqlite_wal(storage)
+    return storage
+
+
+def _sqlite_wal(storage: Any) -> None:
+    """Write-ahead log, fsync at checkpoints: a commit survives a killed process (kill -9)
+    and costs no fsync of its own; only a crash of the machine can lose the last ones."""
+    from sqlalchemy import event
+
+    def pragmas(dbapi_connection: Any, _record: Any) -> None:
+        cursor = dbapi_connection.cursor()
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.close()
+
+    event.listen(storage.engine, "connect", pragmas)
+    storage.engine.dispose()  # connections opened before the listener get the pragmas too
 
 
 def fingerprint(spec: TuneSpec) -> str:
@@ -207,20 +232,30 @@ def reclaim_dead_trials(study: Any, storage: Any) -> int:
     return count + len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,))) - before
 
 
-def counts(study: Any) -> tuple[int, int, int]:
-    """(done, running, waiting): done = complete trials plus trials whose objective raised
-    (marked, not retried); running = in flight anywhere; waiting = enqueued or retries."""
+def counts(study: Any, storage: Any = None) -> tuple[int, int, int]:
+    """(done, running, waiting): done = complete trials plus pruned ones (a trial whose
+    objective raised is told PRUNED: finished, recorded, not retried); running = in flight
+    anywhere; waiting = enqueued or retries.  One SQL COUNT on an RDB storage (Optuna's own
+    schema) instead of loading every trial; the loaded trials otherwise."""
     from optuna.trial import TrialState
 
-    done = running = waiting = 0
-    for t in study.get_trials(deepcopy=False):
-        if t.state == TrialState.COMPLETE or (t.state == TrialState.FAIL and "error" in t.user_attrs):
-            done += 1
-        elif t.state == TrialState.RUNNING:
-            running += 1
-        elif t.state == TrialState.WAITING:
-            waiting += 1
-    return done, running, waiting
+    by_state: dict[str, int] = {}
+    engine = getattr(storage, "engine", None) or getattr(getattr(storage, "_backend", None), "engine", None)
+    if engine is not None:
+        try:
+            from sqlalchemy import text
+
+            with engine.connect() as conn:
+                rows = conn.execute(text("SELECT state, COUNT(*) FROM trials WHERE study_id = :s GROUP BY state"),
+                                    {"s": study._study_id}).all()
+            by_state = {str(state).split(".")[-1].upper(): int(n) for state, n in rows}
+        except Exception:  # noqa: BLE001 - another schema: count the slow way
+            by_state = {}
+    if not by_state:
+        for t in study.get_trials(deepcopy=False):
+            by_state[t.state.name] = by_state.get(t.state.name, 0) + 1
+    done = by_state.get(TrialState.COMPLETE.name, 0) + by_state.get(TrialState.PRUNED.name, 0)
+    return done, by_state.get(TrialState.RUNNING.name, 0), by_state.get(TrialState.WAITING.name, 0)
 
 
 def suggest(trial: Any, params: tuple[Param, ...]) -> dict[str, Any]:
@@ -277,10 +312,17 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     study = open_study(spec, url, storage, make_sampler(spec, seed))
     owner = f"{_HOST}:{os.getpid()}"
     ran = 0
+    reclaimed = -math.inf
     while True:
         with file_lock(lock):
-            reclaim_dead_trials(study, storage)
-            done, running, _ = counts(study)
+            if time.monotonic() - reclaimed >= RECLAIM_INTERVAL:
+                reclaim_dead_trials(study, storage)
+                reclaimed = time.monotonic()
+            done, running, _ = counts(study, storage)
+            if done + running >= n_target and reclaimed < time.monotonic() - 0.01:
+                reclaim_dead_trials(study, storage)  # before stopping: are those in flight alive?
+                reclaimed = time.monotonic()
+                done, running, _ = counts(study, storage)
             if done + running >= n_target:
                 break
             trial = study.ask()
@@ -295,13 +337,11 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
         try:
             result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{trial.number}")
             values = result.values(spec)
-            trial.set_user_attr("runs", compact_rows(result.rows))
-            trial.set_user_attr("reached", result.reached)
-            trial.set_user_attr("scenes", result.scenes)
-            trial.set_user_attr("mean_time", result.mean_time)
-            trial.set_user_attr("min_clearance", result.min_clearance)
+            trial.set_user_attr(RESULT_ATTR, {"reached": result.reached, "scenes": result.scenes,
+                                              "mean_time": result.mean_time, "min_clearance": result.min_clearance,
+                                              "runs": compact_rows(result.rows)})  # one write, not five
         except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done
-            state = TrialState.FAIL
+            state = TrialState.PRUNED
             trial.set_user_attr("error", f"{type(err).__name__}: {' '.join(str(err).split())[:300]}")
         finally:
             beat.close()
@@ -309,7 +349,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
             study.tell(trial, values)
             report((trial.number, values, result.reached, result.scenes, result.mean_time))
         else:
-            study.tell(trial, state=TrialState.FAIL)
+            study.tell(trial, state=TrialState.PRUNED)
             report((trial.number, None, 0, len(spec.scenes), None))
         ran += 1
     storage.remove_session()
@@ -406,7 +446,7 @@ def best_summary(study: Any, spec: TuneSpec) -> str:
     best = report.best_trial(study, spec)
     if best is None:
         return "no finished trial yet"
-    ua = best.user_attrs
+    ua = trial_result(best)
     mt = f", mean {ua['mean_time']:.1f} s" if ua.get("mean_time") is not None else ""
     return f"best {best.values[0]:.4f} ({ua.get('reached')}/{ua.get('scenes')} reached{mt})"
 
@@ -435,12 +475,12 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
         raise TuneError(f"{out_dir}: cannot create the output folder: {err.strerror or err}") from None
     t_start = time.perf_counter()
     lock = lock_path(url, out_dir)
-    storage = open_storage(url)
-    with file_lock(lock):
+    with file_lock(lock):  # two processes creating one SQLite file's tables at once would collide
+        storage = open_storage(url)
         study = open_study(spec, url, storage, make_sampler(spec, spec.seed))
         reclaim_dead_trials(study, storage)
     trials_before = len(study.get_trials(deepcopy=False))
-    done0, _, _ = counts(study)
+    done0, _, _ = counts(study, storage)
 
     gdir = kernels.generated_dir()
     contexts = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
@@ -452,11 +492,11 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     storage.remove_session()
     storage.engine.dispose()  # forked workers open their own connections
     ran = 0
-    t_trials = time.perf_counter()
+    t_trials, cpu_trials = time.perf_counter(), time.process_time()
     try:
         rounds = 0
         while True:
-            done, running, _ = counts(study)
+            done, running, _ = counts(study, storage)
             if done >= n_target:
                 break
             if done + running >= n_target:  # in flight elsewhere, or dead and not yet reclaimed
@@ -477,13 +517,15 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     finally:
         bar.close()
     t_trials = time.perf_counter() - t_trials
+    cpu_trials = time.process_time() - cpu_trials  # this process only (all of it with --workers 1)
     from . import report
 
     manifest = report.write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=ev.contexts,
                                     generated_dir=str(gdir) if gdir else None)
-    done, running, _ = counts(study)
+    done, running, _ = counts(study, storage)
     manifest.update(trials_this_call=ran, wall_time_this_call=time.perf_counter() - t_start,
-                    trial_time_this_call=t_trials, compile_time_this_call=t_compile, workers=n_workers)
+                    trial_time_this_call=t_trials, trial_cpu_this_call=cpu_trials,
+                    compile_time_this_call=t_compile, workers=n_workers)
     report.write_manifest(out_dir, manifest)
     storage.remove_session()
     return manifest

@@ -1,0 +1,159 @@
+"""Tune benchmarks: overhead per trial beyond the runs, and 2 workers against 1.
+
+Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others):
+
+1. overhead per trial: studies of Scenario 1 cut to 5 RK4 steps (the runs cost ~1 ms), one
+   worker, after a warm-up study (kernels compiled); overhead = (wall time of the trial loop -
+   summed wall time of the runs, i.e. the sweeps' one-run function) / trials.  This is
+   everything ntrailer tune adds: Optuna's ask (the sampler) and tell, the SQLite commits,
+   the per-trial attributes, heartbeats, counting and the lock.  TPE (the default) and the
+   random sampler (which shows the storage's share without TPE's model);
+2. speed-up: the same 40-trial study of Scenario 1 cut to 60 s (every run a 6,000-step
+   timeout, so trials cost the same whatever the sampler picks) with 1 and 2 workers,
+   interleaved, median of 3; the trial loop's wall time (kernels compiled before it).
+
+Usage: python3 bench/tune_bench.py [--quick] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from ntrailer_sym.tune import run_tune  # noqa: E402
+
+MARK = "## 6. Tune: overhead per trial and 2 workers against 1"
+SCENARIO1 = ROOT / "scenarios" / "scenario1.toml"
+
+
+def spec_file(path: Path, name: str, t_final: float, trials: int, sampler: str) -> Path:
+    path.write_text(f"""
+name = "{name}"
+[scenes]
+files = ["{SCENARIO1}"]
+[run]
+t_final = {t_final}
+[[params]]
+field = "convergence.delta1"
+low = 25.0
+high = 40.0
+[[params]]
+field = "convergence.delta2"
+low = 5.0
+high = 20.0
+[study]
+sampler = "{sampler}"
+trials = {trials}
+""")
+    return path
+
+
+def run_walls(out: Path) -> float:
+    with open(out / "trials.csv", newline="") as f:
+        return sum(float(r["wall_time"]) for r in csv.DictReader(f))
+
+
+def overhead(tmp: Path, trials: int) -> list[dict]:
+    warm = spec_file(tmp / "warm.toml", "warm", 0.05, 2, "tpe")
+    run_tune(warm, tmp / "warm", progress=False)
+    out = []
+    for sampler in ("tpe", "random"):
+        spec = spec_file(tmp / f"over_{sampler}.toml", f"over_{sampler}", 0.05, trials, sampler)
+        m = run_tune(spec, tmp / f"over_{sampler}", workers=1, progress=False)
+        runs = run_walls(tmp / f"over_{sampler}")
+        loop = m["trial_time_this_call"]
+        n = m["trials_this_call"]
+        out.append({"sampler": sampler, "trials": n, "loop": loop, "runs": runs, "per_trial": (loop - runs) / n,
+                    "cpu_per_trial": (m["trial_cpu_this_call"] - runs) / n, "whole_call": m["wall_time_this_call"]})
+    return out
+
+
+def speedup(tmp: Path, trials: int, repeats: int) -> dict:
+    times: dict[int, list[float]] = {1: [], 2: []}
+    cpu: dict[int, list[float]] = {1: [], 2: []}
+    for k in range(repeats):
+        for workers in (1, 2):
+            spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 60.0, trials, "tpe")
+            c0 = os.times()
+            m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
+            c1 = os.times()
+            times[workers].append(m["trial_time_this_call"])
+            cpu[workers].append((c1.user - c0.user) + (c1.system - c0.system)
+                                + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
+    t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+    return {"trials": trials, "repeats": repeats, "t1": t1, "t2": t2, "speedup": t1 / t2, "times": times,
+            "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
+
+
+def section(over: list[dict], sp: dict, load0: tuple, load1: tuple, date: str) -> str:
+    lines = [MARK, "",
+             f"Written by `python3 bench/tune_bench.py` (`make bench`) on {date}; {platform.machine()}, "
+             f"{os.cpu_count()} cores; load average (1/5/15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
+             f"at the start, {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} at the end.", "",
+             "**Overhead per trial beyond the runs.** Studies over delta1, delta2 of Scenario 1 cut to 5 RK4 steps, "
+             "one worker, SQLite storage in the output folder, after a warm-up study: (trial loop wall time - summed "
+             "wall time of the runs) / trials. The runs' wall time is the sweeps' one-run function (scenario parse and "
+             "checks, integration, true clearance).", "",
+             "| sampler | trials | trial loop | runs | overhead per trial | CPU time per trial beyond the runs | target |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    for o in over:
+        verdict = "met" if o["per_trial"] <= 0.020 else "**missed**"
+        lines.append(f"| {o['sampler']} | {o['trials']} | {o['loop']:.2f} s | {o['runs']:.2f} s | "
+                     f"{o['per_trial'] * 1e3:.1f} ms | {o['cpu_per_trial'] * 1e3:.1f} ms | <= 20 ms: {verdict} |")
+    verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
+    lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 cut to 60 s "
+                  "(every run a 6,000-step timeout, about the same cost whatever the sampler picks), 1 and 2 workers "
+                  f"interleaved, median of {sp['repeats']}; wall time of the trial loop (kernels compiled before it; "
+                  "the 2 workers are forked processes sharing the SQLite study).", "",
+              "| workers | trial loop (median) | all repeats | CPU time of the call | speed-up | target |",
+              "| ---: | ---: | --- | ---: | ---: | --- |",
+              f"| 1 | {sp['t1']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][1])} | {sp['cpu'][1]:.2f} s "
+              f"| 1.00x | |",
+              f"| 2 | {sp['t2']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][2])} | {sp['cpu'][2]:.2f} s "
+              f"| {sp['speedup']:.2f}x | >= 1.8x: {verdict} |", "",
+              "With other jobs on the machine (see the load average) the 2-worker figure is a lower bound: a worker "
+              "that waits for a core slows its half of the study.", ""]
+    return "\n".join(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="fewer trials")
+    parser.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
+    args = parser.parse_args()
+    load0 = os.getloadavg()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        over = overhead(tmp, 60 if args.quick else 200)
+        sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else 3)
+    load1 = os.getloadavg()
+    text = section(over, sp, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
+    print(text)
+    (ROOT / "bench" / "tune_last_run.json").write_text(json.dumps({"overhead": over, "speedup": sp}, indent=2,
+                                                                   default=str) + "\n")
+    if not args.no_write:
+        path = ROOT / "BENCHMARKS.md"
+        old = path.read_text()
+        if MARK in old:
+            start = old.index(MARK)
+            rest = old[start + len(MARK):]
+            nxt = rest.find("\n## ")
+            old = old[:start].rstrip() + "\n" + (rest[nxt:] if nxt >= 0 else "")
+        path.write_text(old.rstrip() + "\n\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
