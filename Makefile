@@ -38,6 +38,7 @@ lint:
 bench:            ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
+	$(PYTHON) bench/tune_bench.py
 
 scenarios:        ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
