@@ -1,9 +1,8 @@
-"""Everything ``ntrailer tune`` takes from the sweep code, in one place.
+"""Everything ``ntrailer tune`` takes from the sweep package, in one place.
 
 Tune shares the sweeps' field paths, their one-run function and their result columns, so a
 tuned trial's runs are exactly the rows a sweep would write.  Only this module imports
-``ntrailer_sym.sweep``; when the sweep code moves (a package split by job), re-point these
-imports and nothing else.
+``ntrailer_sym.sweep``.
 """
 
 from __future__ import annotations
@@ -11,22 +10,12 @@ from __future__ import annotations
 import pickle
 from typing import Any
 
-from .. import sweep as _sweep
-from ..sweep import (  # noqa: F401 - re-exported
-    DEFAULT_RECORD_EVERY,
-    INTEGER_FIELDS,
-    RESULT_COLUMNS,
-    SweepError,
-    apply_assignments,
-    format_path,
-    parse_path,
-)
-
-
-def check_path(doc: dict, path: tuple[str | int, ...]) -> Any:
-    """Value at ``path`` in a scenario document (None for an absent optional key);
-    ValueError naming what is missing, as sweeps report it."""
-    return _sweep._check_path(doc, path)
+from ..scenario import ScenarioError
+from ..sweep.errors import SweepError  # noqa: F401 - re-exported
+from ..sweep.paths import INTEGER_FIELDS, apply_assignments, check_path, format_path, parse_path  # noqa: F401
+from ..sweep.results import RESULT_COLUMNS
+from ..sweep.spec import DEFAULT_RECORD_EVERY  # noqa: F401
+from ..sweep.worker import one_line, result_row
 
 
 def scene_context(doc: dict, source: str, *, clearance: bool, generated_dir: str | None) -> dict:
@@ -36,10 +25,16 @@ def scene_context(doc: dict, source: str, *, clearance: bool, generated_dir: str
 
 
 def run_scene(context: dict, run_id: str, assignment: list[tuple[str, Any]]) -> dict:
-    """One run of a scene with ``assignment`` applied: the sweep's result row.
-
-    The sweep's per-process context is switched to this scene without clearing its caches
-    (kernel modules by shape, start checks keyed by the start-relevant data), so alternating
-    scenes costs nothing extra."""
-    _sweep._CTX.update(context)
-    return _sweep.run_one(run_id, assignment)
+    """One run of a scene with ``assignment`` applied: the sweep's result row (``run_id``,
+    one column per assigned field, ``RESULT_COLUMNS``).  Kernel modules and start checks are
+    cached per process by the sweep worker."""
+    row: dict[str, Any] = {"run_id": run_id, **dict(assignment)}
+    doc = pickle.loads(context["base"])
+    try:
+        apply_assignments(doc, [(parse_path(f), v) for f, v in assignment])
+    except (ScenarioError, ValueError) as err:
+        row.update({key: None for key in RESULT_COLUMNS})
+        row.update(outcome="error", message=one_line(str(err)), wall_time=0.0)
+        return row
+    row.update(result_row(doc, context["source"], clearance=context["clearance"]))
+    return row
