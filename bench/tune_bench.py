@@ -25,7 +25,6 @@ import platform
 import statistics
 import sys
 import tempfile
-import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -106,7 +105,7 @@ def section(over: list[dict], sp: dict, load0: tuple, load1: tuple, date: str) -
              "one worker, SQLite storage in the output folder, after a warm-up study: (trial loop wall time - summed "
              "wall time of the runs) / trials. The runs' wall time is the sweeps' one-run function (scenario parse and "
              "checks, integration, true clearance).", "",
-             "| sampler | trials | trial loop | runs | overhead per trial | CPU time per trial beyond the runs | target |",
+             "| sampler | trials | trial loop | runs | overhead per trial | CPU per trial beyond runs | target |",
              "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     for o in over:
         verdict = "met" if o["per_trial"] <= 0.020 else "**missed**"

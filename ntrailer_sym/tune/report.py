@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from ._sweep import RESULT_COLUMNS
-from .study import trial_result
 from .spec import Scene, TuneSpec
+from .study import trial_result
 
 TRIALS_CSV = "trials.csv"
 TRIALS_PARQUET = "trials.parquet"
