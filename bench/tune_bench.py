@@ -25,6 +25,7 @@ import platform
 import statistics
 import sys
 import tempfile
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -79,6 +80,41 @@ def overhead(tmp: Path, trials: int) -> list[dict]:
     return out
 
 
+def breakdown(tmp: Path, trials: int) -> dict[str, float]:
+    """CPU time per trial of each storage step a worker takes (random sampler, 2 parameters,
+    the SQLite storage as ntrailer tune opens it), without runs: where the overhead goes."""
+    import optuna
+
+    from ntrailer_sym.tune import study as st
+
+    storage = st.open_storage(f"sqlite:///{tmp / 'breakdown.db'}")
+    study = optuna.create_study(storage=storage, study_name="b", sampler=optuna.samplers.RandomSampler(seed=0))
+    cost: dict[str, float] = {}
+
+    def tick(name: str, t0: float) -> float:
+        t = time.process_time()
+        cost[name] = cost.get(name, 0.0) + t - t0
+        return t
+
+    for _ in range(trials):
+        t = time.process_time()
+        st.counts(study, storage)
+        t = tick("count (SQL)", t)
+        trial = study.ask()
+        t = tick("study.ask", t)
+        storage.record_heartbeat(trial._trial_id)
+        trial.set_user_attr("worker", "host:1")
+        t = tick("heartbeat + owner", t)
+        trial.suggest_float("a", 0.0, 1.0)
+        trial.suggest_float("b", 0.0, 1.0)
+        t = tick("2 x suggest", t)
+        trial.set_user_attr(st.RESULT_ATTR, {"reached": 1, "runs": [{"outcome": "converged"}]})
+        t = tick("result attribute", t)
+        study.tell(trial, 1.0)
+        tick("study.tell", t)
+    return {k: v / trials for k, v in cost.items()}
+
+
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     times: dict[int, list[float]] = {1: [], 2: []}
     cpu: dict[int, list[float]] = {1: [], 2: []}
@@ -96,7 +132,7 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
 
 
-def section(over: list[dict], sp: dict, load0: tuple, load1: tuple, date: str) -> str:
+def section(over: list[dict], sp: dict, parts: dict[str, float], load0: tuple, load1: tuple, date: str) -> str:
     lines = [MARK, "",
              f"Written by `python3 bench/tune_bench.py` (`make bench`) on {date}; {platform.machine()}, "
              f"{os.cpu_count()} cores; load average (1/5/15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
@@ -111,6 +147,10 @@ def section(over: list[dict], sp: dict, load0: tuple, load1: tuple, date: str) -
         verdict = "met" if o["per_trial"] <= 0.020 else "**missed**"
         lines.append(f"| {o['sampler']} | {o['trials']} | {o['loop']:.2f} s | {o['runs']:.2f} s | "
                      f"{o['per_trial'] * 1e3:.1f} ms | {o['cpu_per_trial'] * 1e3:.1f} ms | <= 20 ms: {verdict} |")
+    lines += ["", "Where it goes (CPU time per trial of each step, no runs, random sampler, 2 parameters): "
+              + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in parts.items())
+              + f"; total {sum(parts.values()) * 1e3:.1f} ms. Optuna's own ask and tell on the RDB storage are "
+                "most of it."]
     verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
     lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 cut to 60 s "
                   "(every run a 6,000-step timeout, about the same cost whatever the sampler picks), 1 and 2 workers "
@@ -136,12 +176,13 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         over = overhead(tmp, 60 if args.quick else 200)
+        parts = breakdown(tmp, 40 if args.quick else 100)
         sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else 3)
     load1 = os.getloadavg()
-    text = section(over, sp, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
+    text = section(over, sp, parts, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
     print(text)
-    (ROOT / "bench" / "tune_last_run.json").write_text(json.dumps({"overhead": over, "speedup": sp}, indent=2,
-                                                                   default=str) + "\n")
+    record = {"overhead": over, "breakdown": parts, "speedup": sp}
+    (ROOT / "bench" / "tune_last_run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
         old = path.read_text()

@@ -448,6 +448,7 @@ def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
 
 
 @FORKED
+@pytest.mark.slow  # ~20 s: two fresh processes (make test-slow)
 def test_two_processes_share_one_sqlite_study(tmp_path, tiny_kernels):
     script = tmp_path / "slow.py"
     script.write_text(SLOW_SCRIPT.format(delay=0.3))
