@@ -114,8 +114,10 @@ def test_cli_bad_spec_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys):
     assert not out.exists()
     assert cli.main(["tune", str(TINY_SPEC), "--out", str(out), "--trials", "0"]) == 2
     assert "--trials: must be a positive integer" in capsys.readouterr().err
-    assert cli.main(["tune", str(TINY_SPEC), "--out", str(out), "--storage", "nonsense"]) == 2
-    assert "--storage" in capsys.readouterr().err
+    for url in ("nonsense", "sqlite:////no/such/folder/x.db", "nosuchdriver://host/db"):
+        assert cli.main(["tune", str(TINY_SPEC), "--out", str(out), "--storage", url]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("ntrailer: error: --storage") and err.count("\n") == 1, err
     assert not out.exists()
 
 

@@ -469,6 +469,13 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     if storage_url is not None and "://" not in storage_url:
         raise TuneError(f"--storage: {storage_url!r} is not a database URL (e.g. sqlite:///path/study.db, "
                         f"postgresql://user@host/db)")
+    db = sqlite_file(url)
+    opened = None
+    if storage_url is not None:  # a bad --storage is refused before anything is written
+        if db is not None and not db.parent.is_dir():
+            raise TuneError(f"--storage {url}: folder {db.parent} does not exist")
+        if db is None:
+            opened = open_storage(url)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -476,7 +483,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     t_start = time.perf_counter()
     lock = lock_path(url, out_dir)
     with file_lock(lock):  # two processes creating one SQLite file's tables at once would collide
-        storage = open_storage(url)
+        storage = opened or open_storage(url)
         study = open_study(spec, url, storage, make_sampler(spec, spec.seed))
         reclaim_dead_trials(study, storage)
     trials_before = len(study.get_trials(deepcopy=False))
