@@ -8,9 +8,10 @@ Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the
    everything ntrailer tune adds: Optuna's ask (the sampler) and tell, the SQLite commits,
    the per-trial attributes, heartbeats, counting and the lock.  TPE (the default) and the
    random sampler (which shows the storage's share without TPE's model);
-2. speed-up: the same 40-trial study of Scenario 1 cut to 60 s (every run a 6,000-step
-   timeout, so trials cost the same whatever the sampler picks) with 1 and 2 workers,
-   interleaved, median of 3; the trial loop's wall time (kernels compiled before it).
+2. speed-up: the same 40-trial study of Scenario 1 as it is (converges at 172 s: 17,211
+   steps) over integration.l_atol, which leaves every run the same, so every trial costs the
+   same; 1 and 2 workers interleaved, median of 3; the trial loop's wall time (kernels
+   compiled before it).
 
 Usage: python3 bench/tune_bench.py [--quick] [--no-write]
 """
@@ -36,15 +37,7 @@ from ntrailer_sym.tune import run_tune  # noqa: E402
 
 MARK = "## 6. Tune: overhead per trial and 2 workers against 1"
 SCENARIO1 = ROOT / "scenarios" / "scenario1.toml"
-
-
-def spec_file(path: Path, name: str, t_final: float, trials: int, sampler: str) -> Path:
-    path.write_text(f"""
-name = "{name}"
-[scenes]
-files = ["{SCENARIO1}"]
-[run]
-t_final = {t_final}
+GAINS = """
 [[params]]
 field = "convergence.delta1"
 low = 25.0
@@ -53,6 +46,26 @@ high = 40.0
 field = "convergence.delta2"
 low = 5.0
 high = 20.0
+"""
+# a parameter that leaves the trajectory as it is (the L-rise tolerance is never reached), so
+# every trial costs the same whatever the sampler picks: a fair 1-against-2-worker comparison
+SAME_COST = """
+[[params]]
+field = "integration.l_atol"
+low = 1e-12
+high = 1e-11
+log = true
+"""
+
+
+def spec_file(path: Path, name: str, t_final: float, trials: int, sampler: str, params: str = "") -> Path:
+    path.write_text(f"""
+name = "{name}"
+[scenes]
+files = ["{SCENARIO1}"]
+[run]
+t_final = {t_final}
+{params or GAINS}
 [study]
 sampler = "{sampler}"
 trials = {trials}
@@ -115,12 +128,32 @@ def breakdown(tmp: Path, trials: int) -> dict[str, float]:
     return {k: v / trials for k, v in cost.items()}
 
 
+def _burn(n: int) -> float:
+    t = time.perf_counter()
+    total = 0
+    for i in range(n):
+        total += i * i
+    return time.perf_counter() - t
+
+
+def machine_parallelism(n: int = 3_000_000) -> float:
+    """What the machine gives two CPU-bound processes at once right now: time of one pure
+    Python loop alone / time of the same loop run twice in parallel (2.0 on two free cores)."""
+    import multiprocessing as mp
+
+    alone = _burn(n)
+    with mp.get_context("fork").Pool(2) as pool:
+        pair = max(pool.map(_burn, [n, n]))
+    return 2 * alone / pair
+
+
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     times: dict[int, list[float]] = {1: [], 2: []}
     cpu: dict[int, list[float]] = {1: [], 2: []}
     for k in range(repeats):
         for workers in (1, 2):
-            spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 60.0, trials, "tpe")
+            spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 400.0, trials, "tpe",
+                             SAME_COST)
             c0 = os.times()
             m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
             c1 = os.times()
@@ -128,8 +161,9 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             cpu[workers].append((c1.user - c0.user) + (c1.system - c0.system)
                                 + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
-    return {"trials": trials, "repeats": repeats, "t1": t1, "t2": t2, "speedup": t1 / t2, "times": times,
-            "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
+    available = [machine_parallelism() for _ in range(3)]
+    return {"available": statistics.median(available), "trials": trials, "repeats": repeats, "t1": t1, "t2": t2,
+            "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, float], load0: tuple, load1: tuple, date: str) -> str:
@@ -152,18 +186,20 @@ def section(over: list[dict], sp: dict, parts: dict[str, float], load0: tuple, l
               + f"; total {sum(parts.values()) * 1e3:.1f} ms. Optuna's own ask and tell on the RDB storage are "
                 "most of it."]
     verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
-    lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 cut to 60 s "
-                  "(every run a 6,000-step timeout, about the same cost whatever the sampler picks), 1 and 2 workers "
-                  f"interleaved, median of {sp['repeats']}; wall time of the trial loop (kernels compiled before it; "
-                  "the 2 workers are forked processes sharing the SQLite study).", "",
+    lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 as it is "
+                  "(converged at 172.1 s) over `integration.l_atol` in [1e-12, 1e-11], which leaves the trajectory "
+                  "unchanged, so every trial costs the same; 1 and 2 workers interleaved, median of "
+                  f"{sp['repeats']}; wall time of the trial loop (kernels compiled before it; the 2 workers are "
+                  "forked processes sharing the SQLite study).", "",
               "| workers | trial loop (median) | all repeats | CPU time of the call | speed-up | target |",
               "| ---: | ---: | --- | ---: | ---: | --- |",
               f"| 1 | {sp['t1']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][1])} | {sp['cpu'][1]:.2f} s "
               f"| 1.00x | |",
               f"| 2 | {sp['t2']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][2])} | {sp['cpu'][2]:.2f} s "
               f"| {sp['speedup']:.2f}x | >= 1.8x: {verdict} |", "",
-              "With other jobs on the machine (see the load average) the 2-worker figure is a lower bound: a worker "
-              "that waits for a core slows its half of the study.", ""]
+              f"Parallelism the machine offered in the same run: two pure-Python CPU loops at once ran "
+              f"{sp['available']:.2f}x as fast as one (2.00x on two free cores; median of 3). With other jobs on "
+              "the machine (see the load average) the 2-worker figure is bounded by that.", ""]
     return "\n".join(lines)
 
 
