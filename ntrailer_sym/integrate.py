@@ -22,7 +22,7 @@ import numpy as np
 from . import layout
 from .layout import Shape
 
-OUTCOMES = ("converged", "left-domain", "stalled", "timeout")
+OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
 FAILURE_KINDS = ("barrier not positive", "non-finite value", "L increased beyond round-off")
 
 
@@ -88,6 +88,17 @@ class IntegrationOptions:
 
 
 @dataclass(frozen=True)
+class Event:
+    """A sub-target switch of the escape strategy: from record ``record`` on (the same
+    time and state as the record before it), the controller steers to ``target``."""
+
+    t: float
+    record: int
+    target: tuple[float, float]
+    kind: str  # "reached" (within the switch radius) or "replanned" (after a stall)
+
+
+@dataclass(frozen=True)
 class Trajectory:
     """Recorded run. ``x`` rows follow ``state_names``; scalars are per record."""
 
@@ -108,6 +119,12 @@ class Trajectory:
     failure: str = ""  # for left-domain: which barrier and why
     wall_time: float = 0.0  # the integration itself
     compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
+    events: tuple[Event, ...] = ()  # escape: sub-target switches (each starts a new leg)
+    first_target: tuple[float, float] | None = None  # escape: the first leg's sub-target
+
+    def leg_starts(self) -> np.ndarray:
+        """Record index where each leg starts (0 and every event's record)."""
+        return np.array([0, *(e.record for e in self.events)], dtype=int)
 
     def save(self, path) -> None:  # noqa: ANN001
         np.savez_compressed(
@@ -116,21 +133,37 @@ class Trajectory:
             state_names=np.array(self.state_names), shape=np.array([self.shape.n, self.shape.q, self.shape.m]),
             outcome=np.array(self.outcome), failure=np.array(self.failure),
             counts=np.array([self.steps_accepted, self.steps_rejected]), t_end=np.array(self.t_end),
+            event_t=np.array([e.t for e in self.events], dtype=float),
+            event_record=np.array([e.record for e in self.events], dtype=int),
+            event_target=np.array([e.target for e in self.events], dtype=float).reshape(-1, 2),
+            event_kind=np.array([e.kind for e in self.events], dtype=str),
+            first_target=np.array(self.first_target if self.first_target else (), dtype=float),
         )
 
     @classmethod
     def load(cls, path) -> Trajectory:  # noqa: ANN001
         with np.load(path, allow_pickle=False) as z:
             n, q, m = (int(v) for v in z["shape"])
+            events: tuple[Event, ...] = ()
+            first = None
+            if "event_t" in z.files:
+                events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k)) for t, r, xy, k in
+                               zip(z["event_t"], z["event_record"], z["event_target"], z["event_kind"]))
+                first = tuple(float(v) for v in z["first_target"]) or None
             return cls(Shape(n, q, m), tuple(str(s) for s in z["state_names"]), z["t"], z["x"],
                        z["lyapunov"], z["lyapunov_dot"], z["sigma1"], z["sigma2"], z["min_barrier"],
                        z["step"], str(z["outcome"]), int(z["counts"][0]), int(z["counts"][1]),
-                       float(z["t_end"]), str(z["failure"]))
+                       float(z["t_end"]), str(z["failure"]), events=events, first_target=first)
 
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
-              target_radius: float, options: IntegrationOptions = IntegrationOptions()) -> Trajectory:
-    """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``."""
+              target_radius: float, options: IntegrationOptions = IntegrationOptions(),
+              arrive_without_stopping: bool = False) -> Trajectory:
+    """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``.
+
+    ``arrive_without_stopping``: end as ``converged`` as soon as the tractor is within
+    ``target_radius``, moving or not (one leg of a route, see ``escape``).
+    """
     shape = Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     params = np.ascontiguousarray(params, dtype=np.float64)
@@ -149,13 +182,13 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     start = time.perf_counter()
     module.integrate(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
                      options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1,
-                     rec_t, rec_x, rec_s, counters)
+                     rec_t, rec_x, rec_s, counters, 0.0)
     compile_time = time.perf_counter() - start
     start = time.perf_counter()
     module.integrate(x0, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
                      options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
                      options.v_tol, options.w_tol, options.stall_time, options.max_steps,
-                     rec_t, rec_x, rec_s, counters)
+                     rec_t, rec_x, rec_s, counters, 1.0 if arrive_without_stopping else 0.0)
     wall = time.perf_counter() - start
     nrec = int(counters[2])
     outcome = OUTCOMES[int(counters[3])]

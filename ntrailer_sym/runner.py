@@ -32,14 +32,28 @@ def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: boo
 
 def run(scenario: Scenario, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> RunResult:
+    """One run: with ``scenario.escape.enabled`` (the default) the escape strategy of
+    ``escape`` (route, legs, replans), else the paper's pure LbCS, one integration."""
     module = module or kernels_for(scenario)
     options = options or scenario.integration
+    if scenario.escape.enabled:
+        from . import escape
+        traj, report = escape.run(scenario, module, options)
+        return RunResult(scenario, traj, summarize(scenario, traj, report.as_dict()))
     traj = integrate(module, scenario.initial_state(), scenario.params(), target=scenario.target,
                      target_radius=scenario.target_radius, options=options)
     return RunResult(scenario, traj, summarize(scenario, traj))
 
 
-def summarize(scenario: Scenario, traj: Trajectory) -> dict:
+def leg_rises(traj: Trajectory) -> np.ndarray:
+    """Rise of L between consecutive records of the same leg (a switch changes L's target)."""
+    rises = np.diff(traj.lyapunov)
+    boundary = traj.leg_starts()[1:] - 1
+    rises[boundary[(boundary >= 0) & (boundary < len(rises))]] = -np.inf
+    return rises
+
+
+def summarize(scenario: Scenario, traj: Trajectory, escape: dict | None = None) -> dict:
     final = traj.x[-1]
     dist = math.hypot(final[0] - scenario.target[0], final[1] - scenario.target[1])
     xy = traj.x[:, :2]
@@ -61,7 +75,7 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
         "min_barrier": float(np.min(traj.min_barrier)),
         "L_start": float(traj.lyapunov[0]),
         "L_end": float(traj.lyapunov[-1]),
-        "L_max_rise": float(np.max(np.diff(traj.lyapunov), initial=0.0)),
+        "L_max_rise": float(np.max(leg_rises(traj), initial=0.0)),  # within legs
         "Ldot_max_rel_deviation": float(np.max(np.abs(traj.lyapunov_dot - ldot_target) / scale)),
         "path_length": path,
         "steps_accepted": traj.steps_accepted,
@@ -69,11 +83,18 @@ def summarize(scenario: Scenario, traj: Trajectory) -> dict:
         "records": int(len(traj.t)),
         "wall_time": traj.wall_time,
         "compile_time": traj.compile_time,
+        "strategy": "escape" if escape is not None else "pure LbCS",
+        "escape": escape,
+        "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind} for e in traj.events],
     }
 
 
 def one_line(summary: dict) -> str:
     extra = f" ({summary['failure']})" if summary["failure"] else ""
+    esc = summary.get("escape")
+    if esc and summary["outcome"] != "no-route":
+        extra += (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}, {esc['replans']} replans, "
+                  f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
             f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}, "
             f"steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "

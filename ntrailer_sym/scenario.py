@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import layout
+from .escape import EscapeOptions, parse_options
 from .integrate import METHODS, IntegrationOptions
 from .layout import Shape
 from .model import MDT_MODES
@@ -98,6 +99,7 @@ class Scenario:
     lines: tuple[Segment, ...]
     control: Control
     integration: IntegrationOptions
+    escape: EscapeOptions = EscapeOptions()  # [escape]: route-following escape from local minima (escape.py)
 
     @property
     def shape(self) -> Shape:
@@ -143,7 +145,7 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- schema
 _TOP = {"name", "description", "mdt", "robot", "start", "target", "limits", "workspace",
-        "ellipses", "lines", "control", "convergence", "integration"}
+        "ellipses", "lines", "control", "convergence", "integration", "escape"}
 _REQUIRED_TOP = {"robot", "start", "target", "limits", "workspace", "control", "convergence", "integration"}
 _TABLES: dict[str, tuple[set[str], set[str]]] = {
     # table: (required keys, optional keys)
@@ -334,7 +336,7 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
 
     scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
                         start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
-                        control, integration)
+                        control, integration, parse_options(data.get("escape"), r.fail))
     if check:
         check_start(scenario)
     return scenario

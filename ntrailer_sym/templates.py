@@ -114,13 +114,15 @@ def _all_finite(v):
 @njit(cache=True, nogil=True, error_model='numpy')
 def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l_atol,
               target_x, target_y, target_radius, v_tol, w_tol, stall_time, max_steps,
-              rec_t, rec_x, rec_s, counters):
+              rec_t, rec_x, rec_s, counters, arrive_without_stopping=0.0):
     """Guarded explicit Runge-Kutta with step halving (tableau tab_a, tab_b).
 
     A step is accepted only if every stage and the new state are inside the admissible
     domain (all barriers > 0 and finite) and L has not risen by more than
     l_rtol |L| + l_atol; otherwise it is retried with half the step, down to dt_min.
     After an accepted step the step doubles back towards dt.
+    With arrive_without_stopping > 0, reaching target_radius ends the run as converged
+    whatever the speed (a leg of a route ends there and the next one starts moving).
 
     rec_s columns: L, L-dot, sigma1, sigma2, smallest barrier, step used.
     counters out: accepted, rejected, records, status (0 converged, 1 left-domain,
@@ -230,7 +232,7 @@ def integrate(x_init, p, tab_a, tab_b, dt, t_final, dt_min, record_dt, l_rtol, l
                 next_rec += record_dt
         dist = sqrt((x[0] - target_x) ** 2 + (x[1] - target_y) ** 2)
         slow = abs(x[nx - 2]) < v_tol and abs(x[nx - 1]) < w_tol
-        if slow and dist <= target_radius:
+        if dist <= target_radius and (slow or arrive_without_stopping > 0.0):
             status = 0
             break
         if slow:

@@ -189,6 +189,7 @@ def test_real_kernels_report_a_local_minimum_as_stalled():
     doc = copy.deepcopy(doc)
     doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
     doc["integration"]["t_final"] = 200.0
+    doc["escape"] = {"enabled": False}  # the paper's pure LbCS (tests/test_escape.py: the escape gets out)
     result = runner.run(scenario.parse(doc, "trap.toml"))
     s = result.summary
     assert s["outcome"] == "stalled", s

@@ -1,0 +1,256 @@
+"""Escape from local minima: a global route on the static map, tracked leg by leg by the
+same generated Lyapunov controller.
+
+Why this keeps the paper's guarantee: a leg is one ordinary LbCS run whose target (tau1,
+tau2) is the leg's sub-target. The target is runtime data in the parameter vector
+(``layout`` field ``target``), so the kernels, every barrier (speed, turn rate, hitch
+angles, every body against every ellipse, segment and wall) and the guarded integrator
+are unchanged. Within a leg L is non-increasing (L-dot = -delta1 v^2 - delta2 omega^2) and
+every barrier stays positive, so each leg is as collision-free as a paper run; at a switch
+the state is continuous and only the target in L changes (L jumps, which is harmless: the
+barriers do not depend on the target). The last leg uses the real target and converges
+under the paper's rule (within the target radius, |v|, |omega| below the tolerances).
+
+The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
+
+1. ``route.feasibility``: a scene where the train provably cannot fit ends at once as
+   ``no-route`` with a one-line reason;
+2. ``route.plan`` with obstacles inflated by the half width plus ``margin``; a clear direct
+   segment gives one leg to the real target, i.e. exactly the paper's pure LbCS;
+3. intermediate legs end as soon as the tractor is within ``switch_radius`` of their
+   sub-target, without stopping (``arrive_without_stopping`` of the RK loop);
+4. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
+   from where the train stands, with a larger margin (then smaller ones if that has no
+   route), at most ``max_replans`` times.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from . import layout
+from .integrate import OUTCOMES, Event, IntegrationOptions, Trajectory, integrate
+
+if TYPE_CHECKING:
+    from .route import Route
+    from .scenario import Scenario
+
+Point2 = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class EscapeOptions:
+    """The ``[escape]`` table of a scenario file (all keys optional)."""
+
+    enabled: bool = True  # false: the paper's pure LbCS, one run to the target
+    margin: float = 3.0  # clearance planned beyond the bodies' half width (workspace units)
+    switch_radius: float = 5.0  # a route corner this close to the tractor counts as passed
+    lookahead: float = 50.0  # an intermediate leg aims this far beyond its corner (keeps the speed up)
+    stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
+    max_replans: int = 4  # replans after stalls before the run ends as stalled
+
+
+ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
+               "max_replans": int}
+
+
+def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOptions:
+    """Validate an ``[escape]`` table; ``fail(field, reason)`` builds the loader's one-line error."""
+    if table is None:
+        return EscapeOptions()
+    if not isinstance(table, dict):
+        raise fail("escape", f"must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - set(ESCAPE_KEYS))
+    if unknown:
+        raise fail(f"escape.{unknown[0]}", "unknown key")
+    values: dict[str, Any] = {}
+    for key, value in table.items():
+        where = f"escape.{key}"
+        kind = ESCAPE_KEYS[key]
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise fail(where, f"must be true or false, got {value!r}")
+        elif kind is int:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise fail(where, f"must be an integer >= 0, got {value!r}")
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise fail(where, f"must be a finite number, got {value!r}")
+            value = float(value)
+            if key == "margin" and value < 0:
+                raise fail(where, f"must be non-negative, got {value:g}")
+            if key != "margin" and value <= 0:
+                raise fail(where, f"must be positive, got {value:g}")
+        values[key] = value
+    return EscapeOptions(**values)
+
+
+@dataclass(frozen=True)
+class EscapeReport:
+    """What the strategy did, for summary.json."""
+
+    route: tuple[Point2, ...]  # the first plan's sub-targets (last: the target)
+    margin: float | None  # margin of the first plan (None: no plan was possible)
+    planning_time: float  # wall seconds in route.feasibility and route.plan, all replans
+    legs: int
+    replans: int
+    no_route: str = ""  # the reason, for outcome no-route
+    note: str = ""
+
+    def as_dict(self) -> dict:
+        return {"route": [list(p) for p in self.route], "margin": self.margin, "planning_time": self.planning_time,
+                "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note}
+
+
+def with_target(scenario: Scenario, params: np.ndarray, target: Point2) -> np.ndarray:
+    """A copy of ``params`` steering to ``target`` (the only field a leg changes)."""
+    out = params.copy()
+    f = layout.field(scenario.shape, "target")
+    out[f.offset: f.offset + 2] = target
+    return out
+
+
+def _margins(base: float, attempt: int) -> list[float]:
+    """Margins to try for plan number ``attempt`` (0: the first): grow with each stall, and
+    fall back to smaller ones (down to the bare half width) when a wide margin closes the map."""
+    first = base * (1.0 + 0.5 * attempt) if base > 0 else 0.5 * attempt
+    return [first, *(first * f for f in (0.5, 0.25) if first * f > 0.05), 0.0] if first > 0 else [0.0]
+
+
+def _plan(scenario: Scenario, base: float, attempt: int, start: Point2) -> Route | None:
+    from . import route  # shapely and networkx load only when a route is planned
+
+    for margin in _margins(base, attempt):
+        found = route.plan(scenario, margin, start=start)
+        if found is not None:
+            return found
+    return None
+
+
+def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
+        escape: EscapeOptions | None = None) -> tuple[Trajectory, EscapeReport]:
+    """Route, then one guarded integration per leg; the legs joined into one Trajectory."""
+    from . import route
+
+    esc = escape or scenario.escape
+    params = scenario.params()
+    x0 = scenario.initial_state()
+    clock = time.perf_counter()
+    blocked = route.feasibility(scenario)
+    if blocked is not None:
+        planning = time.perf_counter() - clock
+        return _no_route(scenario, module, x0, params, blocked.reason), EscapeReport(
+            (), None, planning, 0, 0, no_route=blocked.reason)
+    plan = _plan(scenario, esc.margin, 0, scenario.start_position)
+    planning = time.perf_counter() - clock
+    note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"
+    waypoints: deque[Point2] = deque(plan.waypoints if plan else (tuple(scenario.target),))
+    first_route = tuple(waypoints)
+
+    pieces: list[Trajectory] = []
+    events: list[Event] = []
+    offset_t, records, replans = 0.0, 0, 0
+    steps = [0, 0]
+    x = x0
+    outcome, failure = "timeout", ""
+    leg_options = replace(options, stall_time=esc.stall_time)
+    first_target: Point2 | None = None
+    kind = ""
+    while True:
+        _skip_reached(waypoints, x, esc.switch_radius)
+        final = len(waypoints) == 1
+        target, radius = (waypoints[0], scenario.target_radius) if final else _aim(scenario, x, waypoints[0], esc)
+        if first_target is None:
+            first_target = target
+        else:
+            events.append(Event(offset_t, records, target, kind))
+        remaining = options.t_final - offset_t
+        budget = options.max_steps - steps[0] - steps[1]
+        if remaining <= options.dt * 1e-6 or budget <= 0:
+            outcome = "timeout"
+            break
+        leg = integrate(module, x, with_target(scenario, params, target), target=target,
+                        target_radius=radius,
+                        options=replace(leg_options, t_final=remaining, max_steps=budget),
+                        arrive_without_stopping=not final)
+        pieces.append(replace(leg, t=leg.t + offset_t))
+        records += len(leg.t)
+        offset_t += leg.t_end
+        steps[0] += leg.steps_accepted
+        steps[1] += leg.steps_rejected
+        x = leg.x[-1].copy()
+        outcome, failure = leg.outcome, leg.failure
+        if leg.outcome == "converged":
+            if final:
+                break
+            waypoints.popleft()
+            kind = "reached"
+            continue
+        if leg.outcome != "stalled" or replans >= esc.max_replans:
+            break
+        replans += 1
+        clock = time.perf_counter()
+        again = _plan(scenario, esc.margin, replans, (float(x[0]), float(x[1])))
+        planning += time.perf_counter() - clock
+        waypoints = deque(again.waypoints if again else (tuple(scenario.target),))
+        kind = "replanned"
+    traj = _join(pieces, events, outcome, failure, steps, offset_t, first_target)
+    report = EscapeReport(first_route, plan.margin if plan else None, planning, len(pieces), replans, note=note)
+    return traj, report
+
+
+def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) -> tuple[Point2, float]:
+    """Sub-target and switch radius of an intermediate leg towards route corner ``corner``.
+
+    The sub-target lies ``E`` beyond the corner on the line from the tractor through it, and
+    the leg ends within ``E`` of it, i.e. about at the corner. The controller's speed scales
+    with the distance to its target (about |x0 - tau| / delta1 below v_max), so aiming beyond
+    the corner passes it at speed instead of slowing down towards it. E = ``lookahead``,
+    shortened so that the sub-target stays inside the walls (moved in by the half width);
+    below ``switch_radius`` the corner itself is the sub-target."""
+    px, py = float(x[0]), float(x[1])
+    d = math.hypot(corner[0] - px, corner[1] - py)
+    if d <= 1e-9:
+        return corner, esc.switch_radius
+    ux, uy = (corner[0] - px) / d, (corner[1] - py) / d
+    eta1, eta2 = scenario.workspace
+    wall = scenario.robot.half_width
+    reach = esc.lookahead
+    for c, u, eta in ((corner[0], ux, eta1), (corner[1], uy, eta2)):
+        if abs(u) > 1e-12:
+            reach = min(reach, ((eta - wall) * math.copysign(1.0, u) - c) / u)
+    if reach < esc.switch_radius:
+        return corner, esc.switch_radius
+    return (corner[0] + reach * ux, corner[1] + reach * uy), reach
+
+
+def _skip_reached(waypoints: deque, x: np.ndarray, radius: float) -> None:
+    """Drop intermediate sub-targets the tractor is already within ``radius`` of."""
+    while len(waypoints) > 1 and math.hypot(x[0] - waypoints[0][0], x[1] - waypoints[0][1]) <= radius:
+        waypoints.popleft()
+
+
+def _join(pieces: list[Trajectory], events: list[Event], outcome: str, failure: str, steps: list[int],
+          t_end: float, first_target: Point2 | None) -> Trajectory:
+    first = pieces[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in pieces])  # noqa: E731
+    return Trajectory(first.shape, first.state_names, cat("t"), cat("x"), cat("lyapunov"), cat("lyapunov_dot"),
+                      cat("sigma1"), cat("sigma2"), cat("min_barrier"), cat("step"), outcome, steps[0], steps[1],
+                      t_end, failure, sum(p.wall_time for p in pieces), sum(p.compile_time for p in pieces),
+                      events=tuple(events), first_target=first_target)
+
+
+def _no_route(scenario: Scenario, module: ModuleType, x0: np.ndarray, params: np.ndarray, reason: str) -> Trajectory:
+    """A one-record trajectory at the start (nothing was integrated)."""
+    L, ldot, s1, s2, minb, _ = module.evaluate(x0, params)
+    one = lambda v: np.array([float(v)])  # noqa: E731
+    return Trajectory(scenario.shape, tuple(module.STATE), one(0.0), x0[None].copy(), one(L), one(ldot), one(s1),
+                      one(s2), one(minb), one(scenario.integration.dt), OUTCOMES[4], 0, 0, 0.0, reason)

@@ -1,0 +1,295 @@
+"""Global routes on the static map, for the leg-by-leg escape strategy (``escape``).
+
+The tractor's reference point (midpoint between its axles) is planned for, with every
+obstacle inflated by ``r = B + margin`` (B: the bodies' half width with clearance) and the
+walls moved in by r. The plan is a shortest path in the reduced visibility graph of the
+inflated obstacles (shapely for the geometry, networkx for the search):
+
+* inflated obstacles are convex polygons that **contain** the true inflated sets (an
+  ellipse's offset curve enclosed by tangent lines, a segment's stadium by shapely's
+  buffer with the chord error added back), so a planned segment that misses the polygons
+  keeps at least r from the true obstacle;
+* nodes are the polygons' vertices pushed out by a small ``node_gap`` (so edges touching
+  them do not touch the collision polygons), kept only where they are free;
+* an edge is kept only if it is tangent to the polygon at both ends (the classic reduced
+  visibility graph: a shortest path bends only around convex corners) and misses every
+  collision polygon (shapely STRtree, one vectorised query) and stays inside the walls.
+
+Infeasibility is decided separately and conservatively (``feasibility``): the tractor's
+rectangle contains the disc of radius ``min(A_0, B)`` about its reference point, so if the
+free space of the obstacles inflated by that radius (polygons *inscribed* in the true
+inflated sets, so the free space is over-estimated) does not connect start and target, no
+collision-free motion exists and the scene is reported as ``no-route`` up front.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import networkx as nx
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon, box
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
+
+Point2 = tuple[float, float]
+ELLIPSE_SIDES = 16  # polygon sides per inflated ellipse
+SEGMENT_QUAD = 3  # shapely quad_segs for a segment's round caps
+NODE_GAP = 0.05  # nodes lie this far outside the collision polygons
+
+
+# ----------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class Route:
+    """Sub-targets after the start; the last one is the real target."""
+
+    waypoints: tuple[Point2, ...]
+    start: Point2
+    margin: float  # clearance planned beyond the half width
+    inflation: float  # B + margin
+    length: float
+    planning_time: float  # seconds of wall time
+
+    @property
+    def direct(self) -> bool:
+        return len(self.waypoints) == 1
+
+
+@dataclass(frozen=True)
+class NoRoute:
+    """No collision-free motion exists (a proven necessary condition fails)."""
+
+    reason: str
+    planning_time: float
+
+
+# ----------------------------------------------------------------------------- polygons
+def _ellipse_polygon(centre: Point2, semi: Point2, r: float, *, outer: bool, sides: int = ELLIPSE_SIDES) -> Polygon:
+    """Polygon of the axis-aligned ellipse inflated by r (Minkowski sum with a disc).
+
+    outer: intersection of the tangent half-planes x.u <= h(u), h(u) = sqrt(a^2 u1^2 + b^2 u2^2) + r
+    (support function of the inflated set) at ``sides`` normal directions: contains the set.
+    inner: convex hull of points of the offset curve: contained in the set.
+    """
+    a, b = semi
+    phi = 2 * np.pi * (np.arange(sides) + 0.5) / sides
+    u = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    if outer:
+        h = np.sqrt((a * u[:, 0]) ** 2 + (b * u[:, 1]) ** 2) + r
+        u2, h2 = np.roll(u, -1, axis=0), np.roll(h, -1)
+        det = u[:, 0] * u2[:, 1] - u[:, 1] * u2[:, 0]
+        vx = (h * u2[:, 1] - h2 * u[:, 1]) / det
+        vy = (u[:, 0] * h2 - u2[:, 0] * h) / det
+        pts = np.stack([vx, vy], axis=1)
+    else:
+        # the point of the offset curve with outward normal u: e(u) + r u, e(u) = (a^2 u1, b^2 u2) / h_E(u)
+        hE = np.sqrt((a * u[:, 0]) ** 2 + (b * u[:, 1]) ** 2)
+        pts = np.stack([a * a * u[:, 0] / hE, b * b * u[:, 1] / hE], axis=1) + r * u
+    return Polygon(pts + np.asarray(centre, dtype=float))
+
+
+def _segment_polygon(p: Point2, q: Point2, r: float, *, outer: bool) -> Polygon:
+    """The segment's stadium of radius r: shapely's buffer has its vertices on the arcs
+    (inside the stadium); dividing r by cos(half the arc step) makes the chords tangent."""
+    step = math.pi / 2 / SEGMENT_QUAD
+    radius = r / math.cos(step / 2) if outer else r
+    return LineString([p, q]).buffer(max(radius, 1e-9), quad_segs=SEGMENT_QUAD)
+
+
+def obstacle_polygons(scenario: Scenario, inflation: float | np.ndarray, *, outer: bool = True) -> list[Polygon]:
+    """One convex polygon per obstacle (ellipses first, then segments), inflated by ``inflation``
+    (a number, or one per obstacle)."""
+    count = len(scenario.ellipses) + len(scenario.lines)
+    r = np.broadcast_to(np.asarray(inflation, dtype=float), (count,))
+    polys = [_ellipse_polygon(e.centre, e.semi_axes, float(r[k]), outer=outer)
+             for k, e in enumerate(scenario.ellipses)]
+    q = len(scenario.ellipses)
+    polys += [_segment_polygon(s.start, s.end, float(r[q + k]), outer=outer) for k, s in enumerate(scenario.lines)]
+    return polys
+
+
+def _raw_obstacles(scenario: Scenario) -> list:
+    """Shapely geometry of the true obstacles (ellipses finely sampled, segments as lines)."""
+    out = []
+    for e in scenario.ellipses:
+        out.append(_ellipse_polygon(e.centre, e.semi_axes, 0.0, outer=False, sides=256))
+    out += [LineString([s.start, s.end]) for s in scenario.lines]
+    return out
+
+
+def obstacle_distances(scenario: Scenario, point: Point2) -> np.ndarray:
+    """Distance from ``point`` to every obstacle (ellipses first, then segments).
+
+    Ellipses via a 256-gon inscribed in the ellipse, so distances are over-estimated by at
+    most a * (1 - cos(pi/256)) ~ 1e-4 a; callers keep a relative safety factor."""
+    pt = Point(point)
+    return np.array([pt.distance(g) for g in _raw_obstacles(scenario)], dtype=float)
+
+
+def wall_distance(scenario: Scenario, point: Point2) -> float:
+    eta1, eta2 = scenario.workspace
+    return float(min(eta1 - abs(point[0]), eta2 - abs(point[1])))
+
+
+def robot_radius(scenario: Scenario) -> float:
+    """Radius of the disc about the tractor's reference point that its rectangle contains."""
+    return float(min(scenario.robot.half_lengths[0], scenario.robot.half_width))
+
+
+# ----------------------------------------------------------------------------- feasibility
+def feasibility(scenario: Scenario, start: Point2 | None = None) -> NoRoute | None:
+    """``NoRoute`` with a one-line reason if no collision-free motion can exist, else None.
+
+    Necessary conditions only (each is proven, never guessed): the target must leave room
+    for the tractor's disc, and start and target must lie in one connected component of the
+    free space with every obstacle inflated by the disc radius (inscribed polygons).
+    """
+    t0 = time.perf_counter()
+    start = start or scenario.start_position
+    rho = robot_radius(scenario) * (1 - 1e-6)
+    target = scenario.target
+    dist = obstacle_distances(scenario, target)
+    q = len(scenario.ellipses)
+    if len(dist) and dist.min() < rho * (1 - 1e-3):  # 1e-3: the distance's sampling error
+        k = int(np.argmin(dist))
+        what = f"ellipses[{k}]" if k < q else f"lines[{k - q}]"
+        return NoRoute(f"the target is {dist[k]:.3g} from {what}: the tractor (half width {rho:.3g} "
+                       "with clearances) cannot stand there", time.perf_counter() - t0)
+    if wall_distance(scenario, target) < rho:
+        return NoRoute(f"the target is {wall_distance(scenario, target):.3g} from the workspace boundary: "
+                       f"the tractor (half width {rho:.3g}) cannot stand there", time.perf_counter() - t0)
+    eta1, eta2 = scenario.workspace
+    polys = obstacle_polygons(scenario, rho, outer=False)
+    free = box(-eta1 + rho, -eta2 + rho, eta1 - rho, eta2 - rho)
+    if polys:
+        free = free.difference(shapely.union_all(polys))
+    s_pt, t_pt = Point(start), Point(target)
+    parts = list(getattr(free, "geoms", [free]))
+    for part in parts:
+        if part.distance(s_pt) < 1e-6:
+            if part.distance(t_pt) < 1e-6:
+                return None
+    return NoRoute(f"the obstacles, each widened by the tractor's half width {rho:.3g} (with clearances), "
+                   "separate the start from the target: the train cannot fit through", time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------------- planning
+class _Map:
+    """Collision polygons and visibility nodes at one inflation."""
+
+    def __init__(self, scenario: Scenario, inflation: float) -> None:
+        self.scenario = scenario
+        self.r = inflation
+        eta1, eta2 = scenario.workspace
+        self.box = (-eta1 + inflation, -eta2 + inflation, eta1 - inflation, eta2 - inflation)
+        self.polys = obstacle_polygons(scenario, inflation)
+        self.tree = shapely.STRtree(self.polys)
+        nodes, prev, nxt = [], [], []
+        for poly in obstacle_polygons(scenario, inflation + NODE_GAP):
+            ring = np.asarray(poly.exterior.coords)[:-1]
+            if shapely.is_ccw(poly.exterior) is False:
+                ring = ring[::-1]
+            nodes.append(ring)
+            prev.append(np.roll(ring, 1, axis=0))
+            nxt.append(np.roll(ring, -1, axis=0))
+        if nodes:
+            pts, pv, nx_ = np.concatenate(nodes), np.concatenate(prev), np.concatenate(nxt)
+            keep = self.inside_box(pts) & ~self.blocked_points(pts)
+            self.nodes, self.prev, self.next = pts[keep], pv[keep], nx_[keep]
+        else:
+            self.nodes = self.prev = self.next = np.zeros((0, 2))
+
+    def inside_box(self, pts: np.ndarray) -> np.ndarray:
+        x0, y0, x1, y1 = self.box
+        return (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
+
+    def blocked_points(self, pts: np.ndarray) -> np.ndarray:
+        out = np.zeros(len(pts), dtype=bool)
+        if len(pts) and self.polys:
+            hit = self.tree.query(shapely.points(pts), predicate="intersects")
+            out[hit[0]] = True
+        return out
+
+
+def _tangent(at: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Is the line from polygon vertex ``at`` towards ``other`` a supporting line there
+    (both neighbouring vertices on one side)?"""
+    d = other - at
+    c1 = d[..., 0] * (prev[..., 1] - at[..., 1]) - d[..., 1] * (prev[..., 0] - at[..., 0])
+    c2 = d[..., 0] * (nxt[..., 1] - at[..., 1]) - d[..., 1] * (nxt[..., 0] - at[..., 0])
+    return c1 * c2 >= -1e-12
+
+
+def _endpoint_inflation(scenario: Scenario, point: Point2, inflation: float) -> np.ndarray:
+    """Per-obstacle inflation for edges at ``point``: an obstacle closer than the inflation
+    is inflated only by 95% of its distance, so a point inside the margin can still leave.
+    (Walls need no such care: an edge from a point near a wall to a node inside the shrunk
+    walls stays in their convex hull.)"""
+    return np.minimum(inflation, 0.95 * obstacle_distances(scenario, point))
+
+
+def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> Route | None:
+    """Shortest route from ``start`` (default: the scenario's) to the target with every
+    obstacle inflated by B + ``margin``; None if the visibility graph has no path.
+
+    A clear direct segment gives the route (target,): that leg is pure LbCS."""
+    t0 = time.perf_counter()
+    start = tuple(map(float, start or scenario.start_position))
+    target = tuple(map(float, scenario.target))
+    r = scenario.robot.half_width + margin
+    s, t = np.asarray(start), np.asarray(target)
+    rs, rt = _endpoint_inflation(scenario, start, r), _endpoint_inflation(scenario, target, r)
+    direct = obstacle_polygons(scenario, np.minimum(rs, rt))
+    if not direct or _clear(s[None], t[None], shapely.STRtree(direct))[0]:
+        return Route((target,), start, margin, r, _dist(s, t), time.perf_counter() - t0)
+
+    m = _Map(scenario, r)
+    nodes, prev, nxt = m.nodes, m.prev, m.next
+    k = len(nodes)
+    if not k:
+        return None
+    graph = nx.Graph()
+    i, j = np.triu_indices(k, 1)
+    ok = _tangent(nodes[i], prev[i], nxt[i], nodes[j]) & _tangent(nodes[j], prev[j], nxt[j], nodes[i])
+    i, j = i[ok], j[ok]
+    ok = _clear(nodes[i], nodes[j], m.tree)
+    i, j = i[ok], j[ok]
+    graph.add_weighted_edges_from(zip(i.tolist(), j.tolist(), np.hypot(*(nodes[i] - nodes[j]).T).tolist()))
+    for label, point, rr in (("s", s, rs), ("t", t, rt)):
+        tree = m.tree if np.all(rr >= r) else shapely.STRtree(obstacle_polygons(scenario, rr))
+        others = np.broadcast_to(point, nodes.shape)
+        idx = np.flatnonzero(_tangent(nodes, prev, nxt, others) & _clear(others, nodes, tree))
+        graph.add_weighted_edges_from((label, int(a), float(w))
+                                      for a, w in zip(idx, np.hypot(*(nodes[idx] - point).T)))
+    if "s" not in graph or "t" not in graph:
+        return None
+
+    def where(label) -> np.ndarray:  # noqa: ANN001
+        return s if label == "s" else t if label == "t" else nodes[label]
+
+    try:
+        path = nx.astar_path(graph, "s", "t", heuristic=lambda a, b: _dist(where(a), where(b)), weight="weight")
+    except nx.NetworkXNoPath:
+        return None
+    pts = [where(p) for p in path]
+    length = float(sum(_dist(a, b) for a, b in zip(pts, pts[1:])))
+    waypoints = tuple((float(p[0]), float(p[1])) for p in pts[1:-1]) + (target,)
+    return Route(waypoints, start, margin, r, length, time.perf_counter() - t0)
+
+
+def _clear(a: np.ndarray, b: np.ndarray, tree: shapely.STRtree) -> np.ndarray:
+    """Which segments a[k] -> b[k] miss every polygon of ``tree``."""
+    ok = np.ones(len(a), dtype=bool)
+    if len(a) and len(tree.geometries):
+        hit = tree.query(shapely.linestrings(np.stack([a, b], axis=1)), predicate="intersects")
+        ok[hit[0]] = False
+    return ok
+
+
+def _dist(a: np.ndarray, b: np.ndarray) -> float:
+    return float(math.hypot(a[0] - b[0], a[1] - b[1]))
