@@ -97,7 +97,8 @@ def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOp
 class EscapeReport:
     """What the strategy did, for summary.json."""
 
-    route: tuple[Point2, ...]  # the first plan's sub-targets (last: the target)
+    route: tuple[Point2, ...]  # the first plan's corners (last: the target)
+    routes: tuple[tuple[float, Point2, tuple[Point2, ...]], ...]  # every plan: (time, from, corners)
     margin: float | None  # margin of the first plan (None: no plan was possible)
     planning_time: float  # wall seconds in route.feasibility and route.plan, all replans
     legs: int
@@ -106,7 +107,9 @@ class EscapeReport:
     note: str = ""
 
     def as_dict(self) -> dict:
-        return {"route": [list(p) for p in self.route], "margin": self.margin, "planning_time": self.planning_time,
+        return {"route": [list(p) for p in self.route],
+                "routes": [{"t": t, "from": list(a), "corners": [list(p) for p in c]} for t, a, c in self.routes],
+                "margin": self.margin, "planning_time": self.planning_time,
                 "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note}
 
 
@@ -148,12 +151,13 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     if blocked is not None:
         planning = time.perf_counter() - clock
         return _no_route(scenario, module, x0, params, blocked.reason), EscapeReport(
-            (), None, planning, 0, 0, no_route=blocked.reason)
+            (), (), planning, 0, 0, no_route=blocked.reason)
     plan = _plan(scenario, esc.margin, 0, scenario.start_position)
     planning = time.perf_counter() - clock
     note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"
     waypoints: deque[Point2] = deque(plan.waypoints if plan else (tuple(scenario.target),))
     first_route = tuple(waypoints)
+    routes = [(0.0, tuple(scenario.start_position), first_route)]
 
     pieces: list[Trajectory] = []
     events: list[Event] = []
@@ -198,12 +202,16 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
             break
         replans += 1
         clock = time.perf_counter()
-        again = _plan(scenario, esc.margin, replans, (float(x[0]), float(x[1])))
+        ahead = _straighten(scenario, x, esc.switch_radius * 3.0, replans)
+        origin = ahead or (float(x[0]), float(x[1]))
+        again = _plan(scenario, esc.margin, replans, origin)
         planning += time.perf_counter() - clock
-        waypoints = deque(again.waypoints if again else (tuple(scenario.target),))
+        waypoints = deque(((ahead,) if ahead else ()) + (again.waypoints if again else (tuple(scenario.target),)))
+        routes.append((offset_t, (float(x[0]), float(x[1])), tuple(waypoints)))
         kind = "replanned"
-    traj = _join(pieces, events, outcome, failure, steps, offset_t, first_target)
-    report = EscapeReport(first_route, plan.margin if plan else None, planning, len(pieces), replans, note=note)
+    traj = replace(_join(pieces, events, outcome, failure, steps, offset_t, first_target), routes=tuple(routes))
+    report = EscapeReport(first_route, tuple(routes), plan.margin if plan else None, planning, len(pieces), replans,
+                          note=note)
     return traj, report
 
 
@@ -230,6 +238,32 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) 
     if reach < esc.switch_radius:
         return corner, esc.switch_radius
     return (corner[0] + reach * ux, corner[1] + reach * uy), reach
+
+
+def _straighten(scenario: Scenario, x: np.ndarray, distance: float, attempt: int) -> Point2 | None:
+    """After a stall: a point ``distance`` ahead of the tractor along one of the train's own
+    axes (the last trailer's heading, the first trailer's, the tractor's; stall number
+    ``attempt`` starts at a different one), else half as far, if the segment to it keeps the
+    tractor's disc clear of every obstacle and the walls. Driving there pulls the trailers
+    out along the chain, out of the wedge they stalled in; the route is planned from it."""
+    from . import route
+
+    n = scenario.robot.trailers
+    px, py = float(x[0]), float(x[1])
+    eta1, eta2 = scenario.workspace
+    wall = scenario.robot.half_width
+    rho = route.robot_radius(scenario)
+    headings = [float(x[2 + n]), float(x[3]), float(x[2])] if n >= 1 else [float(x[2])]
+    shift = (attempt - 1) % len(headings)
+    headings = headings[shift:] + headings[:shift]
+    for d in (distance, 0.5 * distance):
+        for th in headings:
+            p = (px + d * math.cos(th), py + d * math.sin(th))
+            if abs(p[0]) > eta1 - wall or abs(p[1]) > eta2 - wall:
+                continue
+            if route.segment_clear(scenario, (px, py), p, rho):
+                return p
+    return None
 
 
 def _skip_reached(waypoints: deque, x: np.ndarray, radius: float) -> None:

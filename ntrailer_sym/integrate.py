@@ -121,6 +121,8 @@ class Trajectory:
     compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
     events: tuple[Event, ...] = ()  # escape: sub-target switches (each starts a new leg)
     first_target: tuple[float, float] | None = None  # escape: the first leg's sub-target
+    routes: tuple[tuple[float, tuple[float, float], tuple[tuple[float, float], ...]], ...] = ()  # escape: every
+    # plan as (time, from, corners), the last corner being the target
 
     def leg_starts(self) -> np.ndarray:
         """Record index where each leg starts (0 and every event's record)."""
@@ -138,6 +140,9 @@ class Trajectory:
             event_target=np.array([e.target for e in self.events], dtype=float).reshape(-1, 2),
             event_kind=np.array([e.kind for e in self.events], dtype=str),
             first_target=np.array(self.first_target if self.first_target else (), dtype=float),
+            route_t=np.array([r[0] for r in self.routes], dtype=float),
+            route_points=np.array([p for r in self.routes for p in (r[1], *r[2])], dtype=float).reshape(-1, 2),
+            route_sizes=np.array([1 + len(r[2]) for r in self.routes], dtype=int),
         )
 
     @classmethod
@@ -145,15 +150,20 @@ class Trajectory:
         with np.load(path, allow_pickle=False) as z:
             n, q, m = (int(v) for v in z["shape"])
             events: tuple[Event, ...] = ()
-            first = None
+            first, routes = None, ()
             if "event_t" in z.files:
                 events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k)) for t, r, xy, k in
                                zip(z["event_t"], z["event_record"], z["event_target"], z["event_kind"]))
                 first = tuple(float(v) for v in z["first_target"]) or None
+                ends = np.cumsum(z["route_sizes"])
+                pts = [tuple(map(float, p)) for p in z["route_points"]]
+                routes = tuple((float(t), pts[e - k], tuple(pts[e - k + 1: e]))
+                               for t, k, e in zip(z["route_t"], z["route_sizes"], ends))
             return cls(Shape(n, q, m), tuple(str(s) for s in z["state_names"]), z["t"], z["x"],
                        z["lyapunov"], z["lyapunov_dot"], z["sigma1"], z["sigma2"], z["min_barrier"],
                        z["step"], str(z["outcome"]), int(z["counts"][0]), int(z["counts"][1]),
-                       float(z["t_end"]), str(z["failure"]), events=events, first_target=first)
+                       float(z["t_end"]), str(z["failure"]), events=events, first_target=first,
+                       routes=routes)
 
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],

@@ -102,6 +102,22 @@ def _body_polys(scenario: Scenario, state: np.ndarray) -> tuple[list, list]:
     return list(rects), colours
 
 
+def draw_escape(ax, trajectory: Trajectory) -> None:  # noqa: ANN001
+    """Escape runs: planned routes (dashed), sub-targets (x) and the switch points (diamonds)."""
+    routes = trajectory.routes
+    for k, (_, start, corners) in enumerate(routes):
+        pts = np.array([start, *corners], dtype=float)
+        ax.plot(pts[:, 0], pts[:, 1], color="tab:purple", lw=0.9, ls="--", alpha=0.8,
+                label="planned route" + ("s (one per plan)" if len(routes) > 1 else "") if k == 0 else None)
+    targets = ([trajectory.first_target] if trajectory.first_target else []) + [e.target for e in trajectory.events]
+    if len(targets) > 1:
+        xy = np.array(targets, dtype=float)
+        ax.plot(xy[:-1, 0], xy[:-1, 1], "x", color="tab:purple", ms=7, ls="none", label="sub-targets of the legs")
+    if trajectory.events:
+        sw = trajectory.x[[e.record for e in trajectory.events], :2]
+        ax.plot(sw[:, 0], sw[:, 1], "D", color="tab:orange", ms=4, ls="none", label="sub-target switches")
+
+
 def trajectory_figure(scenario: Scenario, trajectory: Trajectory, *, snapshots: int = 9) -> Figure:
     eta1, eta2 = scenario.workspace
     axes_width = 6.4
@@ -110,6 +126,7 @@ def trajectory_figure(scenario: Scenario, trajectory: Trajectory, *, snapshots: 
     draw_scene(ax, scenario)
     x = trajectory.x
     ax.plot(x[:, 0], x[:, 1], color=TRACTOR_COLOUR, lw=1.0, label="tractor path $(x_0, y_0)$")
+    draw_escape(ax, trajectory)
     idx = snapshot_indices(scenario, trajectory, snapshots)
     for k in idx[:-1]:
         polys, colours = _body_polys(scenario, x[k])
@@ -298,6 +315,11 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
     x = trajectory.x
     idx = frame_indices(trajectory, fps, max_frames, speedup)
     (trail,) = ax.plot([], [], color=TRACTOR_COLOUR, lw=1.0, label="tractor path")
+    draw_escape(ax, trajectory)
+    # escape: the current leg's sub-target, moved at every switch event
+    leg_targets = [trajectory.first_target] + [e.target for e in trajectory.events] if trajectory.first_target else []
+    leg_starts = trajectory.leg_starts()
+    (aim,) = ax.plot([], [], marker="*", ms=11, color="tab:purple", ls="none", label="current sub-target")
     polys, colours = _body_polys(scenario, x[idx[0]])
     bodies = PolyCollection(polys, facecolors=colours, edgecolors="black", linewidths=0.5, alpha=0.75)
     ax.add_collection(bodies)
@@ -310,10 +332,14 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
         with writer.saving(fig, str(path), dpi=dpi):
             for k in idx:
                 trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
+                if leg_targets:
+                    leg = int(np.searchsorted(leg_starts, k, side="right")) - 1
+                    aim.set_data([leg_targets[leg][0]], [leg_targets[leg][1]])
                 polys, _ = _body_polys(scenario, x[k])
                 bodies.set_verts(polys)
                 clock.set_text(f"t = {trajectory.t[k]:6.1f} s   v = {x[k, -2]:+.2f}   "
-                               f"$\\omega$ = {x[k, -1]:+.2f}")
+                               f"$\\omega$ = {x[k, -1]:+.2f}"
+                               + (f"   leg {leg + 1}/{len(leg_targets)}" if leg_targets else ""))
                 writer.grab_frame()
                 bar.update()
     finally:

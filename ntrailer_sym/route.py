@@ -282,6 +282,14 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
     return Route(waypoints, start, margin, r, length, time.perf_counter() - t0)
 
 
+def segment_clear(scenario: Scenario, a: Point2, b: Point2, inflation: float) -> bool:
+    """Does the segment a -> b keep ``inflation`` from every obstacle (less near its ends
+    where they are closer, see ``_endpoint_inflation``)?"""
+    r = np.minimum(_endpoint_inflation(scenario, a, inflation), _endpoint_inflation(scenario, b, inflation))
+    polys = obstacle_polygons(scenario, r)
+    return not polys or bool(_clear(np.asarray(a, float)[None], np.asarray(b, float)[None], shapely.STRtree(polys))[0])
+
+
 def _clear(a: np.ndarray, b: np.ndarray, tree: shapely.STRtree) -> np.ndarray:
     """Which segments a[k] -> b[k] miss every polygon of ``tree``."""
     ok = np.ones(len(a), dtype=bool)
