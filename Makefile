@@ -7,9 +7,10 @@ MDT ?= exact
 CHECK_Q ?= 1
 CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
+SEEDS ?= 3
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
-.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
+.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios fields clean
 
 setup:            ## install the project and its test tools (editable)
 	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
@@ -41,6 +42,9 @@ bench:            ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the be
 
 scenarios:        ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
+
+fields:           ## escape benchmark on random scenes -> out/fields (SEEDS=3 per family, level and n)
+	$(NTRAILER) fields --out out/fields --seeds $(SEEDS)
 
 clean:
 	rm -rf out .pytest_cache

@@ -96,6 +96,28 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fields(args: argparse.Namespace) -> int:
+    from . import fields
+
+    args.families = args.families or list(fields.FAMILIES)
+    args.trailers = args.trailers or list(fields.TRAILERS)
+    unknown = sorted(set(args.families) - set(fields.FAMILIES))
+    if unknown:
+        raise InputError(f"fields: --families: unknown family {unknown[0]!r}; one of {', '.join(fields.FAMILIES)}")
+    bad_n = sorted(set(args.trailers) - set(fields.TRAILERS))
+    if bad_n:
+        raise InputError(f"fields: --trailers: {bad_n[0]} is not one of {', '.join(map(str, fields.TRAILERS))}")
+    if args.seeds < 1 or args.workers is not None and args.workers < 1:
+        raise InputError("fields: --seeds and --workers must be >= 1")
+    result = fields.run_benchmark(Path(args.out), families=args.families, trailers=args.trailers,
+                                  seeds=range(args.first_seed, args.first_seed + args.seeds), workers=args.workers,
+                                  progress=not args.no_progress)
+    print(result["table"])
+    print(f"{result['scenes']} scenes x 2 strategies in {result['seconds']:.0f} s; wrote {args.out}/rows.csv, "
+          f"summary.csv, summary.md, success_vs_density.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ntrailer",
@@ -160,6 +182,23 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--x-axis", help="summary: field on the x axis of the success map")
     sw.add_argument("--y-axis", help="summary: field on the y axis of the success map")
     sw.set_defaults(func=cmd_sweep)
+
+    fl = sub.add_parser("fields", help="benchmark pure LbCS against the escape strategy on random scenes",
+                        description="Seeded random scenes (ellipse fields of several densities, walls with gaps, "
+                                    "line mazes, narrow corridors, bays; and Scenario 1 with its ellipses at random "
+                                    "places) for n in {1, 4, 8, 12}; each run with pure LbCS and with the escape "
+                                    "strategy. Prints a table and writes rows.csv, summary.csv, summary.md and "
+                                    "success_vs_density.png into --out.")
+    fl.add_argument("--out", default="out/fields", help="output folder (default out/fields)")
+    fl.add_argument("--families", nargs="+", metavar="FAMILY",
+                    help="scene families (default all: ellipses walls maze narrow bay s1-random)")
+    fl.add_argument("--trailers", nargs="+", type=int, metavar="N",
+                    help="numbers of trailers (default 1 4 8 12; s1-random is always 4)")
+    fl.add_argument("--seeds", type=int, default=3, help="seeds per family, level and n (default 3)")
+    fl.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    fl.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
+    fl.add_argument("--no-progress", action="store_true", help="no progress counter")
+    fl.set_defaults(func=cmd_fields)
     return parser
 
 

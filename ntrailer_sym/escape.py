@@ -151,7 +151,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     if blocked is not None:
         planning = time.perf_counter() - clock
         return _no_route(scenario, module, x0, params, blocked.reason), EscapeReport(
-            (), (), planning, 0, 0, no_route=blocked.reason)
+            (), (), None, planning, 0, 0, no_route=blocked.reason)
     plan = _plan(scenario, esc.margin, 0, scenario.start_position)
     planning = time.perf_counter() - clock
     note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"

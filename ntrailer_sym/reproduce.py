@@ -2,7 +2,9 @@
 
 ``python -m ntrailer_sym.reproduce`` (``make scenarios``) runs ``scenarios/scenario{1,2,3}.toml``,
 writes ``trajectory.npz``, ``summary.json``, ``verification.json`` and the figures into
-``out/<scenario>/`` and prints one table row per scenario:
+``out/<scenario>/`` and prints one table row per scenario; each scenario runs twice, as the
+paper's pure LbCS (whatever the file's ``[escape]`` table says) and with the escape strategy
+(``escape.py``; written into ``out/<scenario>/escape/``):
 
     scenario | outcome | time to converge | smallest true clearance | largest L-dot deviation | wall time
 
@@ -19,7 +21,8 @@ What is verified (``verify``), without using the barrier functions for the geome
   corner is the worst), the clearance in between is at least (c_k + c_{k+1} - d_k) / 2 (first
   order in the step: within one record the bodies turn by at most ~omega_max dt);
 * Lyapunov facts: L never rises between records beyond round-off (the integrator's own
-  tolerance l_rtol |L| + l_atol), and L-dot = -delta1 v^2 - delta2 omega^2 at every record
+  tolerance l_rtol |L| + l_atol; for an escape run within each leg, since a sub-target switch
+  changes the target in L), and L-dot = -delta1 v^2 - delta2 omega^2 at every record
   (largest relative deviation, scaled by max(1, |target|)).
 
 The random obstacle sizes (and Scenario 3's random positions) in the scenario files were drawn with
@@ -176,7 +179,7 @@ def verify_details(scenario: Scenario, trajectory: Trajectory, summary: dict | N
     k_between = int(np.argmin(between)) if len(between) else 0
     opts = scenario.integration
     L = trajectory.lyapunov
-    rises = np.diff(L)
+    rises = runner.leg_rises(trajectory)  # an escape run's sub-target switches start a new L
     allowed = opts.l_rtol * np.abs(L[:-1]) + opts.l_atol
     d1, d2 = scenario.control.delta1, scenario.control.delta2
     target = -d1 * trajectory.x[:, -2] ** 2 - d2 * trajectory.x[:, -1] ** 2
@@ -208,6 +211,8 @@ def verify_details(scenario: Scenario, trajectory: Trajectory, summary: dict | N
         "L_non_increasing": bool(np.all(rises <= allowed)),
         "Ldot_max_rel_deviation": float(dev.max()),
         "wall_time": trajectory.wall_time,
+        "strategy": summary.get("strategy", "pure LbCS"),
+        "legs": len(trajectory.events) + 1,
     }
     bay = bay_lines(scenario)
     if bay is not None:
@@ -261,17 +266,23 @@ def write_doc_figure(scenario: Scenario, trajectory: Trajectory, path: Path) -> 
 
 
 def run_one(path: Path, out: Path | None, *, plots_fmt: str | None, animate: bool, docs: Path | None,
-            quiet: bool = False) -> dict:
+            quiet: bool = False, escape: bool = False) -> dict:
+    """Run and verify one scenario: the paper's pure LbCS (whatever the file's ``[escape]``
+    says), or with ``escape`` the escape strategy (into OUT/<name>/escape/)."""
     sc = load(path)
+    sc = replace(sc, escape=replace(sc.escape, enabled=escape))
     module = runner.kernels_for(sc)
     # compile (or load numba's cache) outside the timed run
-    runner.run(sc, options=replace(sc.integration, t_final=sc.integration.dt), module=module)
+    runner.run(replace(sc, escape=replace(sc.escape, enabled=False)),
+               options=replace(sc.integration, t_final=sc.integration.dt), module=module)
     started = time.perf_counter()
     result = runner.run(sc, module=module)
     row = verify(sc, result.trajectory, result.summary)
-    row["total_time"] = time.perf_counter() - started  # integration + independent checks
+    row["total_time"] = time.perf_counter() - started  # integration (+ route planning) + independent checks
+    if escape:
+        row["scenario"] = f"{sc.name} + escape ({row['legs']} legs)"
     if out is not None:
-        target = out / sc.name
+        target = out / sc.name / "escape" if escape else out / sc.name
         runner.write_outputs(result, target)
         (target / "verification.json").write_text(json.dumps(row, indent=2) + "\n")
         if plots_fmt:
@@ -281,7 +292,7 @@ def run_one(path: Path, out: Path | None, *, plots_fmt: str | None, animate: boo
                 plots.write_animation(sc, result.trajectory, target / plots.animation_filename(),
                                       progress=not quiet)
     if docs is not None:
-        write_doc_figure(sc, result.trajectory, docs / f"{sc.name}.png")
+        write_doc_figure(sc, result.trajectory, docs / f"{sc.name}{'_escape' if escape else ''}.png")
     return row
 
 
@@ -309,15 +320,16 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.scenarios:
         path = scenario_path(name)
         print(f"reproduce: running {path} ...", file=sys.stderr, flush=True)
-        try:
-            row = run_one(path, out, plots_fmt=None if args.no_plots else args.format, animate=args.animate,
-                          docs=docs)
-        except ScenarioError as err:
-            print(f"reproduce: error: {err}", file=sys.stderr)
-            return 2
-        print(f"reproduce: {row['scenario']}: {_outcome(row)}, smallest clearance {row['min_clearance']:.3f}, "
-              f"{'ok' if row['ok'] else 'CHECK FAILED'}", file=sys.stderr, flush=True)
-        rows.append(row)
+        for escape in (False, True):  # the paper's pure LbCS, then the escape strategy
+            try:
+                row = run_one(path, out, plots_fmt=None if args.no_plots else args.format, animate=args.animate,
+                              docs=docs, escape=escape)
+            except ScenarioError as err:
+                print(f"reproduce: error: {err}", file=sys.stderr)
+                return 2
+            print(f"reproduce: {row['scenario']}: {_outcome(row)}, smallest clearance {row['min_clearance']:.3f}, "
+                  f"{'ok' if row['ok'] else 'CHECK FAILED'}", file=sys.stderr, flush=True)
+            rows.append(row)
     print(table(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")

@@ -23,6 +23,7 @@ SCENARIOS = reproduce.SCENARIO_DIR
 
 def run_verified(name: str, **changes):
     sc = load(SCENARIOS / f"{name}.toml")
+    sc = replace(sc, escape=replace(sc.escape, enabled=False))  # the paper's pure LbCS
     if changes:
         sc = replace(sc, integration=replace(sc.integration, **changes))
     result = runner.run(sc)

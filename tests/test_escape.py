@@ -1,0 +1,184 @@
+"""The escape strategy (escape.py): a map where pure LbCS stalls is solved, and every leg
+keeps the paper's facts (L non-increasing, L-dot identity, every barrier positive, true
+clearance by independent geometry); leg switching; the off switch; no-route up front.
+
+All scenes have Scenario 1's shape (n=4, q=8, m=4), so one compiled module serves them all."""
+
+from __future__ import annotations
+
+import copy
+import json
+import tomllib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ntrailer_sym import escape, geometry, integrate, runner
+from ntrailer_sym.cli import main as cli_main
+from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.scenario import ScenarioError, parse
+
+DOC = tomllib.loads((PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text())
+
+
+def trap_doc() -> dict:
+    """Scenario 1 with a 7 x 4 ellipse at (0, 20) across the start-target line: pure LbCS
+    stalls in front of it (tests/test_integrator.py)."""
+    doc = copy.deepcopy(DOC)
+    doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
+    doc["integration"]["t_final"] = 400.0
+    return doc
+
+
+@pytest.fixture(scope="module")
+def trap_runs():
+    sc = parse(trap_doc(), "trap.toml")
+    module = runner.kernels_for(sc)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    esc = runner.run(sc, module=module)
+    return sc, module, pure, esc
+
+
+def test_escape_reaches_the_target_where_pure_lbcs_stalls(trap_runs):
+    sc, _, pure, esc = trap_runs
+    assert pure.summary["outcome"] == "stalled"
+    s = esc.summary
+    assert s["outcome"] == "converged", s
+    assert s["final_distance"] <= sc.target_radius
+    assert abs(s["final_v"]) < sc.integration.v_tol and abs(s["final_omega"]) < sc.integration.w_tol
+    assert s["strategy"] == "escape" and s["escape"]["legs"] == len(s["events"]) + 1 >= 2
+    # the last leg steers to the real target
+    assert tuple(esc.trajectory.events[-1].target) == tuple(sc.target)
+
+
+def test_every_leg_keeps_the_lyapunov_and_guard_facts(trap_runs):
+    """Per leg, recomputed by the kernels with that leg's target: the recorded L is that leg's
+    L, it never rises beyond round-off, L-dot = -d1 v^2 - d2 w^2, and every barrier is > 0."""
+    sc, module, _, esc = trap_runs
+    traj = esc.trajectory
+    targets = [traj.first_target] + [e.target for e in traj.events]
+    starts = [*traj.leg_starts(), len(traj.t)]
+    opts = sc.integration
+    d1, d2 = sc.control.delta1, sc.control.delta2
+    base = sc.params()
+    for leg, target in enumerate(targets):
+        lo, hi = starts[leg], starts[leg + 1]
+        assert hi - lo >= 2
+        p = escape.with_target(sc, base, target)
+        picks = np.unique(np.linspace(lo, hi - 1, 25).astype(int))
+        for k in picks:
+            L, ldot, *_ = module.evaluate(traj.x[k], p)
+            assert L == pytest.approx(traj.lyapunov[k], rel=1e-12)
+            assert np.all(module.barriers(traj.x[k], p) > 0.0)
+        L = traj.lyapunov[lo:hi]
+        assert np.all(np.diff(L) <= opts.l_rtol * np.abs(L[:-1]) + opts.l_atol)
+        v, w = traj.x[lo:hi, -2], traj.x[lo:hi, -1]
+        ident = -d1 * v ** 2 - d2 * w ** 2
+        assert np.max(np.abs(traj.lyapunov_dot[lo:hi] - ident) / np.maximum(1.0, np.abs(ident))) < 1e-9
+    assert np.all(traj.min_barrier > 0.0)
+    assert esc.summary["L_max_rise"] <= opts.l_rtol * np.abs(traj.lyapunov).max() + opts.l_atol
+
+
+def test_escape_run_is_collision_free_by_independent_geometry(trap_runs):
+    sc, _, _, esc = trap_runs
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    tc = geometry.trajectory_clearance(esc.trajectory.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+    assert tc.minimum > 0.0
+
+
+def test_switch_events_are_continuous_and_recorded(trap_runs, tmp_path):
+    sc, _, _, esc = trap_runs
+    traj = esc.trajectory
+    ts = [e.t for e in traj.events]
+    assert ts == sorted(ts) and ts[0] > 0.0
+    for e in traj.events:
+        # a new leg starts from the state the previous leg ended in, at the same time
+        assert traj.t[e.record] == pytest.approx(e.t) and traj.t[e.record - 1] == pytest.approx(e.t)
+        np.testing.assert_array_equal(traj.x[e.record], traj.x[e.record - 1])
+        if e.kind == "reached":  # the tractor was moving when it switched: no stop at sub-targets
+            assert abs(traj.x[e.record, -2]) > sc.integration.v_tol
+    # trajectory.npz and summary.json keep the events and the routes
+    runner.write_outputs(esc, tmp_path)
+    again = integrate.Trajectory.load(tmp_path / "trajectory.npz")
+    assert again.events == traj.events and again.routes == traj.routes and again.first_target == traj.first_target
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [ev["t"] for ev in summary["events"]] == ts
+    assert summary["escape"]["routes"][0]["corners"][-1] == list(sc.target)
+
+
+def test_arrive_without_stopping_ends_a_leg_at_the_radius_while_moving(trap_runs):
+    sc, module, *_ = trap_runs
+    opts = replace(sc.integration, t_final=60.0)
+    go = integrate.integrate(module, sc.initial_state(), sc.params(), target=sc.target, target_radius=100.0,
+                             options=opts, arrive_without_stopping=True)
+    dist = np.hypot(*(go.x[-1, :2] - np.array(sc.target)))
+    assert go.outcome == "converged" and dist <= 100.0 and abs(go.x[-1, -2]) > 0.1
+    # the same run without it keeps going (the paper's rule needs |v|, |omega| < tol)
+    stay = integrate.integrate(module, sc.initial_state(), sc.params(), target=sc.target, target_radius=100.0,
+                               options=replace(opts, t_final=go.t_end + 1.0))
+    assert stay.outcome == "timeout"
+
+
+def test_clear_direct_line_is_exactly_pure_lbcs():
+    doc = copy.deepcopy(DOC)
+    doc["target"]["position"] = [30.0, 50.0]  # along y = 50, far from every obstacle
+    doc["integration"]["t_final"] = 30.0
+    sc = parse(doc, "direct.toml")
+    esc = runner.run(sc)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)))
+    assert esc.summary["escape"]["legs"] == 1 and not esc.trajectory.events
+    np.testing.assert_array_equal(esc.trajectory.x, pure.trajectory.x)
+    np.testing.assert_array_equal(esc.trajectory.lyapunov, pure.trajectory.lyapunov)
+
+
+def test_escape_off_switch_in_the_file_gives_pure_lbcs():
+    doc = trap_doc()
+    doc["escape"] = {"enabled": False}
+    doc["integration"]["t_final"] = 5.0
+    sc = parse(doc, "off.toml")
+    assert sc.escape.enabled is False
+    res = runner.run(sc)
+    direct = integrate.integrate(runner.kernels_for(sc), sc.initial_state(), sc.params(), target=sc.target,
+                                 target_radius=sc.target_radius, options=sc.integration)
+    np.testing.assert_array_equal(res.trajectory.x, direct.x)
+    assert res.summary["strategy"] == "pure LbCS" and res.summary["escape"] is None
+
+
+def no_route_doc() -> dict:
+    doc = copy.deepcopy(DOC)
+    doc["lines"] = [{"from": [20.0, -60.0], "to": [20.0, -1.0]}, {"from": [20.0, 1.0], "to": [20.0, 60.0]},
+                    {"from": [-50.0, -50.0], "to": [-40.0, -50.0]}, {"from": [-50.0, -40.0], "to": [-40.0, -40.0]}]
+    return doc
+
+
+def test_no_route_is_reported_up_front(tmp_path, capsys):
+    sc = parse(no_route_doc(), "wall.toml")
+    res = runner.run(sc)
+    s = res.summary
+    assert s["outcome"] == "no-route" and s["steps_accepted"] == 0 and s["time"] == 0.0
+    assert "cannot fit" in s["failure"] and s["escape"]["no_route"] == s["failure"]
+    # the same map as a file, through the command line: one line, written outputs, exit 0
+    text = (PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text()
+    head, rest = text.split("[[lines]]", 1)
+    walls = "".join(f"[[lines]]\nfrom = {seg['from']}\nto = {seg['to']}\n" for seg in no_route_doc()["lines"])
+    path = tmp_path / "wall.toml"
+    path.write_text(head + walls + "\n[control]" + rest.split("[control]", 1)[1])
+    assert cli_main(["run", str(path), "--out", str(tmp_path / "out")]) == 0
+    line = capsys.readouterr().out.strip().splitlines()
+    assert len(line) == 1 and "no-route" in line[0] and "cannot fit" in line[0]
+
+
+@pytest.mark.parametrize("table, field", [
+    ({"enabled": "yes"}, "escape.enabled"), ({"margin": -1.0}, "escape.margin"),
+    ({"switch_radius": 0.0}, "escape.switch_radius"), ({"max_replans": 1.5}, "escape.max_replans"),
+    ({"colour": 1}, "escape.colour"), ("on", "escape"),
+])
+def test_bad_escape_table_is_one_line_naming_the_field(table, field):
+    doc = copy.deepcopy(DOC)
+    doc["escape"] = table
+    with pytest.raises(ScenarioError) as err:
+        parse(doc, "bad.toml")
+    msg = str(err.value)
+    assert msg.startswith(f"bad.toml: {field}:") and "\n" not in msg
