@@ -32,13 +32,13 @@ from typing import TYPE_CHECKING
 import networkx as nx
 import numpy as np
 import shapely
-from shapely.geometry import LineString, Point, Polygon, box
+from shapely.geometry import Point, Polygon, box
 
 if TYPE_CHECKING:
     from .scenario import Scenario
 
 Point2 = tuple[float, float]
-ELLIPSE_SIDES = 16  # polygon sides per inflated ellipse
+ELLIPSE_SIDES = 12  # polygon sides per inflated ellipse
 SEGMENT_QUAD = 3  # shapely quad_segs for a segment's round caps
 NODE_GAP = 0.05  # nodes lie this far outside the collision polygons
 
@@ -69,66 +69,65 @@ class NoRoute:
 
 
 # ----------------------------------------------------------------------------- polygons
-def _ellipse_polygon(centre: Point2, semi: Point2, r: float, *, outer: bool, sides: int = ELLIPSE_SIDES) -> Polygon:
-    """Polygon of the axis-aligned ellipse inflated by r (Minkowski sum with a disc).
+def _ellipse_rings(ell: np.ndarray, r: np.ndarray, *, outer: bool, sides: int = ELLIPSE_SIDES) -> np.ndarray:
+    """(q, sides, 2) vertices of the axis-aligned ellipses rows (o1, o2, a, b) inflated by r (q,)
+    (Minkowski sum with a disc), counter-clockwise.
 
     outer: intersection of the tangent half-planes x.u <= h(u), h(u) = sqrt(a^2 u1^2 + b^2 u2^2) + r
-    (support function of the inflated set) at ``sides`` normal directions: contains the set.
-    inner: convex hull of points of the offset curve: contained in the set.
-    """
-    a, b = semi
+    (the support function of the inflated set) at ``sides`` normal directions: contains the set.
+    inner: points of the offset curve (their convex hull lies inside the convex set)."""
+    a, b = ell[:, 2:3], ell[:, 3:4]
     phi = 2 * np.pi * (np.arange(sides) + 0.5) / sides
-    u = np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    ux, uy = np.cos(phi)[None], np.sin(phi)[None]
+    hE = np.sqrt((a * ux) ** 2 + (b * uy) ** 2)
     if outer:
-        h = np.sqrt((a * u[:, 0]) ** 2 + (b * u[:, 1]) ** 2) + r
-        u2, h2 = np.roll(u, -1, axis=0), np.roll(h, -1)
-        det = u[:, 0] * u2[:, 1] - u[:, 1] * u2[:, 0]
-        vx = (h * u2[:, 1] - h2 * u[:, 1]) / det
-        vy = (u[:, 0] * h2 - u2[:, 0] * h) / det
-        pts = np.stack([vx, vy], axis=1)
+        h = hE + r[:, None]
+        u2x, u2y, h2 = np.roll(ux, -1, axis=1), np.roll(uy, -1, axis=1), np.roll(h, -1, axis=1)
+        det = ux * u2y - uy * u2x
+        px, py = (h * u2y - h2 * uy) / det, (ux * h2 - u2x * h) / det
     else:
-        # the point of the offset curve with outward normal u: e(u) + r u, e(u) = (a^2 u1, b^2 u2) / h_E(u)
-        hE = np.sqrt((a * u[:, 0]) ** 2 + (b * u[:, 1]) ** 2)
-        pts = np.stack([a * a * u[:, 0] / hE, b * b * u[:, 1] / hE], axis=1) + r * u
-    return Polygon(pts + np.asarray(centre, dtype=float))
+        # the offset curve's point with outward normal u: e(u) + r u, e(u) = (a^2 u1, b^2 u2) / h_E(u)
+        px, py = a * a * ux / hE + r[:, None] * ux, b * b * uy / hE + r[:, None] * uy
+    return np.stack([px + ell[:, 0:1], py + ell[:, 1:2]], axis=-1)
 
 
-def _segment_polygon(p: Point2, q: Point2, r: float, *, outer: bool) -> Polygon:
-    """The segment's stadium of radius r: shapely's buffer has its vertices on the arcs
-    (inside the stadium); dividing r by cos(half the arc step) makes the chords tangent."""
-    step = math.pi / 2 / SEGMENT_QUAD
-    radius = r / math.cos(step / 2) if outer else r
-    return LineString([p, q]).buffer(max(radius, 1e-9), quad_segs=SEGMENT_QUAD)
+def _ellipse_polygon(centre: Point2, semi: Point2, r: float, *, outer: bool, sides: int = ELLIPSE_SIDES) -> Polygon:
+    """One inflated ellipse as a shapely Polygon (see ``_ellipse_rings``)."""
+    ring = _ellipse_rings(np.array([[*centre, *semi]], dtype=float), np.array([r], dtype=float), outer=outer,
+                          sides=sides)[0]
+    return Polygon(ring)
 
 
 def obstacle_polygons(scenario: Scenario, inflation: float | np.ndarray, *, outer: bool = True) -> list[Polygon]:
     """One convex polygon per obstacle (ellipses first, then segments), inflated by ``inflation``
-    (a number, or one per obstacle)."""
-    count = len(scenario.ellipses) + len(scenario.lines)
-    r = np.broadcast_to(np.asarray(inflation, dtype=float), (count,))
-    polys = [_ellipse_polygon(e.centre, e.semi_axes, float(r[k]), outer=outer)
-             for k, e in enumerate(scenario.ellipses)]
-    q = len(scenario.ellipses)
-    polys += [_segment_polygon(s.start, s.end, float(r[q + k]), outer=outer) for k, s in enumerate(scenario.lines)]
-    return polys
+    (a number, or one per obstacle).
 
-
-def _raw_obstacles(scenario: Scenario) -> list:
-    """Shapely geometry of the true obstacles (ellipses finely sampled, segments as lines)."""
-    out = []
-    for e in scenario.ellipses:
-        out.append(_ellipse_polygon(e.centre, e.semi_axes, 0.0, outer=False, sides=256))
-    out += [LineString([s.start, s.end]) for s in scenario.lines]
+    Segments: shapely's buffer puts its vertices on the arcs (inside the stadium); with
+    ``outer`` the radius is divided by cos(half the arc step), which makes the chords tangent."""
+    ell, seg = scenario.ellipse_array(), scenario.line_array()
+    q, m = len(ell), len(seg)
+    r = np.broadcast_to(np.asarray(inflation, dtype=float), (q + m,))
+    out: list[Polygon] = []
+    if q:
+        out += list(shapely.polygons(_ellipse_rings(ell, r[:q], outer=outer)))
+    if m:
+        step = math.pi / 2 / SEGMENT_QUAD
+        radius = np.maximum(r[q:] / math.cos(step / 2) if outer else r[q:], 1e-9)
+        lines = shapely.linestrings(seg.reshape(m, 2, 2))
+        out += list(shapely.buffer(lines, radius, quad_segs=SEGMENT_QUAD))
     return out
 
 
 def obstacle_distances(scenario: Scenario, point: Point2) -> np.ndarray:
-    """Distance from ``point`` to every obstacle (ellipses first, then segments).
+    """Distance from ``point`` to every obstacle (ellipses first, then segments); 0 inside an ellipse."""
+    from . import geometry
 
-    Ellipses via a 256-gon inscribed in the ellipse, so distances are over-estimated by at
-    most a * (1 - cos(pi/256)) ~ 1e-4 a; callers keep a relative safety factor."""
-    pt = Point(point)
-    return np.array([pt.distance(g) for g in _raw_obstacles(scenario)], dtype=float)
+    ell, seg = scenario.ellipse_array(), scenario.line_array()
+    p = np.asarray(point, dtype=float)
+    d_ell = geometry.point_ellipse_distance_many(np.broadcast_to(p, (len(ell), 2)), ell[:, :2], ell[:, 2:]) \
+        if len(ell) else np.zeros(0)
+    d_seg = geometry.point_segment_distance_many(p[None], seg[:, :2], seg[:, 2:]) if len(seg) else np.zeros(0)
+    return np.concatenate([d_ell, d_seg])
 
 
 def wall_distance(scenario: Scenario, point: Point2) -> float:
@@ -155,7 +154,7 @@ def feasibility(scenario: Scenario, start: Point2 | None = None) -> NoRoute | No
     target = scenario.target
     dist = obstacle_distances(scenario, target)
     q = len(scenario.ellipses)
-    if len(dist) and dist.min() < rho * (1 - 1e-3):  # 1e-3: the distance's sampling error
+    if len(dist) and dist.min() < rho:
         k = int(np.argmin(dist))
         what = f"ellipses[{k}]" if k < q else f"lines[{k - q}]"
         return NoRoute(f"the target is {dist[k]:.3g} from {what}: the tractor (half width {rho:.3g} "
