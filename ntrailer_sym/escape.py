@@ -101,6 +101,7 @@ class EscapeReport:
     routes: tuple[tuple[float, Point2, tuple[Point2, ...]], ...]  # every plan: (time, from, corners)
     margin: float | None  # margin of the first plan (None: no plan was possible)
     planning_time: float  # wall seconds in route.feasibility and route.plan, all replans
+    first_planning_time: float  # wall seconds of route.feasibility and the first plan (before the first step)
     legs: int
     replans: int
     no_route: str = ""  # the reason, for outcome no-route
@@ -110,6 +111,7 @@ class EscapeReport:
         return {"route": [list(p) for p in self.route],
                 "routes": [{"t": t, "from": list(a), "corners": [list(p) for p in c]} for t, a, c in self.routes],
                 "margin": self.margin, "planning_time": self.planning_time,
+                "first_planning_time": self.first_planning_time,
                 "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note}
 
 
@@ -151,9 +153,9 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     if blocked is not None:
         planning = time.perf_counter() - clock
         return _no_route(scenario, module, x0, params, blocked.reason), EscapeReport(
-            (), (), None, planning, 0, 0, no_route=blocked.reason)
+            (), (), None, planning, planning, 0, 0, no_route=blocked.reason)
     plan = _plan(scenario, esc.margin, 0, scenario.start_position)
-    planning = time.perf_counter() - clock
+    planning = first_planning = time.perf_counter() - clock
     note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"
     waypoints: deque[Point2] = deque(plan.waypoints if plan else (tuple(scenario.target),))
     first_route = tuple(waypoints)
@@ -210,8 +212,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         routes.append((offset_t, (float(x[0]), float(x[1])), tuple(waypoints)))
         kind = "replanned"
     traj = replace(_join(pieces, events, outcome, failure, steps, offset_t, first_target), routes=tuple(routes))
-    report = EscapeReport(first_route, tuple(routes), plan.margin if plan else None, planning, len(pieces), replans,
-                          note=note)
+    report = EscapeReport(first_route, tuple(routes), plan.margin if plan else None, planning, first_planning,
+                          len(pieces), replans, note=note)
     return traj, report
 
 
@@ -219,7 +221,8 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) 
     """Sub-target and switch radius of an intermediate leg towards route corner ``corner``.
 
     The sub-target lies ``E`` beyond the corner on the line from the tractor through it, and
-    the leg ends within ``E`` of it, i.e. about at the corner. The controller's speed scales
+    the leg ends within ``E + switch_radius`` of it, i.e. about ``switch_radius`` before the
+    corner, as a leg aimed at the corner itself would. The controller's speed scales
     with the distance to its target (about |x0 - tau| / delta1 below v_max), so aiming beyond
     the corner passes it at speed instead of slowing down towards it. E = ``lookahead``,
     shortened so that the sub-target stays inside the walls (moved in by the half width);
@@ -237,7 +240,7 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) 
             reach = min(reach, ((eta - wall) * math.copysign(1.0, u) - c) / u)
     if reach < esc.switch_radius:
         return corner, esc.switch_radius
-    return (corner[0] + reach * ux, corner[1] + reach * uy), reach
+    return (corner[0] + reach * ux, corner[1] + reach * uy), reach + esc.switch_radius
 
 
 def _straighten(scenario: Scenario, x: np.ndarray, distance: float, attempt: int) -> Point2 | None:

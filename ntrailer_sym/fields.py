@@ -61,7 +61,7 @@ class SceneSpec:
 
 # ----------------------------------------------------------------------------- documents
 def _base(n: int, start: tuple[float, float], target: tuple[float, float]) -> dict:
-    """Scenario 1's robot, limits and Table 1 weights for n trailers; delta1 by Scenario 1's rule
+    """Scenario 1's robot and limits, Table 1's weights (varsigma 0.01, as Scenarios 2 and 3) for n trailers; delta1 by Scenario 1's rule
     (|x0 - tau| / v_max rounded up to a multiple of 10)."""
     v_max = 5.0
     delta1 = 10.0 * math.ceil(math.hypot(target[0] - start[0], target[1] - start[1]) / v_max / 10.0)
@@ -73,7 +73,7 @@ def _base(n: int, start: tuple[float, float], target: tuple[float, float]) -> di
         "target": {"position": list(target), "radius": 1.0},
         "limits": {"v_max": v_max, "phi_max_deg": 70.0, "theta_max_deg": 80.0},
         "workspace": {"eta1": ETA[0], "eta2": ETA[1]},
-        "control": {"alpha": 0.01, "xi": 0.01, "xi_star": 0.01, "varsigma": 0.05, "varsigma_star": 0.05,
+        "control": {"alpha": 0.01, "xi": 0.01, "xi_star": 0.01, "varsigma": 0.01, "varsigma_star": 0.01,
                     "chi": 0.1, "chi_star": 0.1},
         "convergence": {"delta1": delta1, "delta2": 10.0},
         "integration": {"dt": 0.01, "t_final": 600.0, "record_every": 1},
@@ -238,8 +238,8 @@ def occupied_fraction(sc: Scenario) -> float:
 
 # ----------------------------------------------------------------------------- evaluation
 ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "outcome", "reached", "collision",
-              "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "legs", "replans",
-              "note")
+              "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "first_planning_time",
+              "legs", "replans", "note")
 
 
 def evaluate(spec: SceneSpec) -> list[dict]:
@@ -257,7 +257,13 @@ def evaluate(spec: SceneSpec) -> list[dict]:
     for strategy, enabled in (("pure", False), ("escape", True)):
         case = replace(sc, escape=replace(sc.escape, enabled=enabled))
         started = time.perf_counter()
-        result = runner.run(case, module=module)
+        try:
+            result = runner.run(case, module=module)
+        except Exception as err:  # noqa: BLE001 - a failing run is a row, not a lost benchmark
+            rows.append({"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level,
+                         "seed": spec.seed, "density": round(density, 4), "strategy": strategy, "outcome": "error",
+                         "reached": False, "note": f"{type(err).__name__}: {err}"[:120]})
+            continue
         compute = time.perf_counter() - started
         s = result.summary
         clear = geometry.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
@@ -269,7 +275,8 @@ def evaluate(spec: SceneSpec) -> list[dict]:
             "reached": s["outcome"] == "converged", "collision": bool(not clear > 0.0),
             "min_clearance": round(float(clear), 4), "time_to_target": s["time_to_converge"],
             "path_length": round(s["path_length"], 2), "compute_time": round(compute, 4),
-            "planning_time": round(esc.get("planning_time", 0.0), 5), "legs": esc.get("legs", 1),
+            "planning_time": round(esc.get("planning_time", 0.0), 5),
+            "first_planning_time": round(esc.get("first_planning_time", 0.0), 5), "legs": esc.get("legs", 1),
             "replans": esc.get("replans", 0), "note": esc.get("no_route", "") or s["failure"][:80],
         })
     return rows
@@ -347,15 +354,18 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "family": fam, "n": n, "strategy": strategy, "scenes": len(valid),
             "reached": sum(1 for m in valid if m["reached"]), "stalled": count("stalled"),
             "left_domain": count("left-domain"), "timeout": count("timeout"), "no_route": count("no-route"),
+            "errors": count("error"),
             "collisions": sum(1 for m in valid if m.get("collision")),
             "success_rate_feasible": (sum(1 for m in feasible if m["reached"]) / len(feasible)) if feasible else None,
             "median_time_to_target": _median([m["time_to_target"] for m in valid if m["reached"]]),
             "time_ratio_median": _median(ratios), "time_ratio_max": max(ratios) if ratios else None,
             "median_path_length": _median([m["path_length"] for m in valid if m["reached"]]),
             "median_compute_time": _median([m["compute_time"] for m in valid]),
-            "median_planning_ms": _median([1e3 * m["planning_time"] for m in valid]) if strategy == "escape" else None,
-            "max_planning_ms": max((1e3 * m["planning_time"] for m in valid), default=None)
+            "median_first_plan_ms": _median([1e3 * m["first_planning_time"] for m in valid])
             if strategy == "escape" else None,
+            "max_first_plan_ms": max((1e3 * m["first_planning_time"] for m in valid), default=None)
+            if strategy == "escape" else None,
+            "median_planning_ms": _median([1e3 * m["planning_time"] for m in valid]) if strategy == "escape" else None,
         })
     return out
 
@@ -369,10 +379,10 @@ def _cell(value: object, spec: str = "") -> str:
 
 
 TABLE_COLUMNS = (("family", ""), ("n", ""), ("strategy", ""), ("scenes", ""), ("reached", ""), ("stalled", ""),
-                 ("left_domain", ""), ("timeout", ""), ("no_route", ""), ("collisions", ""),
+                 ("left_domain", ""), ("timeout", ""), ("no_route", ""), ("errors", ""), ("collisions", ""),
                  ("success_rate_feasible", ".1%"), ("median_time_to_target", ".1f"), ("time_ratio_median", ".3f"),
                  ("time_ratio_max", ".3f"), ("median_path_length", ".1f"), ("median_compute_time", ".2f"),
-                 ("median_planning_ms", ".1f"), ("max_planning_ms", ".1f"))
+                 ("median_first_plan_ms", ".1f"), ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
 
 
 def markdown(summary: list[dict]) -> str:

@@ -41,6 +41,7 @@ Point2 = tuple[float, float]
 ELLIPSE_SIDES = 12  # polygon sides per inflated ellipse
 SEGMENT_QUAD = 3  # shapely quad_segs for a segment's round caps
 NODE_GAP = 0.05  # nodes lie this far outside the collision polygons
+TIGHT = 2.0  # an edge closer than the half width plus this to an obstacle is a narrow passage
 
 
 # ----------------------------------------------------------------------------- results
@@ -259,8 +260,9 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
     ok = _clear(nodes[i], nodes[j], m.tree)
     i, j = i[ok], j[ok]
     graph.add_weighted_edges_from(zip(i.tolist(), j.tolist(), np.hypot(*(nodes[i] - nodes[j]).T).tolist()))
+    trees = {}
     for label, point, rr in (("s", s, rs), ("t", t, rt)):
-        tree = m.tree if np.all(rr >= r) else shapely.STRtree(obstacle_polygons(scenario, rr))
+        tree = trees[label] = m.tree if np.all(rr >= r) else shapely.STRtree(obstacle_polygons(scenario, rr))
         others = np.broadcast_to(point, nodes.shape)
         idx = np.flatnonzero(_tangent(nodes, prev, nxt, others) & _clear(others, nodes, tree))
         graph.add_weighted_edges_from((label, int(a), float(w))
@@ -275,7 +277,8 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
         path = nx.astar_path(graph, "s", "t", heuristic=lambda a, b: _dist(where(a), where(b)), weight="weight")
     except nx.NetworkXNoPath:
         return None
-    pts = [where(p) for p in path]
+    pts = _widen_corners(scenario, [where(p) for p in path], m, trees["s"], trees["t"])
+    pts = _align_entries(scenario, pts, m)
     length = float(sum(_dist(a, b) for a, b in zip(pts, pts[1:])))
     waypoints = tuple((float(p[0]), float(p[1])) for p in pts[1:-1]) + (target,)
     return Route(waypoints, start, margin, r, length, time.perf_counter() - t0)
@@ -287,6 +290,83 @@ def segment_clear(scenario: Scenario, a: Point2, b: Point2, inflation: float) ->
     r = np.minimum(_endpoint_inflation(scenario, a, inflation), _endpoint_inflation(scenario, b, inflation))
     polys = obstacle_polygons(scenario, r)
     return not polys or bool(_clear(np.asarray(a, float)[None], np.asarray(b, float)[None], shapely.STRtree(polys))[0])
+
+
+def turn_reach(scenario: Scenario) -> float:
+    """sqrt(sum l_i^2) over the trailers: how far inside a tight turn the last trailer's axle
+    runs from the tractor's path (the steady off-tracking of a trailer chain), at least l_0."""
+    return float(max(math.sqrt(sum(li * li for li in scenario.robot.trailer_lengths)), scenario.robot.tractor_length))
+
+
+def _widen_corners(scenario: Scenario, pts: list[np.ndarray], m: _Map, start_tree: shapely.STRtree,
+                   target_tree: shapely.STRtree) -> list[np.ndarray]:
+    """Move each corner of the shortest path out along its outer bisector, by up to
+    ``turn_reach`` sin(turn / 2) (halved until the two new edges are clear and the corner
+    stays inside the walls): the shortest path hugs obstacle corners, around which the
+    trailers would cut inside the turn; a wider corner lets the train pass straight first."""
+    reach = turn_reach(scenario)
+    out = [p.copy() for p in pts]
+    for i in range(1, len(out) - 1):
+        a, w, b = out[i - 1], out[i], out[i + 1]
+        u_in, u_out = w - a, b - w
+        n_in, n_out = np.hypot(*u_in), np.hypot(*u_out)
+        if n_in < 1e-9 or n_out < 1e-9:
+            continue
+        u_in, u_out = u_in / n_in, u_out / n_out
+        bis = u_in - u_out
+        size = np.hypot(*bis)  # = 2 sin(turn / 2)
+        if size < 2 * math.sin(math.radians(10.0)):
+            continue
+        push = reach * 0.5 * size
+        for _ in range(4):
+            cand = w + push * bis / size
+            if m.inside_box(cand[None])[0] and not m.blocked_points(cand[None])[0]:
+                in_tree = start_tree if i == 1 else m.tree
+                out_tree = target_tree if i == len(out) - 2 else m.tree
+                if _clear(a[None], cand[None], in_tree)[0] and _clear(cand[None], b[None], out_tree)[0]:
+                    out[i] = cand
+                    break
+            push *= 0.5
+    return out
+
+
+def _align_entries(scenario: Scenario, pts: list[np.ndarray], m: _Map) -> list[np.ndarray]:
+    """Before a corner whose outgoing edge is tight (passes within B + ``TIGHT`` of an
+    obstacle: a narrow passage), add a point ``turn_reach`` back along that edge, if both new
+    edges are clear: the train then enters the passage straight, not at an angle (a car-like
+    train cannot turn in the mouth of a corridor)."""
+    reach = turn_reach(scenario)
+    raw = _raw_obstacles(scenario)
+    if not raw:
+        return pts
+    tight = scenario.robot.half_width + TIGHT
+    out = [pts[0]]
+    for i in range(1, len(pts) - 1):
+        a, w, b = out[-1], pts[i], pts[i + 1]
+        d = b - w
+        length = np.hypot(*d)
+        if length > 1e-9:
+            edge = shapely.linestrings([w, b])
+            if min(edge.distance(g) for g in raw) < tight:
+                pre = w - min(reach, 0.5 * np.hypot(*(w - a))) * d / length
+                if (m.inside_box(pre[None])[0] and not m.blocked_points(pre[None])[0]
+                        and _clear(a[None], pre[None], m.tree)[0] and _clear(pre[None], w[None], m.tree)[0]):
+                    out.append(pre)
+        out.append(w)
+    out.append(pts[-1])
+    return out
+
+
+def _raw_obstacles(scenario: Scenario) -> list:
+    """The true obstacles for distances: ellipses as inscribed 64-gons, segments as lines."""
+    q = len(scenario.ellipses)
+    lines = [shapely.linestrings(seg.reshape(2, 2)) for seg in scenario.line_array()]
+    if q:
+        ell = scenario.ellipse_array()
+        polys = list(shapely.polygons(_ellipse_rings(ell, np.zeros(q), outer=False, sides=64)))
+    else:
+        polys = []
+    return polys + lines
 
 
 def _clear(a: np.ndarray, b: np.ndarray, tree: shapely.STRtree) -> np.ndarray:
