@@ -173,7 +173,12 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     while True:
         _skip_reached(waypoints, x, esc.switch_radius)
         final = len(waypoints) == 1
-        target, radius = (waypoints[0], scenario.target_radius) if final else _aim(scenario, x, waypoints[0], esc)
+        if final:
+            target, radius = waypoints[0], scenario.target_radius
+        elif replans:  # after a stall: careful legs, aimed at the corners themselves
+            target, radius = waypoints[0], esc.switch_radius
+        else:
+            target, radius = _aim(scenario, x, waypoints[0], esc)
         if first_target is None:
             first_target = target
         else:
