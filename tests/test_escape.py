@@ -84,8 +84,10 @@ def test_escape_run_is_collision_free_by_independent_geometry(trap_runs):
     sc, _, _, esc = trap_runs
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    tc = geometry.trajectory_clearance(esc.trajectory.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
-    assert tc.minimum > 0.0
+    # the pruned exact minimum (equal to trajectory_clearance(...).minimum, tests/test_geometry.py)
+    smallest = geometry.min_trajectory_clearance(esc.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
+                                                 *sc.workspace)
+    assert smallest > 0.0
 
 
 def test_switch_events_are_continuous_and_recorded(trap_runs, tmp_path):
