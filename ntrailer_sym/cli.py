@@ -140,7 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scenario",
                          description="Integrate a scenario with the guarded RK4 and write trajectory.npz and "
                                      "summary.json into --out. Prints one line with the outcome "
-                                     "(converged, left-domain, stalled, timeout). Kernels for a shape with no "
+                                     "(converged, left-domain, stalled, timeout, no-route). Uses the escape "
+                                     "strategy (routes, legs) unless the file says [escape] enabled = false. "
+                                     "Kernels for a shape with no "
                                      "generated module are generated on demand.")
     run.add_argument("scenario", help="scenario TOML file (schema in README)")
     run.add_argument("--out", required=True, help="output folder")

@@ -61,8 +61,8 @@ class SceneSpec:
 
 # ----------------------------------------------------------------------------- documents
 def _base(n: int, start: tuple[float, float], target: tuple[float, float]) -> dict:
-    """Scenario 1's robot and limits, Table 1's weights (varsigma 0.01, as Scenarios 2 and 3) for n trailers; delta1 by Scenario 1's rule
-    (|x0 - tau| / v_max rounded up to a multiple of 10)."""
+    """Scenario 1's robot and limits and Table 1's weights (varsigma 0.01, as in Scenarios 2 and 3)
+    for n trailers; delta1 by Scenario 1's rule (|x0 - tau| / v_max rounded up to a multiple of 10)."""
     v_max = 5.0
     delta1 = 10.0 * math.ceil(math.hypot(target[0] - start[0], target[1] - start[1]) / v_max / 10.0)
     return {
