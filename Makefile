@@ -16,13 +16,14 @@ MDT ?= exact
 CHECK_Q ?= 1
 CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
+SEEDS ?= 3
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
 VENV_STAMP := $(VENV)/.ntrailer-installed
 # targets that run Python depend on the venv only while PYTHON is the venv's own python
 ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
 
-.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios clean
+.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios fields clean
 
 $(VENV_STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
@@ -65,6 +66,9 @@ bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the
 
 scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
+
+fields: $(ENV_READY)  ## escape benchmark on random scenes -> out/fields (SEEDS=3 per family, level and n)
+	$(NTRAILER) fields --out out/fields --seeds $(SEEDS)
 
 clean:            ## remove outputs and caches (not .venv/: rm -rf .venv for that)
 	rm -rf out .pytest_cache build

@@ -30,7 +30,7 @@ import numpy as np
 from . import layout
 from .layout import Shape
 
-OUTCOMES = ("converged", "left-domain", "stalled", "timeout")
+OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
 FAILURE_KINDS = ("barrier not positive", "non-finite value", "L increased beyond round-off")
 
 
@@ -159,6 +159,17 @@ class IntegrationOptions:
 
 
 @dataclass(frozen=True)
+class Event:
+    """A sub-target switch of the escape strategy: from record ``record`` on (the same
+    time and state as the record before it), the controller steers to ``target``."""
+
+    t: float
+    record: int
+    target: tuple[float, float]
+    kind: str  # "reached" (within the switch radius) or "replanned" (after a stall)
+
+
+@dataclass(frozen=True)
 class Trajectory:
     """Recorded run. ``x`` rows follow ``state_names``; scalars are per record."""
 
@@ -179,6 +190,14 @@ class Trajectory:
     failure: str = ""  # for left-domain: which barrier and why
     wall_time: float = 0.0  # the integration itself
     compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
+    events: tuple[Event, ...] = ()  # escape: sub-target switches (each starts a new leg)
+    first_target: tuple[float, float] | None = None  # escape: the first leg's sub-target
+    routes: tuple[tuple[float, tuple[float, float], tuple[tuple[float, float], ...]], ...] = ()  # escape: every
+    # plan as (time, from, corners), the last corner being the target
+
+    def leg_starts(self) -> np.ndarray:
+        """Record index where each leg starts (0 and every event's record)."""
+        return np.array([0, *(e.record for e in self.events)], dtype=int)
 
     def save(self, path) -> None:  # noqa: ANN001
         np.savez_compressed(
@@ -187,16 +206,35 @@ class Trajectory:
             state_names=np.array(self.state_names), shape=np.array([self.shape.n, self.shape.q, self.shape.m]),
             outcome=np.array(self.outcome), failure=np.array(self.failure),
             counts=np.array([self.steps_accepted, self.steps_rejected]), t_end=np.array(self.t_end),
+            event_t=np.array([e.t for e in self.events], dtype=float),
+            event_record=np.array([e.record for e in self.events], dtype=int),
+            event_target=np.array([e.target for e in self.events], dtype=float).reshape(-1, 2),
+            event_kind=np.array([e.kind for e in self.events], dtype=str),
+            first_target=np.array(self.first_target if self.first_target else (), dtype=float),
+            route_t=np.array([r[0] for r in self.routes], dtype=float),
+            route_points=np.array([p for r in self.routes for p in (r[1], *r[2])], dtype=float).reshape(-1, 2),
+            route_sizes=np.array([1 + len(r[2]) for r in self.routes], dtype=int),
         )
 
     @classmethod
     def load(cls, path) -> Trajectory:  # noqa: ANN001
         with np.load(path, allow_pickle=False) as z:
             n, q, m = (int(v) for v in z["shape"])
+            events: tuple[Event, ...] = ()
+            first, routes = None, ()
+            if "event_t" in z.files:
+                events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k)) for t, r, xy, k in
+                               zip(z["event_t"], z["event_record"], z["event_target"], z["event_kind"]))
+                first = tuple(float(v) for v in z["first_target"]) or None
+                ends = np.cumsum(z["route_sizes"])
+                pts = [tuple(map(float, p)) for p in z["route_points"]]
+                routes = tuple((float(t), pts[e - k], tuple(pts[e - k + 1: e]))
+                               for t, k, e in zip(z["route_t"], z["route_sizes"], ends))
             return cls(Shape(n, q, m), tuple(str(s) for s in z["state_names"]), z["t"], z["x"],
                        z["lyapunov"], z["lyapunov_dot"], z["sigma1"], z["sigma2"], z["min_barrier"],
                        z["step"], str(z["outcome"]), int(z["counts"][0]), int(z["counts"][1]),
-                       float(z["t_end"]), str(z["failure"]))
+                       float(z["t_end"]), str(z["failure"]), events=events, first_target=first,
+                       routes=routes)
 
 
 @dataclass(frozen=True)
@@ -252,8 +290,13 @@ def _record_buffers(rows: int, nx: int) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
-              target_radius: float, options: IntegrationOptions = IntegrationOptions()) -> Trajectory:
-    """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``."""
+              target_radius: float, options: IntegrationOptions = IntegrationOptions(),
+              arrive_without_stopping: bool = False) -> Trajectory:
+    """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``.
+
+    ``arrive_without_stopping``: end as ``converged`` as soon as the tractor is within
+    ``target_radius``, moving or not (one leg of a route, see ``escape``).
+    """
     shape = Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     params = np.ascontiguousarray(params, dtype=np.float64)
@@ -274,7 +317,7 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     start = time.perf_counter()
     run(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
         options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1,
-        *_record_buffers(2, shape.state_size), counters)
+        *_record_buffers(2, shape.state_size), counters, 0.0)
     compile_time = time.perf_counter() - start
     # The record buffer grows with the run instead of being sized for t_final up front: the
     # loop stops with status 4 when a chunk is full and is resumed from the recorded state
@@ -289,7 +332,8 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
         start = time.perf_counter()
         run(x, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
             options.l_rtol, options.l_atol, goal[0], goal[1], float(target_radius),
-            v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s, counters)
+            v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s, counters,
+            1.0 if arrive_without_stopping else 0.0)
         wall += time.perf_counter() - start
         filled = int(counters[2])
         chunks.append((rec_t[:filled], rec_x[:filled], rec_s[:filled]))

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-OUTCOME_COLOURS = {"left-domain": "#d62728", "stalled": "#ff7f0e", "timeout": "#7f7f7f", "error": "#000000"}
+OUTCOME_COLOURS = {"left-domain": "#d62728", "stalled": "#ff7f0e", "timeout": "#7f7f7f", "no-route": "#9467bd",
+                   "error": "#000000"}
 
 
 def to_float(text: str | None) -> float | None:
