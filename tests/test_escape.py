@@ -98,7 +98,8 @@ def test_switch_events_are_continuous_and_recorded(trap_runs, tmp_path):
     for e in traj.events:
         # a new leg starts from the state the previous leg ended in, at the same time
         assert traj.t[e.record] == pytest.approx(e.t) and traj.t[e.record - 1] == pytest.approx(e.t)
-        np.testing.assert_array_equal(traj.x[e.record], traj.x[e.record - 1])
+        # equal but for the round-off of moving the accurate frame's origin to the new sub-target
+        np.testing.assert_allclose(traj.x[e.record], traj.x[e.record - 1], rtol=4e-16, atol=1e-13)
         if e.kind == "reached":  # the tractor was moving when it switched: no stop at sub-targets
             assert abs(traj.x[e.record, -2]) > sc.integration.v_tol
     # trajectory.npz and summary.json keep the events and the routes

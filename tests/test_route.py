@@ -14,12 +14,12 @@ from hypothesis import strategies as st
 
 from ntrailer_sym import geometry, route
 from ntrailer_sym.kernels import PROJECT_ROOT
-from ntrailer_sym.scenario import parse
+from ntrailer_sym.scenario import ScenarioError, parse
 
 BASE = tomllib.loads((PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text())
 
 
-def scene(ellipses=(), lines=(), start=(-30.0, 50.0), target=(50.0, -50.0)):
+def scene(ellipses=(), lines=(), start=(-30.0, 50.0), target=(50.0, -50.0), check=True):
     doc = copy.deepcopy(BASE)
     doc["ellipses"] = [{"centre": list(c), "semi_axes": list(s)} for c, s in ellipses]
     doc["lines"] = [{"from": list(a), "to": list(b)} for a, b in lines]
@@ -27,7 +27,7 @@ def scene(ellipses=(), lines=(), start=(-30.0, 50.0), target=(50.0, -50.0)):
     doc["target"]["position"] = list(target)
     for key in ("xi", "xi_star", "varsigma", "varsigma_star"):
         doc["control"][key] = 0.01
-    return parse(doc, "test_route")
+    return parse(doc, "test_route", check=check)
 
 
 def polyline_clearance(sc, points, samples_per_unit: float = 20.0) -> float:
@@ -143,7 +143,10 @@ def _plan_any(sc):
 
 
 def test_no_route_when_the_target_is_in_an_obstacle():
-    sc = scene([((50.0, -49.0), (3.0, 3.0))])
+    # the loader refuses such a target up front; the planner, given one anyway, says why
+    with pytest.raises(ScenarioError, match="target"):
+        scene([((50.0, -49.0), (3.0, 3.0))])
+    sc = scene([((50.0, -49.0), (3.0, 3.0))], check=False)
     blocked = route.feasibility(sc)
     assert blocked is not None and "ellipses[0]" in blocked.reason
 
