@@ -143,7 +143,7 @@ def test_check_fails_on_a_corrupted_module(tmp_path):
 # ----------------------------------------------------------------------------- the kernel loader
 def test_stale_module_is_regenerated_and_generate_missing_false_refuses(tmp_path, capsys):
     directory = tmp_path / "gen"
-    with pytest.raises(KernelError, match=r"no kernels for n=1, q=0, m=1.*make gen N=1 Q=0 M=1"):
+    with pytest.raises(KernelError, match=r"no kernels for n=1, q=0, m=1.*ntrailer gen --n 1 --q 0 --m 1"):
         kernels.load(1, 0, 1, directory=directory, generate_missing=False)
     path = codegen.write_module(1, 0, 1, "exact", directory)
     fresh = path.read_text()

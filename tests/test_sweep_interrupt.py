@@ -69,7 +69,7 @@ def _spec(tmp_path: Path, runs: int) -> Path:
     path = tmp_path / "spec.toml"
     path.write_text(f'base = "{TINY}"\n' + textwrap.dedent(f"""
         [run]
-        t_final = 6.0
+        t_final = 30.0
         workers = 2
         [[axes]]
         field = "convergence.delta1"
@@ -86,6 +86,13 @@ def _status(out: Path) -> str | None:
         return json.loads((out / "sweep.json").read_text()).get("status")
     except (OSError, ValueError):
         return None
+
+
+def _rows(out: Path) -> int:
+    try:
+        return (out / "results.csv").read_bytes().count(b"\n") - 1
+    except OSError:
+        return 0
 
 
 def _check_table(out: Path, columns: tuple[str, ...], valid: set[str]) -> list[str]:
@@ -116,6 +123,7 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
     command = [sys.executable, "-m", "ntrailer_sym.cli", "sweep", str(spec), "--out", str(out), "--no-progress"]
     for k in range(rounds):
         before = _status(out)
+        rows_before = _rows(out)
         if out.exists():
             (out / "sweep.json").unlink(missing_ok=True)  # so that "running" below is this round's
         proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -123,7 +131,13 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
         deadline = time.monotonic() + 120
         while _status(out) is None and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.005)  # the spec is valid and the table open: the sweep has begun
-        delay = rng.choice([0.0, rng.uniform(0, 0.3), rng.uniform(0, 1.5), rng.uniform(0.5, 3.0)])
+        # when to interrupt, measured in progress rather than seconds, so that the rounds really
+        # interrupt mid-sweep however fast this machine runs them: at once (preparation, pool
+        # start), or once a random number of rows is in the table, plus a random short delay
+        rows_wanted = rng.choice([0, 0, rng.randrange(1, runs // 16), rng.randrange(runs // 16, runs // 8)])
+        while _rows(out) < rows_before + rows_wanted and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.002)
+        delay = rng.choice([0.0, rng.uniform(0, 0.05), rng.uniform(0, 0.2)])
         time.sleep(delay)
         group = rng.random() < 0.5
         twice = rng.random() < 0.25
@@ -143,7 +157,7 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
             raise AssertionError(f"round {k}: the sweep did not stop within 60 s of Ctrl-C") from None
         err = proc.stderr.read().decode()
         status = _status(out)
-        where = f"round {k} (delay {delay:.2f} s, group {group}, twice {twice}, before {before}): rc {rc}\n{err}"
+        where = f"round {k} (after {rows_wanted} rows + {delay:.2f} s, group {group}, twice {twice}, before {before}): rc {rc}\n{err}"
         assert "Traceback" not in err and "Fatal Python error" not in err, where
         if status == "complete":  # the signal came after the last run (or during exit)
             assert rc in (0, 130, -signal.SIGINT), where

@@ -72,6 +72,9 @@ def default_storage(out_dir: Path) -> str:
     return f"sqlite:///{(out_dir / STUDY_DB).resolve()}"
 
 
+SCHEMA_RACE_RETRIES = 5
+
+
 def sqlite_file(url: str) -> Path | None:
     if url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
         return Path(url[len("sqlite:///"):])
@@ -96,12 +99,19 @@ def open_storage(url: str):  # noqa: ANN201
     names = inspect.signature(optuna.storages.RDBStorage).parameters
     kwargs["heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names
            else "failed_trial_callback"] = retry
-    try:
-        storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL, grace_period=GRACE_PERIOD,
-                                             **kwargs)
-    except Exception as err:  # noqa: BLE001 - any driver or URL problem is one line
-        raise TuneError(f"--storage {url}: cannot open the Optuna storage: "
-                        f"{' '.join(str(err).split())[:300]}") from None
+    for attempt in range(SCHEMA_RACE_RETRIES + 1):
+        try:
+            storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL,
+                                                 grace_period=GRACE_PERIOD, **kwargs)
+            break
+        except Exception as err:  # noqa: BLE001 - any driver or URL problem is one line
+            # Two processes opening a new database at once both create the schema; the loser sees
+            # "table ... already exists". Opening again finds the schema made and goes on.
+            if "already exists" in str(err) and attempt < SCHEMA_RACE_RETRIES:
+                time.sleep(0.1 * (attempt + 1))
+                continue
+            raise TuneError(f"--storage {url}: cannot open the Optuna storage: "
+                            f"{' '.join(str(err).split())[:300]}") from None
     if db is not None:
         _sqlite_wal(storage)
     return storage

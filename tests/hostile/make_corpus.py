@@ -183,7 +183,8 @@ VECTOR_FIELDS = [  # two-number lists
 INT_FIELDS = [("robot.trailers", "robot.trailers"), ("integration.record_every", "integration.record_every"),
               ("integration.max_steps", "integration.max_steps")]
 STRING_FIELDS = [("name", "name"), ("description", "description"), ("mdt", "mdt"),
-                 ("integration.method", "integration.method"), ("ellipses.0.note", "ellipses[0].note"),
+                 ("integration.method", "integration.method"), ("integration.coordinates", "integration.coordinates"),
+                 ("ellipses.0.note", "ellipses[0].note"),
                  ("lines.0.note", "lines[0].note")]
 TABLES = ["robot", "start", "target", "limits", "workspace", "control", "convergence", "integration"]
 REQUIRED = {"robot": "width", "start": "position", "target": "radius", "limits": "v_max", "workspace": "eta1",
@@ -272,6 +273,7 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
          "integration.record_every"),
         ("stall-time-1e300", _set("integration.stall_time", 1e300), "integration.stall_time"),
         ("method-rk45", _set("integration.method", "rk45"), "integration.method"),
+        ("coordinates-polar", _set("integration.coordinates", "polar"), "integration.coordinates"),
         ("mdt-fuzzy", _set("mdt", "fuzzy"), "mdt"),
         ("phi-max-90", _set("limits.phi_max_deg", 90.0), "limits.phi_max_deg"),
         ("phi-max-89.95", _set("limits.phi_max_deg", 89.95), "limits.phi_max_deg"),
