@@ -157,7 +157,8 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
             raise AssertionError(f"round {k}: the sweep did not stop within 60 s of Ctrl-C") from None
         err = proc.stderr.read().decode()
         status = _status(out)
-        where = f"round {k} (after {rows_wanted} rows + {delay:.2f} s, group {group}, twice {twice}, before {before}): rc {rc}\n{err}"
+        where = (f"round {k} (after {rows_wanted} rows + {delay:.2f} s, group {group}, twice {twice}, "
+                 f"before {before}): rc {rc}\n{err}")
         assert "Traceback" not in err and "Fatal Python error" not in err, where
         if status == "complete":  # the signal came after the last run (or during exit)
             assert rc in (0, 130, -signal.SIGINT), where
