@@ -19,6 +19,7 @@ from . import layout
 from .integrate import METHODS, IntegrationOptions
 from .layout import Shape
 from .model import MDT_MODES
+from .moving import Motion, MotionControl, MotionError, parse_control, parse_motion
 
 
 class ScenarioError(ValueError):
@@ -98,6 +99,13 @@ class Scenario:
     lines: tuple[Segment, ...]
     control: Control
     integration: IntegrationOptions
+    # moving obstacles (ntrailer_sym/moving.py): one entry per ellipse then segment, None = static
+    motions: tuple[Motion | None, ...] = ()
+    motion_control: MotionControl = MotionControl()
+
+    @property
+    def is_moving(self) -> bool:
+        return any(mo is not None for mo in self.motions)
 
     @property
     def shape(self) -> Shape:
@@ -143,7 +151,7 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- schema
 _TOP = {"name", "description", "mdt", "robot", "start", "target", "limits", "workspace",
-        "ellipses", "lines", "control", "convergence", "integration"}
+        "ellipses", "lines", "control", "convergence", "integration", "moving"}
 _REQUIRED_TOP = {"robot", "start", "target", "limits", "workspace", "control", "convergence", "integration"}
 _TABLES: dict[str, tuple[set[str], set[str]]] = {
     # table: (required keys, optional keys)
@@ -157,8 +165,8 @@ _TABLES: dict[str, tuple[set[str], set[str]]] = {
     "convergence": ({"delta1", "delta2"}, set()),
     "integration": ({"dt", "t_final"}, {"record_every", "dt_min", "l_rtol", "l_atol", "v_tol", "w_tol",
                                          "stall_time", "max_steps", "method"}),
-    "ellipses": ({"centre", "semi_axes"}, {"note"}),
-    "lines": ({"from", "to"}, {"note"}),
+    "ellipses": ({"centre", "semi_axes"}, {"note", "motion"}),
+    "lines": ({"from", "to"}, {"note", "motion"}),
 }
 
 
@@ -297,6 +305,16 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
             raise r.fail(where, "segment has zero length (from == to)")
         lines.append(Segment(a, b))
     q, m = len(ellipses), len(lines)
+    motions: list[Motion | None] = []
+    try:
+        for kind, raw, refs in (("ellipses", ellipses_raw, [e.centre for e in ellipses]),
+                                ("lines", lines_raw, [s.start for s in lines])):
+            for k, (obstacle, ref) in enumerate(zip(raw, refs)):
+                motions.append(parse_motion(obstacle["motion"], f"{kind}[{k}].motion", ref)
+                               if "motion" in obstacle else None)
+        motion_control = parse_control(data["moving"]) if "moving" in data else MotionControl()
+    except MotionError as err:
+        raise r.fail(err.where, err.reason) from None
 
     ct = r.table(data["control"], "control")
     cv = r.table(data["convergence"], "convergence")
@@ -334,7 +352,7 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
 
     scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
                         start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
-                        control, integration)
+                        control, integration, tuple(motions) if any(motions) else (), motion_control)
     if check:
         check_start(scenario)
     return scenario

@@ -1,0 +1,55 @@
+"""Finding, generating on demand and importing moving-obstacle kernel modules.
+
+They live in ``generated/moving/`` (under ``NTRAILER_GENERATED_DIR`` when set), apart from the
+static modules, and are regenerated when their header hash differs from the generator's.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+from . import kernels, moving_codegen
+from .kernels import KernelError
+from .layout import Shape
+
+_LOADED: dict[tuple[str, str], ModuleType] = {}
+
+
+def moving_dir() -> Path:
+    return kernels.generated_dir() / "moving"
+
+
+def module_path(n: int, q: int, m: int, mdt: str, directory: Path | None = None) -> Path:
+    return (directory or moving_dir()) / f"{moving_codegen.module_name(n, q, m, mdt)}.py"
+
+
+def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool = True,
+         directory: Path | None = None, quiet: bool = False) -> ModuleType:
+    """Import the moving-obstacle module for shape (n, q, m, mdt), generating it if missing or stale."""
+    Shape(n, q, m)
+    directory = directory or moving_dir()
+    path = module_path(n, q, m, mdt, directory)
+    key = (str(path), moving_codegen.generator_hash())
+    if key in _LOADED:
+        return _LOADED[key]
+    stale = path.exists() and f"generator source hash {moving_codegen.generator_hash()}" not in path.read_text()[:300]
+    if not path.exists() or stale:
+        if not generate_missing:
+            raise KernelError(f"no {'current ' if stale else ''}moving-obstacle kernels for n={n}, q={q}, m={m}, "
+                              f"mdt={mdt} in {directory}; run: ntrailer gen --moving --n {n} --q {q} --m {m}")
+        if not quiet:
+            print(f"ntrailer: generating moving-obstacle kernels for n={n}, q={q}, m={m}, mdt={mdt} -> {path}",
+                  file=sys.stderr)
+        moving_codegen.write_module(n, q, m, mdt, directory)
+    name = f"ntrailer_generated.{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise KernelError(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[key] = module
+    return module
