@@ -32,7 +32,12 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
     directory = Path(args.out) if args.out else kernels.generated_dir()
     start = time.perf_counter()
-    path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    if args.moving:
+        from . import moving_codegen, moving_kernels
+        directory = Path(args.out) if args.out else moving_kernels.moving_dir()
+        path = moving_codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    else:
+        path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
     return 0
 
@@ -54,10 +59,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     written = [npz, js]
     if args.plot or args.animate:
         from . import plots
+        figures = plots
+        if sc.is_moving:  # obstacles drawn where they are in time
+            from . import moving_plots as figures
         if args.plot:
-            written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
+            written += figures.write_figures(sc, result.trajectory, out, fmt=args.format)
         if args.animate:
-            written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+            written.append(figures.write_animation(sc, result.trajectory, out / plots.animation_filename()))
     print(runner.one_line(result.summary))
     if args.verbose:
         print(json.dumps(result.summary, indent=2))
@@ -69,6 +77,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
 
+    if args.moving:
+        return _check_moving(args)
+
     report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
     print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
           f"{report.seconds:.1f} s")
@@ -78,6 +89,28 @@ def cmd_check(args: argparse.Namespace) -> int:
     print(f"  grad L       generated vs central FD     max rel error {report.max_rel_grad_fd:.2e}  (tol 1e-5)")
     print(f"  L-dot        vs -d1 v^2 - d2 w^2         max rel error {report.max_rel_ldot:.2e}  (tol 1e-9)")
     ok = report.passed()
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
+def _check_moving(args: argparse.Namespace) -> int:
+    from .moving_check import run_check
+
+    r = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    print(f"check --moving n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {r.states} random admissible states "
+          f"and times, moving obstacles, {r.seconds:.1f} s")
+    rows = [("L(x, t)      generated vs SymPy", r.max_rel_L, "1e-9"),
+            ("grad_x L     generated vs SymPy diff", r.max_rel_grad_sympy, "1e-9"),
+            ("dL/dt        generated vs SymPy diff", r.max_rel_Lt_sympy, "1e-9"),
+            ("closed loop  generated vs SymPy rhs", r.max_rel_rhs_sympy, "1e-9"),
+            ("grad_x L     generated vs central FD in x", r.max_rel_grad_fd, "1e-5"),
+            ("dL/dt        generated vs central FD in t", r.max_rel_Lt_fd, "1e-5"),
+            ("L-dot        vs derived expression", r.max_rel_ldot, "1e-9"),
+            ("L-dot        vs SymPy grad L . x' + dL/dt", r.max_rel_ldot_sympy, "1e-9"),
+            ("motion       kernel vs numpy.interp (abs)", r.max_abs_motion, "1e-9")]
+    for label, value, tol in rows:
+        print(f"  {label:<44} max error {value:.2e}  (tol {tol})")
+    ok = r.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
 
@@ -105,13 +138,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
-                         description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model. "
+                         description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model "
+                                     "(--moving: generated/moving/lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py). "
                                      "Byte-identical on an unchanged generator.")
     gen.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
     gen.add_argument("--q", type=_positive_int, default=6, help="number of ellipses (default 6)")
     gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
+    gen.add_argument("--moving", action="store_true",
+                     help="generate the moving-obstacle variant (time as a kernel input) into generated/moving/")
     gen.add_argument("--out", help="output folder (default: generated/ or $NTRAILER_GENERATED_DIR)")
     gen.set_defaults(func=cmd_gen)
 
@@ -119,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Integrate a scenario with the guarded RK4 and write trajectory.npz and "
                                      "summary.json into --out. Prints one line with the outcome "
                                      "(converged, left-domain, stalled, timeout). Kernels for a shape with no "
-                                     "generated module are generated on demand.")
+                                     "generated module are generated on demand. Scenarios with moving obstacles use the "
+                                     "time-dependent kernels (docs/moving_obstacles.md).")
     run.add_argument("scenario", help="scenario TOML file (schema in README)")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
@@ -141,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     chk.add_argument("--q", type=_positive_int, default=1, help="number of ellipses (default 1)")
     chk.add_argument("--m", type=_positive_int, default=1, help="number of line segments (default 1)")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
+    chk.add_argument("--moving", action="store_true",
+                     help="check the moving-obstacle kernels: L(x, t), grad_x L and dL/dt vs SymPy and finite "
+                          "differences in x and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
     chk.add_argument("--states", type=int, default=20, help="random states (default 20)")
     chk.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     chk.set_defaults(func=cmd_check)

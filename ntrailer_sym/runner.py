@@ -26,12 +26,18 @@ class RunResult:
 
 
 def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
+    if scenario.is_moving:  # time-dependent kernels (moving_codegen)
+        from . import moving_run
+        return moving_run.kernels_for(scenario, generate_missing=generate_missing, quiet=quiet)
     shape = scenario.shape
     return kernels.load(shape.n, shape.q, shape.m, scenario.mdt, generate_missing=generate_missing, quiet=quiet)
 
 
 def run(scenario: Scenario, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> RunResult:
+    if scenario.is_moving:
+        from . import moving_run
+        return moving_run.run(scenario, options=options, module=module)
     module = module or kernels_for(scenario)
     options = options or scenario.integration
     traj = integrate(module, scenario.initial_state(), scenario.params(), target=scenario.target,
