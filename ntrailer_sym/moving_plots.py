@@ -47,7 +47,10 @@ def _obstacle_artist(scenario: Scenario, k: int, t: float, **style):  # noqa: AN
         o1, o2, a, b = ell[k]
         return Ellipse((o1, o2), 2 * a, 2 * b, **style)
     a1, b1, a2, b2 = seg[k - q]
-    return Polygon([[a1, b1], [a2, b2]], closed=False, fill=False, lw=2.5, **style)
+    colour = style.pop("ec", "black")
+    for key in ("fc", "fill", "lw"):
+        style.pop(key, None)
+    return Polygon([[a1, b1], [a2, b2]], closed=False, fill=False, ec=colour, lw=2.5, **style)
 
 
 def _draw_paths(ax, scenario: Scenario, t_end: float) -> None:  # noqa: ANN001

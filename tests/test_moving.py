@@ -1,0 +1,286 @@
+"""Moving obstacles: motion schema, kernel motion vs numpy, derivation vs SymPy, guarded runs
+checked by the independent geometry with the obstacles placed at each record's time.
+
+One small shape (n=1, q=1, m=1: an ellipse and a segment, both moving) serves the default
+tests, so numba compiles one module; the bundled 4-trailer scenario and the paper-mode
+derivation run under ``-m slow``.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ntrailer_sym import cli, geometry, moving, moving_codegen, moving_kernels, moving_run, runner, scenario
+from ntrailer_sym.integrate import Trajectory
+
+DATA = Path(__file__).parent / "data"
+SMALL = DATA / "moving_small.toml"
+PROJECT = Path(__file__).resolve().parent.parent
+BUNDLED = PROJECT / "scenarios" / "moving" / "crossing.toml"
+
+
+@pytest.fixture(scope="module")
+def small_doc() -> dict:
+    return scenario.read_toml(SMALL)
+
+
+@pytest.fixture(scope="module")
+def small_module():
+    return moving_kernels.load(1, 1, 1, "exact", quiet=True)
+
+
+def expect_error(doc: dict, field: str, reason: str) -> str:
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.parse(doc, "file.toml")
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert msg.startswith(f"file.toml: {field}: "), msg
+    assert reason in msg, msg
+    return msg
+
+
+# ----------------------------------------------------------------------------- schema
+_times = st.lists(st.floats(0.01, 50.0, allow_nan=False), min_size=1, max_size=6, unique=True).map(sorted)
+_coord = st.floats(-30.0, 30.0, allow_nan=False)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(times=_times, data=st.data())
+def test_waypoint_motions_load_and_pass_through_their_waypoints(small_doc, times, data):
+    points = [[t, data.draw(_coord), data.draw(_coord)] for t in times]
+    if any(b[0] - a[0] < 1e-9 for a, b in zip(points, points[1:])):
+        return
+    doc = copy.deepcopy(small_doc)
+    doc["ellipses"][0]["motion"] = {"waypoints": points}
+    sc = scenario.parse(doc, "file.toml", check=False)
+    mo = sc.motions[0]
+    centre = np.array(sc.ellipses[0].centre)
+    assert np.allclose(moving.displacement(mo, 0.0), 0.0)
+    for t, x, y in points:
+        assert np.allclose(centre + moving.displacement(mo, t), [x, y], atol=1e-9)
+    last = np.array(points[-1][1:])
+    assert np.allclose(centre + moving.displacement(mo, points[-1][0] + 7.0), last)  # held after the last
+    assert np.allclose(moving.velocity(mo, points[-1][0] + 7.0), 0.0)
+    # between two waypoints the velocity is the chord's slope
+    a, b = ([0.0, *centre], points[0]) if len(points) == 1 else (points[0], points[1])
+    mid = 0.5 * (a[0] + b[0])
+    slope = (np.array(b[1:]) - np.array(a[1:])) / (b[0] - a[0])
+    assert np.allclose(moving.velocity(mo, mid), slope, rtol=1e-9, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(times=st.lists(st.floats(-5.0, 50.0, allow_nan=False), min_size=2, max_size=5))
+def test_waypoint_times_that_do_not_increase_are_refused_by_name(small_doc, times):
+    previous, bad = 0.0, None
+    for k, t in enumerate(times):
+        if not t > previous:
+            bad = k
+            break
+        previous = t
+    doc = copy.deepcopy(small_doc)
+    doc["lines"][0]["motion"] = {"waypoints": [[t, 0.0, 0.0] for t in times]}
+    if bad is None:
+        scenario.parse(doc, "file.toml", check=False)
+    else:
+        expect_error(doc, f"lines[0].motion.waypoints[{bad}][0]", "strictly increase")
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(vx=_coord, vy=_coord, t=st.floats(0.0, 100.0, allow_nan=False))
+def test_constant_velocity_moves_linearly_for_ever(small_doc, vx, vy, t):
+    doc = copy.deepcopy(small_doc)
+    doc["ellipses"][0]["motion"] = {"velocity": [vx, vy]}
+    mo = scenario.parse(doc, "file.toml", check=False).motions[0]
+    assert np.allclose(moving.displacement(mo, t), [vx * t, vy * t], rtol=1e-12, atol=1e-9)
+    assert np.allclose(moving.velocity(mo, t), [vx, vy])
+
+
+@pytest.mark.parametrize("motion, field, reason", [
+    ({"speed": 1.0}, "ellipses[0].motion.speed", "unknown key"),
+    ({}, "ellipses[0].motion", "exactly one of velocity or waypoints"),
+    ({"velocity": [1.0, 0.0], "waypoints": [[1.0, 0.0, 0.0]]}, "ellipses[0].motion", "exactly one"),
+    ({"velocity": [1.0]}, "ellipses[0].motion.velocity", "list of 2 numbers"),
+    ({"velocity": [1.0, "fast"]}, "ellipses[0].motion.velocity[1]", "must be a number"),
+    ({"velocity": [math.inf, 0.0]}, "ellipses[0].motion.velocity[0]", "finite"),
+    ({"waypoints": []}, "ellipses[0].motion.waypoints", "non-empty"),
+    ({"waypoints": [[1.0, 2.0]]}, "ellipses[0].motion.waypoints[0]", "3 numbers"),
+    ({"waypoints": [[0.0, 2.0, 3.0]]}, "ellipses[0].motion.waypoints[0][0]", "strictly increase"),
+    ({"waypoints": [[2.0, 0.0, 0.0], [1.0, 0.0, 0.0]]}, "ellipses[0].motion.waypoints[1][0]", "after 2"),
+    ("fast", "ellipses[0].motion", "must be a table"),
+])
+def test_bad_motion_fields_are_named(small_doc, motion, field, reason):
+    doc = copy.deepcopy(small_doc)
+    doc["ellipses"][0]["motion"] = motion
+    expect_error(doc, field, reason)
+
+
+@pytest.mark.parametrize("table, field, reason", [
+    ({"compensation": 2.0}, "moving.compensation", "in [0, 1]"),
+    ({"eps": 0.0}, "moving.eps", "positive"),
+    ({"gain": 1.0}, "moving.gain", "unknown key"),
+])
+def test_bad_compensation_fields_are_named(small_doc, table, field, reason):
+    doc = copy.deepcopy(small_doc)
+    doc["moving"] = table
+    expect_error(doc, field, reason)
+
+
+def test_static_scenarios_are_not_moving():
+    sc = scenario.load(PROJECT / "scenarios" / "scenario1.toml")
+    assert not sc.is_moving and sc.motions == ()
+
+
+# ----------------------------------------------------------------------------- kernels
+def test_kernel_motion_matches_numpy_interp(small_module):
+    rng = np.random.default_rng(3)
+    motions = (moving.Motion.constant_velocity(1.5, -0.5),
+               moving.Motion.through((10.0, -25.0), [(4.0, 12.0, -20.0), (9.0, 3.0, -1.0), (15.0, 0.0, 0.0)]))
+    mo = moving.motion_vector(motions, moving.MotionControl())
+    times = np.concatenate([rng.uniform(0, 25, 200), [0.0, 1.0, 4.0, 9.0, 15.0, 15.5, 100.0]])
+    for t in times:
+        got = small_module.motion(float(t), mo)
+        want = np.hstack([[moving.displacement(m, t) for m in motions], [moving.velocity(m, t) for m in motions]])
+        assert np.allclose(got, want, rtol=0, atol=1e-12), t
+
+
+def test_generated_moving_module_is_byte_identical_to_the_committed_one(tmp_path):
+    committed = PROJECT / "generated" / "moving" / "lbcs_n4_q2_m0_exact_moving.py"
+    fresh = moving_codegen.write_module(4, 2, 0, "exact", tmp_path)
+    assert fresh.read_text() == committed.read_text(), "regenerate: ntrailer gen --moving --n 4 --q 2 --m 0"
+    head = committed.read_text().splitlines()[0]
+    assert moving_codegen.generator_hash() in head and "DO NOT EDIT" in head
+
+
+def test_derivation_matches_sympy_and_finite_differences():
+    """Generated L(x, t), grad_x L, dL/dt, closed loop and L-dot vs SymPy's L(x, t)."""
+    from ntrailer_sym import moving_check
+
+    report = moving_check.run_check(1, 1, 1, "exact", states=6, seed=5)
+    assert report.max_rel_L < 1e-12 and report.max_rel_grad_sympy < 1e-9
+    assert report.max_rel_Lt_sympy < 1e-9 and report.max_rel_rhs_sympy < 1e-9
+    assert report.max_rel_Lt_fd < 1e-5 and report.max_rel_grad_fd < 1e-5
+    assert report.max_rel_ldot < 1e-9 and report.max_rel_ldot_sympy < 1e-9
+    assert report.passed()
+
+
+@pytest.mark.slow  # compiles the static n=1, q=1, m=1 module too
+def test_static_obstacles_give_the_static_kernels_values(small_module):
+    """With every obstacle static, the moving kernels equal the static ones (dL/dt = 0)."""
+    from ntrailer_sym import kernels
+
+    static = kernels.load(1, 1, 1, "exact", quiet=True)
+    sc = scenario.load(SMALL)
+    mo = moving.motion_vector((None, None), moving.MotionControl(kappa=1.0, eps=0.5))
+    x, p = sc.initial_state(), sc.params()
+    x[-2], x[-1] = 1.3, 0.2
+    got = small_module.evaluate(x, 3.0, p, mo)
+    want = static.evaluate(x, p)
+    assert got[6] == 0.0
+    assert np.allclose(got[:5], want[:5], rtol=1e-13, atol=0)
+    assert np.allclose(small_module.gradient(x, 3.0, p, mo), static.gradient(x, p), rtol=1e-13, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- runs
+def _moving_clearance_by_loop(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Reference: per record, move the obstacles (moving.obstacles_at) and ask geometry.clearance_report."""
+    rb = sc.robot
+    g = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    out = np.empty(len(t))
+    for k in range(len(t)):
+        ell, seg = moving.obstacles_at(sc.ellipse_array(), sc.line_array(), sc.motions, float(t[k]))
+        out[k] = geometry.clearance_report(X[k], g, ell, seg, *sc.workspace).minimum
+    return out
+
+
+def test_end_to_end_run_converges_collision_free_at_every_record_time(tmp_path):
+    code = cli.main(["run", str(SMALL), "--out", str(tmp_path), "--plot", "--strict"])
+    assert code == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["outcome"] == "converged" and summary["moving"] is True
+    for name in ("trajectory", "velocities", "controllers", "lyapunov"):
+        assert (tmp_path / f"{name}.png").stat().st_size > 10_000
+    sc = scenario.load(SMALL)
+    with np.load(tmp_path / "trajectory.npz") as z:
+        t, X, lt, ldot = z["t"], z["x"], z["lyapunov_t"], z["lyapunov_dot"]
+    assert np.max(np.diff(t)) <= sc.integration.dt * (1 + 1e-9)
+    # independent geometry, obstacles where they are at each record's time, at every record
+    # (vectorised, moving frame) and, as a reference, per record with the obstacles moved
+    tc = moving_run.trajectory_clearance(sc, t, X)
+    c = tc.per_record
+    assert np.all(c > 0.0), f"overlap at t={t[np.argmin(c)]:.3f}"
+    assert np.min(c) < 20.0  # the obstacles came close: the test is not vacuous
+    sample = np.unique(np.append(np.arange(0, len(t), 7), tc.record))
+    assert np.allclose(_moving_clearance_by_loop(sc, t[sample], X[sample]), c[sample], rtol=1e-9, atol=1e-12)
+    # the obstacles' motion mattered (dL/dt far from 0 somewhere) and L-dot has its derived value
+    assert np.max(np.abs(lt)) > 1.0
+    traj = Trajectory.load(tmp_path / "trajectory.npz")
+    traj = moving_run.MovingTrajectory(**{f: getattr(traj, f) for f in traj.__dataclass_fields__}, lyapunov_t=lt)
+    assert np.max(moving_run.ldot_deviation(sc, traj)) < 1e-9
+    assert np.allclose(traj.lyapunov_dot, ldot)
+    # the vectorised verification agrees with the per-record reference
+    v = moving_run.verify(sc, traj)
+    assert v["ok"] and v["collision_free_between_records"] and v["min_clearance"] == float(np.min(c))
+    # the static geometry with the obstacles frozen at t = 0 would be a different (wrong) answer
+    rb = sc.robot
+    frozen = geometry.trajectory_clearance(X, geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width),
+                                           sc.ellipse_array(), sc.line_array(), *sc.workspace).per_record
+    assert not np.allclose(frozen, c)
+
+
+def test_obstacle_faster_than_the_robot_ends_the_run_before_a_collision(small_doc):
+    """A guard test: the run stops (left-domain) and no recorded state overlaps anything."""
+    doc = copy.deepcopy(small_doc)
+    doc["ellipses"][0]["centre"] = [-20.0, 30.0]
+    doc["ellipses"][0]["motion"] = {"velocity": [0.0, -12.0]}
+    doc["integration"]["t_final"] = 10.0
+    sc = scenario.parse(doc, "fast.toml")
+    result = runner.run(sc)
+    assert result.summary["outcome"] == "left-domain"
+    assert "ellipse 1" in result.summary["failure"]
+    traj = result.trajectory
+    c = _moving_clearance_by_loop(sc, traj.t, traj.x)
+    assert np.all(c > 0.0)
+    assert np.all(traj.min_barrier > 0.0)
+
+
+def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small_doc):
+    doc = copy.deepcopy(small_doc)
+    doc["moving"] = {"compensation": 0.0}
+    doc["integration"]["t_final"] = 6.0
+    sc = scenario.parse(doc, "plain.toml")
+    traj = runner.run(sc).trajectory
+    d1, d2 = sc.control.delta1, sc.control.delta2
+    plain = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2 + traj.lyapunov_t
+    assert np.max(np.abs(traj.lyapunov_dot - plain) / np.maximum(1.0, np.abs(plain))) < 1e-9
+    assert np.max(traj.lyapunov_t) > 1.0
+
+
+@pytest.mark.slow
+def test_bundled_crossing_scenario_converges_collision_free():
+    sc = scenario.load(BUNDLED)
+    result = runner.run(sc)
+    v = moving_run.verify(sc, result.trajectory, result.summary)
+    assert v["ok"], v
+    assert v["min_clearance"] > 1.0
+    c = _moving_clearance_by_loop(sc, result.trajectory.t[::50], result.trajectory.x[::50])
+    assert np.all(c >= v["min_clearance"] - 1e-9)
+
+
+@pytest.mark.slow
+def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
+    from ntrailer_sym import moving_check
+
+    assert moving_check.run_check(1, 1, 1, "paper", states=4, seed=1).passed()
+    good = moving_kernels.load(1, 1, 1, "exact", quiet=True)
+    source = Path(good.__file__).read_text()
+    assert "Pt -= kk * dw" in source
+    (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * dw", "Pt += kk * dw"))
+    assert not moving_check.run_check(1, 1, 1, "exact", states=3, seed=1, directory=tmp_path).passed()
