@@ -9,7 +9,7 @@ CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
-.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios clean
+.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios moving moving-animate clean
 
 setup:            ## install the project and its test tools (editable)
 	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
@@ -41,6 +41,12 @@ bench:            ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the be
 
 scenarios:        ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
+
+moving:           ## the bundled moving-obstacle scenarios, verified, with figures (docs/moving_obstacles.md)
+	$(PYTHON) -m ntrailer_sym.moving_run
+
+moving-animate:   ## the same, with an animation per scenario
+	$(PYTHON) -m ntrailer_sym.moving_run --animate
 
 clean:
 	rm -rf out .pytest_cache

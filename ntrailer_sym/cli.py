@@ -155,8 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Integrate a scenario with the guarded RK4 and write trajectory.npz and "
                                      "summary.json into --out. Prints one line with the outcome "
                                      "(converged, left-domain, stalled, timeout). Kernels for a shape with no "
-                                     "generated module are generated on demand. Scenarios with moving obstacles use the "
-                                     "time-dependent kernels (docs/moving_obstacles.md).")
+                                     "generated module are generated on demand. Scenarios with moving obstacles use "
+                                     "the time-dependent kernels (docs/moving_obstacles.md).")
     run.add_argument("scenario", help="scenario TOML file (schema in README)")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")

@@ -126,7 +126,8 @@ def lyapunov_figure(scenario: Scenario, trajectory) -> object:  # noqa: ANN001
     mid.set_yscale("symlog", linthresh=1.0)
     mid.legend(fontsize=7)
     mid.grid(alpha=0.3)
-    bottom.plot(t, trajectory.lyapunov_t, color="tab:purple", lw=1.2, label=r"$\partial L/\partial t$ (obstacle motion)")
+    bottom.plot(t, trajectory.lyapunov_t, color="tab:purple", lw=1.2,
+                label=r"$\partial L/\partial t$ (obstacle motion)")
     bottom.set_yscale("symlog", linthresh=1.0)
     bottom.set_xlabel("time $t$ (s)")
     bottom.set_ylabel(r"$\partial L/\partial t$")

@@ -51,8 +51,9 @@ def motion_vector(scenario: Scenario) -> np.ndarray:
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, mo: np.ndarray, *,
               target: tuple[float, float], target_radius: float,
-              options: IntegrationOptions = IntegrationOptions()) -> MovingTrajectory:
+              options: IntegrationOptions | None = None) -> MovingTrajectory:
     """Run the moving module's guarded integrator (``templates_moving.RK_LOOP``)."""
+    options = options or IntegrationOptions()
     shape = Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     params = np.ascontiguousarray(params, dtype=np.float64)

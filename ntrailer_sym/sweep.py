@@ -476,9 +476,11 @@ def parse_spec(data: dict, spec_path: str | Path) -> SweepSpec:
         raise r.fail("run.clearance", "must be true or false")
     base_doc = apply_assignments(base_doc, [(parse_path(f), v) for f, v in overrides])
     try:
-        scenario.parse(copy.deepcopy(base_doc), str(base_path))
+        base_scenario = scenario.parse(copy.deepcopy(base_doc), str(base_path))
     except ScenarioError as err:
         raise r.fail("base", f"the base scenario with the overrides is invalid: {err}") from None
+    if base_scenario.is_moving:  # the sweep's clearance column uses static geometry
+        raise r.fail("base", "scenarios with moving obstacles cannot be swept (docs/moving_obstacles.md)")
 
     # ---- axes
     axes_raw = data.get("axes", [])
