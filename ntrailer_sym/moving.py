@@ -121,6 +121,9 @@ def parse_motion(data: Any, where: str, reference: tuple[float, float]) -> Motio
         if not t > previous:
             raise MotionError(f"{at}[0]", f"time {t:g} must be after {previous:g} "
                                           "(times strictly increase, the path starts at t = 0)")
+        last = points[-1][1:] if points else reference
+        if not math.isfinite(math.hypot(x - last[0], y - last[1]) / (t - previous)):
+            raise MotionError(at, "implies an infinite speed (waypoints too close in time)")
         points.append((t, x, y))
         previous = t
     return Motion.through(reference, points)

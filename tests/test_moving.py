@@ -115,6 +115,7 @@ def test_constant_velocity_moves_linearly_for_ever(small_doc, vx, vy, t):
     ({"waypoints": [[0.0, 2.0, 3.0]]}, "ellipses[0].motion.waypoints[0][0]", "strictly increase"),
     ({"waypoints": [[2.0, 0.0, 0.0], [1.0, 0.0, 0.0]]}, "ellipses[0].motion.waypoints[1][0]", "after 2"),
     ("fast", "ellipses[0].motion", "must be a table"),
+    ({"waypoints": [[1e-310, 1e300, 0.0]]}, "ellipses[0].motion.waypoints[0]", "infinite speed"),
 ])
 def test_bad_motion_fields_are_named(small_doc, motion, field, reason):
     doc = copy.deepcopy(small_doc)
@@ -284,3 +285,31 @@ def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
     assert "Pt -= kk * dw" in source
     (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * dw", "Pt += kk * dw"))
     assert not moving_check.run_check(1, 1, 1, "exact", states=3, seed=1, directory=tmp_path).passed()
+
+
+# ----------------------------------------------------------------------------- command line
+def test_cli_bad_motion_is_one_line_exit_2(tmp_path, capsys, small_doc):
+    bad = tmp_path / "bad.toml"
+    text = SMALL.read_text().replace("motion = { velocity = [0.0, -2.0] }", "motion = { velocity = [0.0] }")
+    bad.write_text(text)
+    assert cli.main(["run", str(bad), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"ntrailer: error: {bad}: ellipses[0].motion.velocity: must be a list of 2 numbers [vx, vy]"
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_gen_moving_writes_the_named_module(tmp_path, capsys):
+    assert cli.main(["gen", "--moving", "--n", "0", "--q", "1", "--m", "0", "--out", str(tmp_path)]) == 0
+    path = tmp_path / "lbcs_n0_q1_m0_exact_moving.py"
+    assert path.exists() and str(path) in capsys.readouterr().out
+    head = path.read_text().splitlines()[:3]
+    assert "ntrailer_sym.moving_codegen" in head[0] and "--moving --n 0 --q 1 --m 0" in head[1]
+
+
+def test_sweeps_refuse_a_moving_base(tmp_path):
+    from ntrailer_sym import sweep
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'base = "{SMALL}"\n[[axes]]\nfield = "convergence.delta1"\nvalues = [10.0, 20.0]\n')
+    with pytest.raises(sweep.SweepError, match="base: scenarios with moving obstacles cannot be swept"):
+        sweep.load_spec(spec)
