@@ -86,7 +86,8 @@ def test_waypoint_times_that_do_not_increase_are_refused_by_name(small_doc, time
             break
         previous = t
     doc = copy.deepcopy(small_doc)
-    doc["lines"][0]["motion"] = {"waypoints": [[t, 0.0, 0.0] for t in times]}
+    start = doc["lines"][0]["from"]  # waypoints at the start pose: speed 0, only the times matter
+    doc["lines"][0]["motion"] = {"waypoints": [[t, *start] for t in times]}
     if bad is None:
         scenario.parse(doc, "file.toml", check=False)
     else:
