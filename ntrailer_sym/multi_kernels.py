@@ -1,0 +1,53 @@
+"""Finding, generating on demand and importing several-trains modules (``generated/trains/``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+from . import kernels, multi_codegen
+from .kernels import KernelError
+
+_LOADED: dict[tuple[str, str], ModuleType] = {}
+
+
+def trains_dir() -> Path:
+    return kernels.generated_dir() / "trains"
+
+
+def write_module(ns: tuple[int, ...], q: int, m: int, mdt: str, directory: Path) -> Path:
+    gm = multi_codegen.generate(ns, q, m, mdt)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{gm.name}.py"
+    if not path.exists() or path.read_text() != gm.source:
+        tmp = path.with_suffix(".py.tmp")
+        tmp.write_text(gm.source)
+        tmp.replace(path)
+    return path
+
+
+def load(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact", *, directory: Path | None = None,
+         quiet: bool = False) -> ModuleType:
+    """Import the module for trains with n = ns and shared q, m (generated if missing or stale)."""
+    directory = directory or trains_dir()
+    path = directory / f"{multi_codegen.module_name(tuple(ns), q, m, mdt)}.py"
+    key = (str(path), multi_codegen.generator_hash())
+    if key in _LOADED:
+        return _LOADED[key]
+    stale = path.exists() and f"generator source hash {multi_codegen.generator_hash()}" not in path.read_text()[:300]
+    if not path.exists() or stale:
+        if not quiet:
+            print(f"ntrailer: generating kernels for trains n={','.join(map(str, ns))}, q={q}, m={m}, mdt={mdt} "
+                  f"-> {path}", file=sys.stderr)
+        write_module(tuple(ns), q, m, mdt, directory)
+    name = f"ntrailer_generated.{path.stem}"
+    spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise KernelError(f"cannot import {path}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[key] = module
+    return module
