@@ -32,7 +32,13 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
     directory = Path(args.out) if args.out else kernels.generated_dir()
     start = time.perf_counter()
-    if args.moving:
+    if args.trains:
+        from . import multi_kernels
+        directory = Path(args.out) if args.out else multi_kernels.trains_dir()
+        path = multi_kernels.write_module(args.trains, args.q, args.m, args.mdt, directory)
+    elif args.n is None:
+        raise InputError("gen: give --n N (one train) or --trains N1,N2,...")
+    elif args.moving:
         from . import moving_codegen, moving_kernels
         directory = Path(args.out) if args.out else moving_kernels.moving_dir()
         path = moving_codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
@@ -43,8 +49,10 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import runner, scenario
+    from . import multi, runner, scenario
 
+    if multi.is_multi(scenario.read_toml(args.scenario)):  # several trains (docs/trains.md)
+        return _run_trains(args)
     sc = scenario.load(args.scenario)
     if args.t_final is not None or args.dt is not None:
         from dataclasses import replace
@@ -74,9 +82,69 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
 
 
+def _run_trains(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from . import multi, multi_plots, multi_run, plots
+
+    ms = multi.load_multi(args.scenario)
+    options = ms.integration
+    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
+    if changes:
+        try:
+            options = replace(options, **changes)
+        except ValueError as err:
+            raise InputError(f"{args.scenario}: integration: {err}") from None
+    result = multi_run.run(ms, options=options)
+    out = Path(args.out)
+    written = multi_run.write_outputs(result, out)
+    if args.plot:
+        written += multi_plots.write_figures(ms, result.trajectory, out, fmt=args.format)
+    if args.animate:
+        written.append(multi_plots.write_animation(ms, result.trajectory, out / plots.animation_filename()))
+    print(multi_run.one_line(result.summary))
+    if args.verbose:
+        print(json.dumps(result.summary, indent=2))
+        for path in written:
+            print(f"wrote {path}")
+    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+
+
+def _trains(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be trailer counts separated by commas, got {text!r}") from None
+    if not 1 <= len(values) <= 8 or min(values) < 0:
+        raise argparse.ArgumentTypeError(f"1 to 8 non-negative trailer counts, got {text!r}")
+    return values
+
+
+def _check_trains(args: argparse.Namespace) -> int:
+    from .multi_check import run_check
+
+    r = run_check(args.trains, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    print(f"check --trains {','.join(map(str, r.trains))} q={r.q} m={r.m} mdt={r.mdt}: {r.states} random admissible "
+          f"joint states, {r.seconds:.1f} s (smallest inter-train distance {r.smallest_pair_distance:.3g})")
+    rows = [("L            generated vs SymPy L_a + geometric pair terms", r.max_rel_L, "1e-9"),
+            ("D_ij         generated vs half squared geometric distance", r.max_rel_pair_barrier, "1e-9"),
+            ("grad L       generated vs SymPy grad L_a + FD of pair terms", r.max_rel_grad_independent, "1e-5"),
+            ("grad L       generated vs central FD of generated L", r.max_rel_grad_fd, "1e-5"),
+            ("L-dot        vs sum_a (-d1 v_a^2 - d2 w_a^2)", r.max_rel_ldot, "1e-9")]
+    for label, value, tol in rows:
+        print(f"  {label:<62} max rel error {value:.2e}  (tol {tol})")
+    ok = r.passed()
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
 
+    if args.trains:
+        return _check_trains(args)
+    if args.n is None:
+        raise InputError("check: give --n N (one train) or --trains N1,N2,...")
     if args.moving:
         return _check_moving(args)
 
@@ -141,7 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Generate generated/lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model "
                                      "(--moving: generated/moving/lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py). "
                                      "Byte-identical on an unchanged generator.")
-    gen.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
+    gen.add_argument("--n", type=_positive_int, help="number of trailers (one train)")
+    gen.add_argument("--trains", type=_trains, metavar="N1,N2,...",
+                     help="several trains with these trailer counts, obstacles shared: "
+                          "generated/trains/lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py (docs/trains.md)")
     gen.add_argument("--q", type=_positive_int, default=6, help="number of ellipses (default 6)")
     gen.add_argument("--m", type=_positive_int, default=5, help="number of line segments (default 5)")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
@@ -174,7 +245,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "central finite differences of the generated L, and check "
                                      "L-dot = -delta1 v^2 - delta2 omega^2 to relative 1e-9 under the generated "
                                      "controllers. Prints the largest errors; exit 1 on failure.")
-    chk.add_argument("--n", type=_positive_int, required=True, help="number of trailers")
+    chk.add_argument("--n", type=_positive_int, help="number of trailers (one train)")
+    chk.add_argument("--trains", type=_trains, metavar="N1,N2,...",
+                     help="check the several-trains kernels: joint L and gradient against SymPy per train plus "
+                          "the geometric inter-train terms, L-dot identity (docs/trains.md)")
     chk.add_argument("--q", type=_positive_int, default=1, help="number of ellipses (default 1)")
     chk.add_argument("--m", type=_positive_int, default=1, help="number of line segments (default 1)")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")

@@ -1,0 +1,148 @@
+"""Figures and animation of a run with several trains (matplotlib, Agg, object API only).
+
+* ``trajectory``: the shared scene, every train's tractor path and its bodies at the same
+  regular times (so positions at one time can be compared), the final configuration filled;
+* ``velocities``: v and omega of every train;
+* ``lyapunov``: the joint L, and L-dot against sum_a (-delta1_a v_a^2 - delta2_a omega_a^2);
+* ``write_animation``: every train moving.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+from matplotlib.collections import PolyCollection
+
+from . import plots
+from .multi import MultiScenario, rectangles
+from .multi_run import MultiTrajectory, ldot_identity
+
+COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive")
+
+
+def _snapshot_records(traj: MultiTrajectory, count: int = 8) -> np.ndarray:
+    times = np.linspace(traj.t[0], traj.t[-1], count)
+    return np.unique(np.clip(np.searchsorted(traj.t, times), 0, len(traj.t) - 1))
+
+
+def trajectory_figure(scenario: MultiScenario, traj: MultiTrajectory, *, snapshots: int = 8):  # noqa: ANN201
+    first = scenario.trains[0]
+    eta1, eta2 = first.workspace
+    fig = plots._figure(6.4 + 3.4, 6.4 * eta2 / eta1 + 1.3)
+    ax = fig.add_subplot()
+    plots.draw_scene(ax, first)
+    idx = _snapshot_records(traj, snapshots)
+    for a, train in enumerate(scenario.trains):
+        colour = COLOURS[a % len(COLOURS)]
+        xa = traj.part(scenario, a)
+        ax.plot(xa[:, 0], xa[:, 1], color=colour, lw=1.0, label=f"{scenario.train_names[a]}: tractor path")
+        tx, ty = train.target
+        ax.plot([tx], [ty], marker="*", ms=12, color=colour, ls="none")
+        for k in idx[:-1]:
+            ax.add_collection(PolyCollection(list(rectangles(train, xa[k])), facecolors="none", edgecolors=colour,
+                                             linewidths=0.7, alpha=0.6))
+        ax.add_collection(PolyCollection(list(rectangles(train, xa[-1])), facecolors=colour, edgecolors="black",
+                                         linewidths=0.6, alpha=0.8))
+    ax.set_title(f"{scenario.name}: {len(scenario.trains)} trains, outcome {traj.outcome} at t = {traj.t_end:.1f} s\n"
+                 f"bodies drawn at {len(idx) - 1} equal time steps (same times for every train), and at the end",
+                 fontsize=10)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
+    return fig
+
+
+def velocities_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: ANN201
+    fig = plots._figure(7.0, 4.2)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    for a in range(len(scenario.trains)):
+        xa = traj.part(scenario, a)
+        colour = COLOURS[a % len(COLOURS)]
+        top.plot(traj.t, xa[:, -2], color=colour, lw=1.1, label=scenario.train_names[a])
+        bottom.plot(traj.t, xa[:, -1], color=colour, lw=1.1, label=scenario.train_names[a])
+    top.set_ylabel("$v$ (units/s)")
+    bottom.set_ylabel(r"$\omega$ (rad/s)")
+    bottom.set_xlabel("time $t$ (s)")
+    top.set_title(f"{scenario.name}: translational and rotational velocities", fontsize=10)
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return fig
+
+
+def lyapunov_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: ANN201
+    fig = plots._figure(7.0, 5.2)
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    top.plot(traj.t, traj.lyapunov, color=plots.L_COLOUR, lw=1.3, label="joint $L$")
+    if np.all(traj.lyapunov > 0):
+        top.set_yscale("log")
+    top.legend(fontsize=8)
+    top.grid(alpha=0.3)
+    top.set_title(f"{scenario.name}: joint Lyapunov function and its time derivative", fontsize=10)
+    bottom.plot(traj.t, traj.lyapunov_dot, color=plots.LDOT_COLOUR, lw=1.3, label=r"$\dot L$")
+    bottom.plot(traj.t, ldot_identity(scenario, traj), color="black", lw=0.8, ls="--",
+                label=r"$\sum_a(-\delta_{1a} v_a^2 - \delta_{2a}\omega_a^2)$")
+    bottom.set_xlabel("time $t$ (s)")
+    bottom.legend(fontsize=8)
+    bottom.grid(alpha=0.3)
+    return fig
+
+
+def write_figures(scenario: MultiScenario, traj: MultiTrajectory, out_dir: Path, fmt: str = "png", *,
+                  dpi: int = 130) -> list[Path]:
+    if fmt not in plots.FORMATS:
+        raise ValueError(f"figure format must be one of {', '.join(plots.FORMATS)}, got {fmt!r}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, maker in (("trajectory", trajectory_figure), ("velocities", velocities_figure),
+                        ("lyapunov", lyapunov_figure)):
+        path = out_dir / f"{name}.{fmt}"
+        maker(scenario, traj).savefig(path, format=fmt, dpi=dpi)
+        written.append(path)
+    return written
+
+
+def write_animation(scenario: MultiScenario, traj: MultiTrajectory, path: Path, *, progress: bool = True,
+                    fps: int = 20, max_frames: int = 240, dpi: int = 80) -> Path:
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
+        writer = FFMpegWriter(fps=fps, bitrate=1800)
+    else:
+        path = path.with_suffix(".gif")
+        writer = PillowWriter(fps=fps)
+    first = scenario.trains[0]
+    eta1, eta2 = first.workspace
+    fig = plots._figure(6.4, max(3.5, 6.0 * eta2 / eta1))
+    ax = fig.add_subplot()
+    plots.draw_scene(ax, first)
+    frames = min(max_frames, len(traj.t))
+    idx = np.unique(np.clip(np.searchsorted(traj.t, np.linspace(traj.t[0], traj.t[-1], frames)), 0, len(traj.t) - 1))
+    artists = []
+    for a, train in enumerate(scenario.trains):
+        colour = COLOURS[a % len(COLOURS)]
+        (trail,) = ax.plot([], [], color=colour, lw=1.0)
+        bodies = PolyCollection(list(rectangles(train, traj.part(scenario, a)[0])), facecolors=colour,
+                                edgecolors="black", linewidths=0.5, alpha=0.75)
+        ax.add_collection(bodies)
+        artists.append((trail, bodies))
+    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
+                    bbox={"fc": "white", "ec": "0.7", "alpha": 0.85})
+    ax.set_title(f"{scenario.name}: {len(scenario.trains)} trains", fontsize=10)
+    bar = plots._Progress(len(idx), progress, f"animating {scenario.name}")
+    try:
+        with writer.saving(fig, str(path), dpi=dpi):
+            for k in idx:
+                for a, (trail, bodies) in enumerate(artists):
+                    xa = traj.part(scenario, a)
+                    trail.set_data(xa[: k + 1, 0], xa[: k + 1, 1])
+                    bodies.set_verts(list(rectangles(scenario.trains[a], xa[k])))
+                clock.set_text(f"t = {traj.t[k]:6.1f} s")
+                writer.grab_frame()
+                bar.update()
+    finally:
+        bar.close()
+    return path
