@@ -9,7 +9,7 @@ CHECK_M ?= 1
 SCENARIO ?= scenarios/scenario1.toml
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
-.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios moving moving-animate clean
+.PHONY: setup demo gen gen-all test test-slow check lint bench scenarios moving moving-animate trains clean
 
 setup:            ## install the project and its test tools (editable)
 	$(PYTHON) -m pip install -e '.[dev,dask,parquet]'
@@ -47,6 +47,9 @@ moving:           ## the bundled moving-obstacle scenarios, verified, with figur
 
 moving-animate:   ## the same, with an animation per scenario
 	$(PYTHON) -m ntrailer_sym.moving_run --animate
+
+trains:           ## the bundled several-trains scenarios, verified, with figures (docs/trains.md)
+	$(PYTHON) -m ntrailer_sym.multi_run
 
 clean:
 	rm -rf out .pytest_cache

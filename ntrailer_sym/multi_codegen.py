@@ -178,7 +178,7 @@ def _emit_chain(a: int, sh: Shape, blocks) -> list[str]:  # noqa: ANN001
 def _emit_kin(a: int, sh: Shape, blocks) -> list[str]:  # noqa: ANN001
     nx = sh.state_size
     out = ["", "", JIT, f"def _kin_t{a}(x, p, grad, F, S0, S1, dx):",
-           "    \"\"\"This train's kinematics (1) and controllers (18) from the joint gradient; returns sigma1, sigma2.\"\"\""]
+           "    \"\"\"Kinematics (1) and controllers (18) of this train from the joint gradient.\"\"\""]
     out += ["    " + line for line in codegen._state_unpack(sh)]
     out += ["    " + line for line in blocks["kinematics"].lines]
     out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2", "    return sigma1, sigma2"]
@@ -194,7 +194,7 @@ def _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work) ->
            "    minb = np.inf",
            "    argmin = -1",
            "    L = 0.0"]
-    for a, sh in enumerate(shapes):
+    for a in range(len(shapes)):
         xs, ps, ws = f"{xo[a]}:{xo[a + 1]}", f"{po[a]}:{po[a + 1]}", f"{wo[a]}:{wo[a + 1]}"
         bslice = f"bar_out[{bo[a]}:{bo[a + 1]}] if store else bar_out[0:0]"
         out += [f"    La, Fa, S0a, S1a, mba, ama = _evaluate_t{a}(x[{xs}], p[{ps}], grad[{xs}], work[{ws}], {bslice})",
