@@ -9,8 +9,8 @@ exact distance between the protective rectangles of body i of train a and body j
 For disjoint rectangles that distance is attained at a vertex of one against a side of the
 other, so D_ij is the least of 32 vertex-side terms (1/2)|P - S(t*)|^2, each with its clamped
 closest side parameter t*; SymPy derives one generic vertex-side term and its derivatives in
-both poses (t* held fixed: it minimises the term, so by the envelope theorem this is exact),
-and the runtime keeps the least. Each train's controllers are eq. (18) applied to the joint
+both poses (t* held fixed: it minimises the term, so by the envelope theorem this is exact);
+at run time the least term is found by plain values and the SymPy kernel evaluates it. Each train's controllers are eq. (18) applied to the joint
 gradient with its own F_a, S1, S2, so L-dot = sum_a (-delta1_a v_a^2 - delta2_a omega_a^2).
 
 The per-train parts are the static generator's own code (``codegen``), renamed per train; the

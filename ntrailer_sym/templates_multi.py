@@ -3,47 +3,76 @@
 PAIR = '''
 
 @njit(cache=True, nogil=True, error_model='numpy', inline='always')
+def _vs_value(px, py, X, Y, c, s, A, B, kind, sgn):
+    """Half squared distance from point (px, py) to side (kind 0 short, 1 long; sgn) of a rectangle."""
+    if kind == 0:
+        s0x = X - sgn * A * c
+        s0y = Y - sgn * A * s
+        dx = 2.0 * B * s
+        dy = -2.0 * B * c
+        dd = 4.0 * B * B
+    else:
+        s0x = X + sgn * B * s
+        s0y = Y - sgn * B * c
+        dx = 2.0 * A * c
+        dy = 2.0 * A * s
+        dd = 4.0 * A * A
+    t = _clamp(((px - s0x) * dx + (py - s0y) * dy) / dd, -0.5, 0.5)
+    ex = px - s0x - t * dx
+    ey = py - s0y - t * dy
+    return 0.5 * (ex * ex + ey * ey)
+
+
+@njit(cache=True, nogil=True, error_model='numpy', inline='always')
 def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2):
     """D = half the squared distance between two disjoint protective rectangles: the least of
     the 32 vertex-side terms (each vertex of one against each side of the other), with its
-    derivatives in (X1, Y1, TH1, X2, Y2, TH2)."""
+    derivatives in (X1, Y1, TH1, X2, Y2, TH2).
+
+    The least term is found with plain values; the SymPy-derived kernel then gives its value
+    and derivatives (the closest side parameter is held fixed: envelope theorem).
+    """
     best = np.inf
-    b0 = 0.0
-    b1 = 0.0
-    b2 = 0.0
-    b3 = 0.0
-    b4 = 0.0
-    b5 = 0.0
-    for corner in range(4):
-        lat = -1.0 if corner % 2 == 0 else 1.0
-        lon = -1.0 if corner < 2 else 1.0
-        for side in range(4):
-            sgn = -1.0 if side % 2 == 0 else 1.0
-            if side < 2:
-                v, d0, d1, d2, d3, d4, d5 = _vs_short(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, lat, lon, sgn)
+    w_dir = 0
+    w_lat = 1.0
+    w_lon = 1.0
+    w_kind = 0
+    w_sgn = 1.0
+    for dirn in range(2):
+        for corner in range(4):
+            lat = -1.0 if corner % 2 == 0 else 1.0
+            lon = -1.0 if corner < 2 else 1.0
+            if dirn == 0:
+                px = X1 + lat * B1 * s1 + lon * A1 * c1
+                py = Y1 - lat * B1 * c1 + lon * A1 * s1
             else:
-                v, d0, d1, d2, d3, d4, d5 = _vs_long(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, lat, lon, sgn)
-            if v < best or v != v:
-                best = v
-                b0 = d0
-                b1 = d1
-                b2 = d2
-                b3 = d3
-                b4 = d4
-                b5 = d5
-            if side < 2:
-                v, d0, d1, d2, d3, d4, d5 = _vs_short(X2, Y2, c2, s2, A2, B2, X1, Y1, c1, s1, A1, B1, lat, lon, sgn)
-            else:
-                v, d0, d1, d2, d3, d4, d5 = _vs_long(X2, Y2, c2, s2, A2, B2, X1, Y1, c1, s1, A1, B1, lat, lon, sgn)
-            if v < best or v != v:
-                best = v
-                b0 = d3
-                b1 = d4
-                b2 = d5
-                b3 = d0
-                b4 = d1
-                b5 = d2
-    return best, b0, b1, b2, b3, b4, b5'''
+                px = X2 + lat * B2 * s2 + lon * A2 * c2
+                py = Y2 - lat * B2 * c2 + lon * A2 * s2
+            for side in range(4):
+                kind = 0 if side < 2 else 1
+                sgn = -1.0 if side % 2 == 0 else 1.0
+                if dirn == 0:
+                    v = _vs_value(px, py, X2, Y2, c2, s2, A2, B2, kind, sgn)
+                else:
+                    v = _vs_value(px, py, X1, Y1, c1, s1, A1, B1, kind, sgn)
+                if v < best or v != v:
+                    best = v
+                    w_dir = dirn
+                    w_lat = lat
+                    w_lon = lon
+                    w_kind = kind
+                    w_sgn = sgn
+    if w_dir == 0:
+        if w_kind == 0:
+            v, d0, d1, d2, d3, d4, d5 = _vs_short(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, w_lat, w_lon, w_sgn)
+        else:
+            v, d0, d1, d2, d3, d4, d5 = _vs_long(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, w_lat, w_lon, w_sgn)
+        return v, d0, d1, d2, d3, d4, d5
+    if w_kind == 0:
+        v, d0, d1, d2, d3, d4, d5 = _vs_short(X2, Y2, c2, s2, A2, B2, X1, Y1, c1, s1, A1, B1, w_lat, w_lon, w_sgn)
+    else:
+        v, d0, d1, d2, d3, d4, d5 = _vs_long(X2, Y2, c2, s2, A2, B2, X1, Y1, c1, s1, A1, B1, w_lat, w_lon, w_sgn)
+    return v, d3, d4, d5, d0, d1, d2'''
 
 PUBLIC_API = '''
 
