@@ -2,7 +2,7 @@
 against one 4-trailer train's step in Scenario 1 (the issue's bound: at most 4x).
 
 ``python3 bench/trains_bench.py`` prints both costs per RK4 step attempted (accepted + rejected)
-and the ratio (one run, best of 3, same machine).
+and the ratio (one run, best of 7, same machine).
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ def main() -> int:
     module = runner.kernels_for(single, quiet=True)
     runner.run(single, options=replace(single.integration, t_final=single.integration.dt), module=module)
     one = min(t.wall_time / (t.steps_accepted + t.steps_rejected)
-              for t in (runner.run(single, module=module).trajectory for _ in range(3)))
+              for t in (runner.run(single, module=module).trajectory for _ in range(7)))
     ms = two_trains()
     opts = replace(ms.integration, t_final=t_final)
     mmod = multi_run.kernels_for(ms, quiet=True)
     multi_run.run(ms, options=multi_run.quick_options(ms), module=mmod)
     two = min(t.wall_time / (t.steps_accepted + t.steps_rejected)
-              for t in (multi_run.run(ms, options=opts, module=mmod).trajectory for _ in range(3)))
+              for t in (multi_run.run(ms, options=opts, module=mmod).trajectory for _ in range(7)))
     print(f"one train (scenario 1, n=4, q=8, m=4): {one * 1e6:.2f} us per RK4 step")
     print(f"two trains (n=4,4, same obstacles):   {two * 1e6:.2f} us per RK4 step")
     print(f"ratio: {two / one:.2f} (issue's bound: 4)")

@@ -10,7 +10,8 @@ For disjoint rectangles that distance is attained at a vertex of one against a s
 other, so D_ij is the least of 32 vertex-side terms (1/2)|P - S(t*)|^2, each with its clamped
 closest side parameter t*; SymPy derives one generic vertex-side term and its derivatives in
 both poses (t* held fixed: it minimises the term, so by the envelope theorem this is exact);
-at run time the least term is found by plain values and the SymPy kernel evaluates it. Each train's controllers are eq. (18) applied to the joint
+at run time the least term is found by plain values and the SymPy kernel evaluates it.
+Each train's controllers are eq. (18) applied to the joint
 gradient with its own F_a, S1, S2, so L-dot = sum_a (-delta1_a v_a^2 - delta2_a omega_a^2).
 
 The per-train parts are the static generator's own code (``codegen``), renamed per train; the
@@ -106,7 +107,8 @@ def generate(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact") -> codegen
         bo.append(bo[-1] + layout.barrier_count(sh))
     pair_work = wo[-1]  # per train: 6 nb more, pose gradients of the inter-train terms
     fs_work = pair_work + wo[-1]  # per train: F, S1, S2
-    work_size = fs_work + 3 * T
+    scratch = fs_work + 3 * T  # 40: the sides of one body pair (templates_multi._pair)
+    work_size = scratch + 40
     pairs = [(a, b) for a in range(T) for b in range(a + 1, T)]
     pair_base = []
     count = bo[-1]
@@ -156,7 +158,7 @@ def generate(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact") -> codegen
         src += _rename(codegen._emit_evaluate(sh, blocks, offs), "_evaluate", f"_evaluate_t{a}")
         src += _emit_chain(a, sh, blocks)
         src += _emit_kin(a, sh, blocks)
-    src += _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work)
+    src += _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work, scratch)
     src += templates_multi.PUBLIC_API.format(nx=xo[-1]).splitlines()
     src += templates_multi.RK_LOOP.splitlines()
     text = "\n".join(src).rstrip() + "\n"
@@ -185,7 +187,7 @@ def _emit_kin(a: int, sh: Shape, blocks) -> list[str]:  # noqa: ANN001
     return out
 
 
-def _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work) -> list[str]:  # noqa: ANN001
+def _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work, scratch) -> list[str]:  # noqa: ANN001
     T = len(shapes)
     rho = f"p[{po[-1]}]"
     out = ["", "", JIT, "def _evaluate(x, p, grad, work, bar_out):",
@@ -233,7 +235,8 @@ def _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work) ->
                 f"            s2 = sin(work[{wo[b] + 2 * nb_} + j])",
                 f"            A2 = p[{hb} + j]",
                 f"            B2 = p[{wb} + j]",
-                "            D, d0, d1, d2, d3, d4, d5 = _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2)",
+                f"            D, d0, d1, d2, d3, d4, d5 = _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, "
+                f"work[{scratch}:{scratch + 40}])",
                 f"            bi = {base} + i * {nb_} + j",
                 "            if D < minb or D != D:",
                 "                minb = D",

@@ -3,42 +3,43 @@
 PAIR = '''
 
 @njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _vs_value(px, py, X, Y, c, s, A, B, kind, sgn):
-    """Half squared distance from point (px, py) to side (kind 0 short, 1 long; sgn) of a rectangle."""
-    if kind == 0:
-        s0x = X - sgn * A * c
-        s0y = Y - sgn * A * s
-        dx = 2.0 * B * s
-        dy = -2.0 * B * c
-        dd = 4.0 * B * B
-    else:
-        s0x = X + sgn * B * s
-        s0y = Y - sgn * B * c
-        dx = 2.0 * A * c
-        dy = 2.0 * A * s
-        dd = 4.0 * A * A
-    t = _clamp(((px - s0x) * dx + (py - s0y) * dy) / dd, -0.5, 0.5)
-    ex = px - s0x - t * dx
-    ey = py - s0y - t * dy
-    return 0.5 * (ex * ex + ey * ey)
+def _sides(X, Y, c, s, A, B, scr, base):
+    """Sides k = 0..3 (short sgn -1, +1, long sgn -1, +1) as start, direction, 1/|d|^2 into scr."""
+    for k in range(4):
+        sgn = -1.0 if k % 2 == 0 else 1.0
+        if k < 2:
+            scr[base + 5 * k] = X - sgn * A * c
+            scr[base + 5 * k + 1] = Y - sgn * A * s
+            scr[base + 5 * k + 2] = 2.0 * B * s
+            scr[base + 5 * k + 3] = -2.0 * B * c
+            scr[base + 5 * k + 4] = 0.25 / (B * B)
+        else:
+            scr[base + 5 * k] = X + sgn * B * s
+            scr[base + 5 * k + 1] = Y - sgn * B * c
+            scr[base + 5 * k + 2] = 2.0 * A * c
+            scr[base + 5 * k + 3] = 2.0 * A * s
+            scr[base + 5 * k + 4] = 0.25 / (A * A)
 
 
 @njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2):
+def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, scr):
     """D = half the squared distance between two disjoint protective rectangles: the least of
     the 32 vertex-side terms (each vertex of one against each side of the other), with its
     derivatives in (X1, Y1, TH1, X2, Y2, TH2).
 
-    The least term is found with plain values; the SymPy-derived kernel then gives its value
-    and derivatives (the closest side parameter is held fixed: envelope theorem).
+    The least term is found with plain values (sides precomputed in scr); the SymPy-derived
+    kernel then gives its value and derivatives (the closest side parameter is held fixed:
+    envelope theorem).
     """
+    _sides(X2, Y2, c2, s2, A2, B2, scr, 0)
+    _sides(X1, Y1, c1, s1, A1, B1, scr, 20)
     best = np.inf
     w_dir = 0
     w_lat = 1.0
     w_lon = 1.0
-    w_kind = 0
-    w_sgn = 1.0
+    w_side = 0
     for dirn in range(2):
+        base = 0 if dirn == 0 else 20
         for corner in range(4):
             lat = -1.0 if corner % 2 == 0 else 1.0
             lon = -1.0 if corner < 2 else 1.0
@@ -49,19 +50,23 @@ def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2):
                 px = X2 + lat * B2 * s2 + lon * A2 * c2
                 py = Y2 - lat * B2 * c2 + lon * A2 * s2
             for side in range(4):
-                kind = 0 if side < 2 else 1
-                sgn = -1.0 if side % 2 == 0 else 1.0
-                if dirn == 0:
-                    v = _vs_value(px, py, X2, Y2, c2, s2, A2, B2, kind, sgn)
-                else:
-                    v = _vs_value(px, py, X1, Y1, c1, s1, A1, B1, kind, sgn)
+                o = base + 5 * side
+                rx = px - scr[o]
+                ry = py - scr[o + 1]
+                dx = scr[o + 2]
+                dy = scr[o + 3]
+                t = _clamp((rx * dx + ry * dy) * scr[o + 4], -0.5, 0.5)
+                ex = rx - t * dx
+                ey = ry - t * dy
+                v = ex * ex + ey * ey
                 if v < best or v != v:
                     best = v
                     w_dir = dirn
                     w_lat = lat
                     w_lon = lon
-                    w_kind = kind
-                    w_sgn = sgn
+                    w_side = side
+    w_kind = 0 if w_side < 2 else 1
+    w_sgn = -1.0 if w_side % 2 == 0 else 1.0
     if w_dir == 0:
         if w_kind == 0:
             v, d0, d1, d2, d3, d4, d5 = _vs_short(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, w_lat, w_lon, w_sgn)

@@ -126,8 +126,9 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
 
 
 @pytest.mark.slow
-def test_bundled_swap_scenario_converges_collision_free():
-    ms = multi.load_multi(PROJECT / "scenarios" / "trains" / "swap.toml")
+@pytest.mark.parametrize("name", ["swap", "bays"])
+def test_bundled_scenarios_converge_collision_free(name):
+    ms = multi.load_multi(PROJECT / "scenarios" / "trains" / f"{name}.toml")
     result = multi_run.run(ms)
     row = multi_run.verify(ms, result.trajectory)
     assert row["ok"], row
