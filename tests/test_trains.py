@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -78,10 +79,15 @@ def test_module_name_is_made_of_every_trains_shape():
         multi_codegen.module_name((1,), 0, 0, "../x")
 
 
-def test_generated_trains_module_is_byte_identical_to_the_committed_one(tmp_path):
-    committed = PROJECT / "generated" / "trains" / "lbcs_trains_n4-4_q0_m2_exact.py"
-    fresh = multi_kernels.write_module((4, 4), 0, 2, "exact", tmp_path)
-    assert fresh.read_text() == committed.read_text(), "regenerate: ntrailer gen --trains 4,4 --q 0 --m 2"
+@pytest.mark.parametrize("name", ["lbcs_trains_n4-4_q0_m2_exact", "lbcs_trains_n2-2-2_q1_m6_exact"])
+def test_generated_trains_modules_are_byte_identical_to_the_committed_ones(tmp_path, name):
+    """Golden test for the bundled scenarios' modules (generated/trains/)."""
+    match = re.fullmatch(r"lbcs_trains_n([\d-]+)_q(\d+)_m(\d+)_(exact|paper)", name)
+    ns = tuple(int(n) for n in match.group(1).split("-"))
+    committed = PROJECT / "generated" / "trains" / f"{name}.py"
+    fresh = multi_kernels.write_module(ns, int(match.group(2)), int(match.group(3)), match.group(4), tmp_path)
+    assert fresh.name == committed.name
+    assert fresh.read_text() == committed.read_text(), f"regenerate: ntrailer gen --trains {','.join(map(str, ns))}"
     assert multi_codegen.generator_hash() in committed.read_text().splitlines()[0]
 
 
