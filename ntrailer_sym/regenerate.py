@@ -23,6 +23,20 @@ def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, in
     return sorted(shapes)
 
 
+def bundled_moving_shapes(scenario_dir: Path = SCENARIO_DIR / "moving") -> list[tuple[int, int, int, str]]:
+    """Shapes of the moving-obstacle scenarios (modules in generated/moving/)."""
+    return sorted({(sc.shape.n, sc.shape.q, sc.shape.m, sc.mdt)
+                   for sc in map(scenario.load, sorted(scenario_dir.glob("*.toml")))})
+
+
+def bundled_train_shapes(scenario_dir: Path = SCENARIO_DIR / "trains") -> list[tuple[tuple[int, ...], int, int, str]]:
+    """Shapes of the several-trains scenarios (modules in generated/trains/)."""
+    from . import multi
+
+    found = map(multi.load_multi, sorted(scenario_dir.glob("*.toml")))
+    return sorted({(ms.shapes, ms.q, ms.m, ms.mdt) for ms in found})
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=kernels.generated_dir(), help="output folder")
@@ -30,6 +44,11 @@ def main(argv: list[str] | None = None) -> int:
     for n, q, m, mdt in bundled_shapes():
         path = codegen.write_module(n, q, m, mdt, args.out)
         print(f"wrote {path}")
+    from . import moving_codegen, multi_kernels
+    for n, q, m, mdt in bundled_moving_shapes():
+        print(f"wrote {moving_codegen.write_module(n, q, m, mdt, args.out / 'moving')}")
+    for ns, q, m, mdt in bundled_train_shapes():
+        print(f"wrote {multi_kernels.write_module(ns, q, m, mdt, args.out / 'trains')}")
     return 0
 
 
