@@ -34,12 +34,19 @@ def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, scr):
     _sides(X2, Y2, c2, s2, A2, B2, scr, 0)
     _sides(X1, Y1, c1, s1, A1, B1, scr, 20)
     best = np.inf
+    reach = np.inf  # (circumradius + sqrt(best))^2 of the rectangle whose sides are tested
     w_dir = 0
     w_lat = 1.0
     w_lon = 1.0
     w_side = 0
     for dirn in range(2):
         base = 0 if dirn == 0 else 20
+        if dirn == 0:
+            cx, cy, radius = X2, Y2, sqrt(A2 * A2 + B2 * B2)
+        else:
+            cx, cy, radius = X1, Y1, sqrt(A1 * A1 + B1 * B1)
+        if best < np.inf:
+            reach = (radius + sqrt(best)) ** 2
         for corner in range(4):
             lat = -1.0 if corner % 2 == 0 else 1.0
             lon = -1.0 if corner < 2 else 1.0
@@ -49,6 +56,10 @@ def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, scr):
             else:
                 px = X2 + lat * B2 * s2 + lon * A2 * c2
                 py = Y2 - lat * B2 * c2 + lon * A2 * s2
+            # exact pruning: every point of the other rectangle lies within radius of its centre,
+            # so this vertex cannot beat best if it is farther than radius + sqrt(best) from it
+            if (px - cx) ** 2 + (py - cy) ** 2 >= reach:
+                continue
             for side in range(4):
                 o = base + 5 * side
                 rx = px - scr[o]
@@ -61,6 +72,7 @@ def _pair(X1, Y1, c1, s1, A1, B1, X2, Y2, c2, s2, A2, B2, scr):
                 v = ex * ex + ey * ey
                 if v < best or v != v:
                     best = v
+                    reach = (radius + sqrt(best)) ** 2 if best == best else np.inf
                     w_dir = dirn
                     w_lat = lat
                     w_lon = lon
