@@ -32,6 +32,8 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
     directory = Path(args.out) if args.out else kernels.generated_dir()
     start = time.perf_counter()
+    if args.trains and args.moving:
+        raise InputError("gen: --moving and --trains cannot be combined (docs/trains.md)")
     if args.trains:
         from . import multi_kernels
         directory = Path(args.out) if args.out else multi_kernels.trains_dir()
@@ -141,6 +143,8 @@ def _check_trains(args: argparse.Namespace) -> int:
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
 
+    if args.trains and args.moving:
+        raise InputError("check: --moving and --trains cannot be combined (docs/trains.md)")
     if args.trains:
         return _check_trains(args)
     if args.n is None:
