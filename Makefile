@@ -23,7 +23,7 @@ VENV_STAMP := $(VENV)/.ntrailer-installed
 # targets that run Python depend on the venv only while PYTHON is the venv's own python
 ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
 
-.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios fields clean
+.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios fields moving moving-animate trains clean
 
 $(VENV_STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
@@ -66,6 +66,15 @@ bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the
 
 scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce
+
+moving: $(ENV_READY)  ## the bundled moving-obstacle scenarios, verified, with figures (docs/moving_obstacles.md)
+	$(PYTHON) -m ntrailer_sym.moving_run
+
+moving-animate: $(ENV_READY)  ## the same, with an animation per scenario
+	$(PYTHON) -m ntrailer_sym.moving_run --animate
+
+trains: $(ENV_READY)  ## the bundled several-trains scenarios, verified, with figures (docs/trains.md)
+	$(PYTHON) -m ntrailer_sym.multi_run
 
 fields: $(ENV_READY)  ## escape benchmark on random scenes -> out/fields (SEEDS=3 per family, level and n)
 	$(NTRAILER) fields --out out/fields --seeds $(SEEDS)

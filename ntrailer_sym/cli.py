@@ -84,14 +84,29 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
     directory = output_folder(args.out) if args.out is not None else kernels.default_gen_dir()
     start = time.perf_counter()
-    path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    if args.trains and args.moving:
+        raise InputError("gen: --moving and --trains cannot be combined (docs/trains.md)")
+    if args.trains:
+        from . import multi_kernels
+        directory = Path(args.out) if args.out else multi_kernels.trains_dir()
+        path = multi_kernels.write_module(args.trains, args.q, args.m, args.mdt, directory)
+    elif args.n is None:
+        raise InputError("gen: give --n N (one train) or --trains N1,N2,...")
+    elif args.moving:
+        from . import moving_codegen, moving_kernels
+        directory = Path(args.out) if args.out else moving_kernels.moving_dir()
+        path = moving_codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    else:
+        path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import scenario  # no SymPy or numba import until the input has passed every check
+    from . import multi, scenario  # no SymPy or numba import until the input has passed every check
 
+    if multi.is_multi(scenario.read_toml(args.scenario)):  # several trains (docs/trains.md)
+        return _run_trains(args)
     sc = scenario.load(args.scenario)
     changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
     if changes:  # held to exactly the rules of the file's [integration] table
@@ -100,7 +115,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from . import runner
 
     module = runner.kernels_for(sc)
-    scenario.check_first_step(sc, module)
+    if not sc.is_moving:  # the first-step test uses the static integrator
+        scenario.check_first_step(sc, module)
     try:  # made now, after every check, so that refused input leaves nothing behind
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
@@ -111,10 +127,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         written = [npz, js]
         if args.plot or args.animate:
             from . import plots
+            figures = plots
+            if sc.is_moving:  # obstacles drawn where they are in time
+                from . import moving_plots as figures
             if args.plot:
-                written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
+                written += figures.write_figures(sc, result.trajectory, out, fmt=args.format)
             if args.animate:
-                written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+                written.append(figures.write_animation(sc, result.trajectory, out / plots.animation_filename()))
     except OSError as err:
         raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
     print(runner.one_line(result.summary))
@@ -125,8 +144,85 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
 
 
+def _run_trains(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from . import multi, multi_plots, multi_run, plots, scenario
+    from .integrate import OptionError
+
+    ms = multi.load_multi(args.scenario)
+    options = ms.integration
+    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
+    if changes:  # held to the rules of the file's [integration] table, as for one train
+        flags = {"t_final": "--t-final", "dt": "--dt"}
+        try:
+            options = replace(options, **changes)
+        except OptionError as err:
+            where = f"integration.{err.field}"
+            if err.field in flags:
+                where = f"{flags[err.field]} ({where})"
+            raise InputError(f"{scenario.display_path(args.scenario)}: {where}: {err.reason}") from None
+    out = output_folder(args.out)  # checked before any work
+    result = multi_run.run(ms, options=options)
+    try:
+        written = multi_run.write_outputs(result, out)
+    except OSError as err:
+        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
+    if args.plot:
+        written += multi_plots.write_figures(ms, result.trajectory, out, fmt=args.format)
+    if args.animate:
+        written.append(multi_plots.write_animation(ms, result.trajectory, out / plots.animation_filename()))
+    print(multi_run.one_line(result.summary))
+    if args.verbose:
+        print(json.dumps(result.summary, indent=2))
+        for path in written:
+            print(f"wrote {path}")
+    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+
+
+def _trains(text: str) -> tuple[int, ...]:
+    from . import layout
+
+    if len(text) > 200:
+        raise argparse.ArgumentTypeError("at most 8 trailer counts separated by commas")
+    try:
+        values = tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be trailer counts separated by commas, got {text!r}") from None
+    if not 1 <= len(values) <= 8 or min(values) < 0 or max(values) > layout.MAX_TRAILERS:
+        raise argparse.ArgumentTypeError(f"1 to 8 trailer counts from 0 to {layout.MAX_TRAILERS}, got {text[:60]!r}")
+    return values
+
+
+def _check_trains(args: argparse.Namespace) -> int:
+    from .multi_check import run_check
+
+    r = run_check(args.trains, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    print(f"check --trains {','.join(map(str, r.trains))} q={r.q} m={r.m} mdt={r.mdt}: {r.states} random admissible "
+          f"joint states, {r.seconds:.1f} s (smallest inter-train distance {r.smallest_pair_distance:.3g})")
+    rows = [("L            generated vs SymPy L_a + geometric pair terms", r.max_rel_L, "1e-9"),
+            ("D_ij         generated vs half squared geometric distance", r.max_rel_pair_barrier, "1e-9"),
+            ("grad L       generated vs SymPy grad L_a + FD of pair terms", r.max_rel_grad_independent, "1e-5"),
+            ("grad L       generated vs central FD of generated L", r.max_rel_grad_fd, "1e-5"),
+            ("L-dot        vs sum_a (-d1 v_a^2 - d2 w_a^2)", r.max_rel_ldot, "1e-9")]
+    for label, value, tol in rows:
+        print(f"  {label:<62} max rel error {value:.2e}  (tol {tol})")
+    ok = r.passed()
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
+
+    if args.trains and args.moving:
+        raise InputError("check: --moving and --trains cannot be combined (docs/trains.md)")
+    if args.trains:
+        return _check_trains(args)
+    if args.n is None:
+        raise InputError("check: give --n N (one train) or --trains N1,N2,...")
+    if args.moving:
+        return _check_moving(args)
 
     report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
     print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
@@ -138,6 +234,28 @@ def cmd_check(args: argparse.Namespace) -> int:
     print(f"  L-dot        vs -d1 v^2 - d2 w^2         max error    {report.max_rel_ldot:.2e}  "
           "(tol 1e-9 max(1, |target|))")
     ok = report.passed()
+    print("PASS" if ok else "FAIL")
+    return 0 if ok else 1
+
+
+def _check_moving(args: argparse.Namespace) -> int:
+    from .moving_check import run_check
+
+    r = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    print(f"check --moving n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {r.states} random admissible states "
+          f"and times, moving obstacles, {r.seconds:.1f} s")
+    rows = [("L(x, t)      generated vs SymPy", r.max_rel_L, "1e-9"),
+            ("grad_x L     generated vs SymPy diff", r.max_rel_grad_sympy, "1e-9"),
+            ("dL/dt        generated vs SymPy diff", r.max_rel_Lt_sympy, "1e-9"),
+            ("closed loop  generated vs SymPy rhs", r.max_rel_rhs_sympy, "1e-9"),
+            ("grad_x L     generated vs central FD in x", r.max_rel_grad_fd, "1e-5"),
+            ("dL/dt        generated vs central FD in t", r.max_rel_Lt_fd, "1e-5"),
+            ("L-dot        vs derived expression", r.max_rel_ldot, "1e-9"),
+            ("L-dot        vs SymPy grad L . x' + dL/dt", r.max_rel_ldot_sympy, "1e-9"),
+            ("motion       kernel vs numpy.interp (abs)", r.max_abs_motion, "1e-9")]
+    for label, value, tol in rows:
+        print(f"  {label:<44} max error {value:.2e}  (tol {tol})")
+    ok = r.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
 
@@ -244,12 +362,19 @@ def build_parser() -> argparse.ArgumentParser:
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
                          description="Generate lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model into --out, "
                                      "else $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, else "
-                                     "the per-user cache folder. Byte-identical on an unchanged generator.")
-    gen.add_argument("--n", type=n_type, required=True, help=f"number of trailers (0..{MAX_TRAILERS})")
+                                     "the per-user cache folder (--moving: lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py "
+                                     "into generated/moving/; --trains: generated/trains/). Byte-identical on an "
+                                     "unchanged generator.")
+    gen.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
+    gen.add_argument("--trains", type=_trains, metavar="N1,N2,...",
+                     help="several trains with these trailer counts, obstacles shared: "
+                          "generated/trains/lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py (docs/trains.md)")
     gen.add_argument("--q", type=q_type, default=6, help=f"number of ellipses (default 6, at most {MAX_ELLIPSES})")
     gen.add_argument("--m", type=m_type, default=5, help=f"number of line segments (default 5, at most {MAX_LINES})")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
+    gen.add_argument("--moving", action="store_true",
+                     help="generate the moving-obstacle variant (time as a kernel input) into generated/moving/")
     gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a "
                                    "source checkout, else the per-user cache folder)")
     gen.set_defaults(func=cmd_gen)
@@ -259,8 +384,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "summary.json into --out. Prints one line with the outcome "
                                      "(converged, left-domain, stalled, timeout, no-route). Uses the escape "
                                      "strategy (routes, legs) unless the file says [escape] enabled = false. "
-                                     "Kernels for a shape with no "
-                                     "generated module are generated on demand.")
+                                     "Kernels for a shape with no generated module are generated on demand. "
+                                     "Scenarios with moving obstacles use the time-dependent kernels "
+                                     "(docs/moving_obstacles.md); a file with [[trains]] runs several trains "
+                                     "(docs/trains.md).")
     run.add_argument("scenario", help="scenario TOML file (schema in README)")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
@@ -278,10 +405,16 @@ def build_parser() -> argparse.ArgumentParser:
                                      "central finite differences of the generated L, and check "
                                      "L-dot = -delta1 v^2 - delta2 omega^2 to 1e-9 max(1, |target|) under the "
                                      "generated controllers. Prints the largest errors; exit 1 on failure.")
-    chk.add_argument("--n", type=n_type, required=True, help=f"number of trailers (0..{MAX_TRAILERS})")
+    chk.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
+    chk.add_argument("--trains", type=_trains, metavar="N1,N2,...",
+                     help="check the several-trains kernels: joint L and gradient against SymPy per train plus "
+                          "the geometric inter-train terms, L-dot identity (docs/trains.md)")
     chk.add_argument("--q", type=q_type, default=1, help=f"number of ellipses (default 1, at most {MAX_ELLIPSES})")
     chk.add_argument("--m", type=m_type, default=1, help=f"number of line segments (default 1, at most {MAX_LINES})")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
+    chk.add_argument("--moving", action="store_true",
+                     help="check the moving-obstacle kernels: L(x, t), grad_x L and dL/dt vs SymPy and finite "
+                          "differences in x and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
     chk.add_argument("--states", type=_count(MAX_CHECK_STATES, minimum=1), default=20,
                      help=f"random states (default 20, 1..{MAX_CHECK_STATES})")
     chk.add_argument("--seed", type=_count(2**63 - 1), default=0, help="random seed (default 0, >= 0)")

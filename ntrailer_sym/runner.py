@@ -27,6 +27,9 @@ class RunResult:
 
 
 def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
+    if scenario.is_moving:  # time-dependent kernels (moving_codegen)
+        from . import moving_run
+        return moving_run.kernels_for(scenario, generate_missing=generate_missing, quiet=quiet)
     shape = scenario.shape
     return kernels.load(shape.n, shape.q, shape.m, scenario.mdt, generate_missing=generate_missing, quiet=quiet)
 
@@ -34,7 +37,12 @@ def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: boo
 def run(scenario: Scenario, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> RunResult:
     """One run: with ``scenario.escape.enabled`` (the default) the escape strategy of
-    ``escape`` (route, legs, replans), else the paper's pure LbCS, one integration."""
+    ``escape`` (route, legs, replans), else the paper's pure LbCS, one integration.
+    Moving obstacles go to ``moving_run`` (LbCS with the moving-obstacle controllers; the
+    escape strategy plans on a static map, so it is not used there)."""
+    if scenario.is_moving:
+        from . import moving_run
+        return moving_run.run(scenario, options=options, module=module)
     module = module or kernels_for(scenario)
     options = options or scenario.integration
     if scenario.escape.enabled:

@@ -19,6 +19,7 @@ from . import layout
 from .escape import EscapeOptions, parse_options
 from .integrate import METHODS, IntegrationOptions, OptionError
 from .layout import STATE_COORDINATES, Shape
+from .moving import Motion, MotionControl, MotionError, parse_control, parse_motion
 
 # = model.MDT_MODES (a test keeps them equal): not imported from model, so that loading and
 # refusing a file never waits for SymPy's import (about a second, several under load)
@@ -130,6 +131,13 @@ class Scenario:
     control: Control
     integration: IntegrationOptions
     escape: EscapeOptions = EscapeOptions()  # [escape]: route-following escape from local minima (escape.py)
+    # moving obstacles (ntrailer_sym/moving.py): one entry per ellipse then segment, None = static
+    motions: tuple[Motion | None, ...] = ()
+    motion_control: MotionControl = MotionControl()
+
+    @property
+    def is_moving(self) -> bool:
+        return any(mo is not None for mo in self.motions)
 
     @property
     def shape(self) -> Shape:
@@ -175,7 +183,7 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- schema
 _TOP = {"name", "description", "mdt", "robot", "start", "target", "limits", "workspace",
-        "ellipses", "lines", "control", "convergence", "integration", "escape"}
+        "ellipses", "lines", "control", "convergence", "integration", "escape", "moving"}
 _REQUIRED_TOP = {"robot", "start", "target", "limits", "workspace", "control", "convergence", "integration"}
 _TABLES: dict[str, tuple[set[str], set[str]]] = {
     # table: (required keys, optional keys)
@@ -189,8 +197,8 @@ _TABLES: dict[str, tuple[set[str], set[str]]] = {
     "convergence": ({"delta1", "delta2"}, set()),
     "integration": ({"dt", "t_final"}, {"record_every", "dt_min", "l_rtol", "l_atol", "v_tol", "w_tol",
                                          "stall_time", "max_steps", "method", "coordinates"}),
-    "ellipses": ({"centre", "semi_axes"}, {"note"}),
-    "lines": ({"from", "to"}, {"note"}),
+    "ellipses": ({"centre", "semi_axes"}, {"note", "motion"}),
+    "lines": ({"from", "to"}, {"note", "motion"}),
 }
 
 
@@ -358,8 +366,10 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
             raise r.fail(key, f"at most {limit} are supported, got {len(raw)}")
         return [r.table(row, f"{key}[{k}]") for k, row in enumerate(raw)]
 
+    ellipses_raw = obstacle_rows("ellipses", MAX_ELLIPSES, "[[ellipses]]")
+    lines_raw = obstacle_rows("lines", MAX_LINES, "[[lines]]")
     ellipses = []
-    for k, e in enumerate(obstacle_rows("ellipses", MAX_ELLIPSES, "[[ellipses]]")):
+    for k, e in enumerate(ellipses_raw):
         where = f"ellipses[{k}]"
         if "note" in e:
             r.string(e["note"], f"{where}.note")
@@ -367,7 +377,7 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
                                 r.vector(e["semi_axes"], f"{where}.semi_axes", 2, positive=True,
                                          low=MIN_LENGTH, high=MAX_LENGTH)))
     lines = []
-    for k, seg in enumerate(obstacle_rows("lines", MAX_LINES, "[[lines]]")):
+    for k, seg in enumerate(lines_raw):
         where = f"lines[{k}]"
         if "note" in seg:
             r.string(seg["note"], f"{where}.note")
@@ -377,6 +387,16 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
             raise r.fail(where, "segment has zero length (from == to)")
         lines.append(Segment(a, b))
     q, m = len(ellipses), len(lines)
+    motions: list[Motion | None] = []
+    try:
+        for kind, raw, refs in (("ellipses", ellipses_raw, [e.centre for e in ellipses]),
+                                ("lines", lines_raw, [s.start for s in lines])):
+            for k, (obstacle, ref) in enumerate(zip(raw, refs)):
+                motions.append(parse_motion(obstacle["motion"], f"{kind}[{k}].motion", ref)
+                               if "motion" in obstacle else None)
+        motion_control = parse_control(data["moving"]) if "moving" in data else MotionControl()
+    except MotionError as err:
+        raise r.fail(err.where, err.reason) from None
 
     ct = r.table(data["control"], "control")
     cv = r.table(data["convergence"], "convergence")
@@ -396,7 +416,8 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
 
     scenario = Scenario(name, source, mdt, robot, start_position, tuple(math.radians(a) for a in angles),
                         start_v, start_w, target, radius, limits, workspace, tuple(ellipses), tuple(lines),
-                        control, integration, parse_options(data.get("escape"), r.fail))
+                        control, integration, parse_options(data.get("escape"), r.fail),
+                        tuple(motions) if any(motions) else (), motion_control)
     if check:
         check_start(scenario)
         check_target(scenario)

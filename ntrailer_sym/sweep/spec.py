@@ -448,12 +448,14 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
     except scenario.ScenarioError as err:
         raise r.fail("overrides", str(err)) from None
     try:
-        scenario.parse(copy.deepcopy(base_doc), str(base_path))
+        base_scenario = scenario.parse(copy.deepcopy(base_doc), str(base_path))
     except scenario.ScenarioError as err:
         raise r.fail("base", f"the base scenario with the overrides is invalid: {err}") from None
     except Exception as err:  # noqa: BLE001 - a loader that trips over a hostile base: still one line
         raise r.fail("base", f"the base scenario with the overrides is invalid: {type(err).__name__}: "
                              f"{_short(str(err), 200)}") from None
+    if base_scenario.is_moving:  # the sweep's clearance column uses static geometry
+        raise r.fail("base", "scenarios with moving obstacles cannot be swept (docs/moving_obstacles.md)")
 
     axes, factors = _parse_axes(r, data.get("axes", []), base_doc)
     return SweepSpec(str(spec_path), base_path, base_doc, axes, workers=workers, clearance=clearance,
