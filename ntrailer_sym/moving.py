@@ -80,12 +80,21 @@ class MotionError(ValueError):
         self.where, self.reason = where, reason
 
 
-def _number(value: Any, where: str) -> float:
+MAX_MOTION_VALUE = 1e6  # |velocity|, |waypoint coordinate| (the loader's length bound)
+MAX_MOTION_TIME = 1e7  # s, the integrator's t_final bound
+
+
+def _number(value: Any, where: str, limit: float = MAX_MOTION_VALUE) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MotionError(where, f"must be a number, got {type(value).__name__} {value!r}")
-    value = float(value)
+        raise MotionError(where, f"must be a number, got {type(value).__name__} {str(value)[:40]}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise MotionError(where, f"must be at most {limit:g} in size") from None
     if not math.isfinite(value):
         raise MotionError(where, "must be finite")
+    if abs(value) > limit:
+        raise MotionError(where, f"must be at most {limit:g} in size, got {value:g}")
     return value
 
 
@@ -117,7 +126,8 @@ def parse_motion(data: Any, where: str, reference: tuple[float, float]) -> Motio
         at = f"{where}.waypoints[{k}]"
         if not isinstance(w, list) or len(w) != 3:
             raise MotionError(at, "must be a list of 3 numbers [t, x, y]")
-        t, x, y = (_number(c, f"{at}[{i}]") for i, c in enumerate(w))
+        t, x, y = (_number(c, f"{at}[{i}]", MAX_MOTION_TIME if i == 0 else MAX_MOTION_VALUE)
+                   for i, c in enumerate(w))
         if not t > previous:
             raise MotionError(f"{at}[0]", f"time {t:g} must be after {previous:g} "
                                           "(times strictly increase, the path starts at t = 0)")

@@ -274,6 +274,15 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
         ("stall-time-1e300", _set("integration.stall_time", 1e300), "integration.stall_time"),
         ("method-rk45", _set("integration.method", "rk45"), "integration.method"),
         ("coordinates-polar", _set("integration.coordinates", "polar"), "integration.coordinates"),
+        # moving obstacles: motion tables and the [moving] table
+        ("moving-not-table", _set("moving", 3), "moving"),
+        ("ellipse-motion-not-table", _set("ellipses.0.motion", "east"), "ellipses[0].motion"),
+        ("ellipse-motion-velocity-1e308", _set("ellipses.0.motion", {"velocity": [1e308, 0.0]}),
+         "ellipses[0].motion.velocity[0]"),
+        ("line-motion-both", _set("lines.0.motion", {"velocity": [1.0, 0.0], "waypoints": [[1.0, 0.0, 0.0]]}),
+         "lines[0].motion"),
+        ("line-motion-waypoint-time-back", _set("lines.0.motion", {"waypoints": [[2.0, 0.0, 0.0], [1.0, 0.0, 0.0]]}),
+         "lines[0].motion.waypoints[1][0]"),
         # the optional [escape] table
         ("escape-not-table", _set("escape", 3), "escape"),
         ("escape-unknown-key", _set("escape", {"enable": False}), "escape.enable"),
