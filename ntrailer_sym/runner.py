@@ -114,15 +114,17 @@ def _steering_text(summary: dict) -> str:
 def one_line(summary: dict) -> str:
     extra = f" ({summary['failure']})" if summary["failure"] else ""
     esc = summary.get("escape")
+    tail = ""  # after the figures, so that the line still starts "<name>: <outcome>[ (why)] at t="
     if esc and summary["outcome"] != "no-route":
-        extra += (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}, {esc['replans']} replans, "
-                  f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
+        tail = (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}, {esc['replans']} replans, "
+                f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
             f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}"
             + _steering_text(summary) +
             f", steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "
             f"wall {summary['wall_time']:.2f} s"
-            + (f" (+{summary['compile_time']:.1f} s numba compile/load)" if summary["compile_time"] > 0.05 else ""))
+            + (f" (+{summary['compile_time']:.1f} s numba compile/load)" if summary["compile_time"] > 0.05 else "")
+            + tail)
 
 
 def write_outputs(result: RunResult, out_dir: Path) -> tuple[Path, Path]:
