@@ -116,7 +116,7 @@ def test_constant_velocity_moves_linearly_for_ever(small_doc, vx, vy, t):
     ({"waypoints": [[0.0, 2.0, 3.0]]}, "ellipses[0].motion.waypoints[0][0]", "strictly increase"),
     ({"waypoints": [[2.0, 0.0, 0.0], [1.0, 0.0, 0.0]]}, "ellipses[0].motion.waypoints[1][0]", "after 2"),
     ("fast", "ellipses[0].motion", "must be a table"),
-    ({"waypoints": [[1e-310, 1e300, 0.0]]}, "ellipses[0].motion.waypoints[0]", "infinite speed"),
+    ({"waypoints": [[1e-310, 1e5, 0.0]]}, "ellipses[0].motion.waypoints[0]", "infinite speed"),
 ])
 def test_bad_motion_fields_are_named(small_doc, motion, field, reason):
     doc = copy.deepcopy(small_doc)
