@@ -63,6 +63,16 @@ MAX_DISTANCE = 1e6  # margin, switch_radius, lookahead: the workspace bound of s
 MAX_STALL_TIME = 1e7  # s, integrate.MAX_T_FINAL
 MAX_REPLANS = 100
 
+# Leg length bound (README, "Leg length bound"): no leg's sub-target is farther from the tractor
+# than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
+# stays below v_max and S1 is not driven to 0 on the way.
+LEG_SPEED_FRACTION = 0.7
+
+
+def leg_bound(scenario: Scenario) -> float:
+    """Longest distance from the tractor to a leg's sub-target: kappa delta1 v_max."""
+    return LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max
+
 ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
                "max_replans": int}
 
@@ -166,7 +176,11 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     plan = _plan(scenario, esc.margin, 0, scenario.start_position)
     planning = first_planning = time.perf_counter() - clock
     note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"
-    waypoints: deque[Point2] = deque(plan.waypoints if plan else (tuple(scenario.target),))
+    bound = leg_bound(scenario)
+    piece = _piece(bound, esc.switch_radius)
+    origin0 = tuple(scenario.start_position)
+    waypoints: deque[Point2] = deque(route.subdivide(origin0, plan.waypoints if plan else (tuple(scenario.target),),
+                                                     piece))
     first_route = tuple(waypoints)
     routes = [(0.0, tuple(scenario.start_position), first_route)]
 
@@ -181,13 +195,14 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     kind = ""
     while True:
         _skip_reached(waypoints, x, esc.switch_radius)
-        final = len(waypoints) == 1
+        clamped = _distance(x, waypoints[0]) > bound  # the tractor strayed: a bounded leg towards it
+        final = len(waypoints) == 1 and not clamped
         if final:
             target, radius = waypoints[0], scenario.target_radius
-        elif replans:  # after a stall: careful legs, aimed at the corners themselves
-            target, radius = waypoints[0], esc.switch_radius
+        elif replans or clamped:  # after a stall: careful legs, aimed at the corners themselves
+            target, radius = _towards(x, waypoints[0], bound), esc.switch_radius
         else:
-            target, radius = _aim(scenario, x, waypoints[0], esc)
+            target, radius = _aim(scenario, x, waypoints[0], esc, bound)
         if first_target is None:
             first_target = target
         else:
@@ -211,7 +226,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if leg.outcome == "converged":
             if final:
                 break
-            waypoints.popleft()
+            if not clamped:
+                waypoints.popleft()
             kind = "reached"
             continue
         if leg.outcome != "stalled" or replans >= esc.max_replans:
@@ -222,7 +238,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         origin = ahead or (float(x[0]), float(x[1]))
         again = _plan(scenario, esc.margin, replans, origin)
         planning += time.perf_counter() - clock
-        waypoints = deque(((ahead,) if ahead else ()) + (again.waypoints if again else (tuple(scenario.target),)))
+        corners = ((ahead,) if ahead else ()) + (again.waypoints if again else (tuple(scenario.target),))
+        waypoints = deque(route.subdivide((float(x[0]), float(x[1])), corners, piece))
         routes.append((offset_t, (float(x[0]), float(x[1])), tuple(waypoints)))
         kind = "replanned"
     traj = replace(_join(pieces, events, outcome, failure, steps, offset_t, first_target), routes=tuple(routes))
@@ -231,7 +248,27 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     return traj, report
 
 
-def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) -> tuple[Point2, float]:
+def _piece(bound: float, switch_radius: float) -> float:
+    """Longest route segment between sub-targets: a leg ends up to ``switch_radius`` short of
+    its corner, so the next sub-target is at most ``bound`` away from where it ends."""
+    return max(bound - switch_radius, 0.5 * bound)
+
+
+def _distance(x: np.ndarray, p: Point2) -> float:
+    return math.hypot(p[0] - float(x[0]), p[1] - float(x[1]))
+
+
+def _towards(x: np.ndarray, p: Point2, bound: float) -> Point2:
+    """``p``, or the point ``bound`` from the tractor on the segment to it if ``p`` is farther."""
+    d = _distance(x, p)
+    if d <= bound:
+        return p
+    f = bound / d
+    return (float(x[0]) + f * (p[0] - float(x[0])), float(x[1]) + f * (p[1] - float(x[1])))
+
+
+def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions,
+         bound: float = math.inf) -> tuple[Point2, float]:
     """Sub-target and switch radius of an intermediate leg towards route corner ``corner``.
 
     The sub-target lies ``E`` beyond the corner on the line from the tractor through it, and
@@ -239,8 +276,9 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) 
     corner, as a leg aimed at the corner itself would. The controller's speed scales
     with the distance to its target (about |x0 - tau| / delta1 below v_max), so aiming beyond
     the corner passes it at speed instead of slowing down towards it. E = ``lookahead``,
-    shortened so that the sub-target stays inside the walls (moved in by the half width);
-    below ``switch_radius`` the corner itself is the sub-target."""
+    shortened so that the sub-target stays inside the walls (moved in by the half width) and
+    at most ``bound`` from the tractor (the leg length bound); below ``switch_radius`` the
+    corner itself is the sub-target."""
     px, py = float(x[0]), float(x[1])
     d = math.hypot(corner[0] - px, corner[1] - py)
     if d <= 1e-9:
@@ -248,12 +286,12 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions) 
     ux, uy = (corner[0] - px) / d, (corner[1] - py) / d
     eta1, eta2 = scenario.workspace
     wall = scenario.robot.half_width
-    reach = esc.lookahead
+    reach = min(esc.lookahead, bound - d)
     for c, u, eta in ((corner[0], ux, eta1), (corner[1], uy, eta2)):
         if abs(u) > 1e-12:
             reach = min(reach, ((eta - wall) * math.copysign(1.0, u) - c) / u)
     if reach < esc.switch_radius:
-        return corner, esc.switch_radius
+        return _towards(x, corner, bound), esc.switch_radius
     return (corner[0] + reach * ux, corner[1] + reach * uy), reach + esc.switch_radius
 
 

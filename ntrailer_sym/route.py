@@ -284,6 +284,28 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
     return Route(waypoints, start, margin, r, length, time.perf_counter() - t0)
 
 
+def subdivide(start: Point2, waypoints: tuple[Point2, ...], max_leg: float) -> tuple[Point2, ...]:
+    """``waypoints`` with evenly spaced points inserted on every segment (from ``start``) that
+    is longer than ``max_leg``, so no two consecutive points are farther apart than it.
+
+    Why (README, "Leg length bound"): the controller's free speed is about the distance to
+    its target over delta1; a leg longer than ~delta1 v_max would run at v_max and drive S1 to
+    0. The inserted points lie on the route's own segments, so they are as clear as the route."""
+    if not max_leg > 0:
+        raise ValueError(f"max_leg must be positive, got {max_leg!r}")
+    out: list[Point2] = []
+    prev = (float(start[0]), float(start[1]))
+    for w in waypoints:
+        length = math.hypot(w[0] - prev[0], w[1] - prev[1])
+        pieces = max(1, math.ceil(length / max_leg - 1e-9))
+        for k in range(1, pieces):
+            f = k / pieces
+            out.append((prev[0] + f * (w[0] - prev[0]), prev[1] + f * (w[1] - prev[1])))
+        out.append((float(w[0]), float(w[1])))
+        prev = out[-1]
+    return tuple(out)
+
+
 def segment_clear(scenario: Scenario, a: Point2, b: Point2, inflation: float) -> bool:
     """Does the segment a -> b keep ``inflation`` from every obstacle (less near its ends
     where they are closer, see ``_endpoint_inflation``)?"""
