@@ -7,17 +7,20 @@ All scenes have Scenario 1's shape (n=4, q=8, m=4), so one compiled module serve
 from __future__ import annotations
 
 import copy
+import math
 import json
 import tomllib
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ntrailer_sym import escape, geometry, integrate, runner
 from ntrailer_sym.cli import main as cli_main
 from ntrailer_sym.kernels import PROJECT_ROOT
-from ntrailer_sym.scenario import ScenarioError, parse
+from ntrailer_sym.scenario import ScenarioError, load, parse
 
 DOC = tomllib.loads((PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text())
 
@@ -52,10 +55,9 @@ def test_escape_reaches_the_target_where_pure_lbcs_stalls(trap_runs):
     assert tuple(esc.trajectory.events[-1].target) == tuple(sc.target)
 
 
-def test_every_leg_keeps_the_lyapunov_and_guard_facts(trap_runs):
+def assert_leg_facts(sc, module, esc) -> None:
     """Per leg, recomputed by the kernels with that leg's target: the recorded L is that leg's
     L, it never rises beyond round-off, L-dot = -d1 v^2 - d2 w^2, and every barrier is > 0."""
-    sc, module, _, esc = trap_runs
     traj = esc.trajectory
     targets = [traj.first_target] + [e.target for e in traj.events]
     starts = [*traj.leg_starts(), len(traj.t)]
@@ -78,6 +80,11 @@ def test_every_leg_keeps_the_lyapunov_and_guard_facts(trap_runs):
         assert np.max(np.abs(traj.lyapunov_dot[lo:hi] - ident) / np.maximum(1.0, np.abs(ident))) < 1e-9
     assert np.all(traj.min_barrier > 0.0)
     assert esc.summary["L_max_rise"] <= opts.l_rtol * np.abs(traj.lyapunov).max() + opts.l_atol
+
+
+def test_every_leg_keeps_the_lyapunov_and_guard_facts(trap_runs):
+    sc, module, _, esc = trap_runs
+    assert_leg_facts(sc, module, esc)
 
 
 def test_escape_run_is_collision_free_by_independent_geometry(trap_runs):
@@ -185,3 +192,45 @@ def test_bad_escape_table_is_one_line_naming_the_field(table, field):
         parse(doc, "bad.toml")
     msg = str(err.value)
     assert msg.startswith(f"bad.toml: {field}:") and "\n" not in msg
+
+
+def test_table1_as_printed_reaches_the_target_with_escape():
+    """Table 1's delta1 = 10, varsigma = 0.01 (scenarios/scenario1_table1.toml): the start is
+    128 > delta1 v_max = 50 from the target, so one leg would run at v_max with S1 -> 0 (the
+    paper's run ends left-domain); with the leg length bound every leg's sub-target is within
+    kappa delta1 v_max of the tractor and the run converges, each leg keeping the paper's facts."""
+    sc = load(PROJECT_ROOT / "scenarios" / "scenario1_table1.toml")
+    assert sc.control.delta1 == 10.0 and sc.escape.enabled
+    assert np.all(sc.control.varsigma == 0.01) and np.all(sc.control.varsigma_star == 0.01)
+    module = runner.kernels_for(sc)
+    esc = runner.run(sc, module=module)
+    s = esc.summary
+    assert s["outcome"] == "converged", s
+    assert s["final_distance"] <= sc.target_radius
+    assert tuple(esc.trajectory.events[-1].target) == tuple(sc.target)
+    assert_leg_facts(sc, module, esc)
+    # every leg starts within the bound of its sub-target (the tractor position at the switch)
+    bound = escape.leg_bound(sc)
+    traj = esc.trajectory
+    targets = [traj.first_target] + [e.target for e in traj.events]
+    for start, target in zip(traj.leg_starts(), targets):
+        assert np.hypot(*(traj.x[start, :2] - np.asarray(target))) <= bound * (1 + 1e-12)
+    # the speed stays away from v_max, so S1 stays away from 0
+    assert np.max(np.abs(traj.x[:, -2])) < 0.9 * sc.limits.v_max
+
+
+@settings(max_examples=200, deadline=None)
+@given(x=st.tuples(st.floats(-55, 55), st.floats(-55, 55)), corner=st.tuples(st.floats(-55, 55), st.floats(-55, 55)),
+       delta1=st.floats(1.0, 40.0))
+def test_intermediate_sub_targets_respect_the_leg_length_bound(x, corner, delta1):
+    """An intermediate leg's sub-target (lookahead beyond its corner, or a point towards a
+    corner too far away) is never farther from the tractor than kappa delta1 v_max."""
+    doc = copy.deepcopy(DOC)
+    doc["convergence"]["delta1"] = delta1
+    sc = parse(doc, "bound.toml", check=False)
+    bound = escape.leg_bound(sc)
+    assert bound == pytest.approx(escape.LEG_SPEED_FRACTION * delta1 * sc.limits.v_max)
+    state = np.array([*x, 0.0])
+    target, _ = escape._aim(sc, state, corner, sc.escape, bound)
+    assert math.dist(x, target) <= bound * (1 + 1e-12)
+    assert math.dist(x, escape._towards(state, corner, bound)) <= bound * (1 + 1e-12)

@@ -156,3 +156,36 @@ def test_no_route_when_the_target_is_walled_in():
            ((40.0, -44.0), (40.0, -56.0))]
     blocked = route.feasibility(scene(lines=box))
     assert blocked is not None and "separate the start from the target" in blocked.reason
+
+
+points = st.tuples(st.floats(-100, 100), st.floats(-100, 100))
+
+
+@settings(max_examples=200, deadline=None)
+@given(start=points, corners=st.lists(points, min_size=1, max_size=6), max_leg=st.floats(0.5, 80.0))
+def test_subdivided_route_respects_the_leg_length_bound(start, corners, max_leg):
+    """Every step of the subdivided route is at most max_leg long, the route's corners are kept
+    in order, each inserted point lies on its corner-to-corner segment, and no segment is cut
+    into more pieces than needed (ceil(length / max_leg))."""
+    out = route.subdivide(start, tuple(corners), max_leg)
+    chain = [start, *out]
+    steps = [math.dist(a, b) for a, b in zip(chain, chain[1:])]
+    assert max(steps) <= max_leg * (1 + 1e-9) + 1e-12
+    assert out[-1] == corners[-1]
+    k, prev = 0, start
+    for c in corners:  # walk the output: inserted points, then the corner itself
+        seg = math.dist(prev, c)
+        pieces = 0
+        while out[k] != c or pieces + 1 < max(1, math.ceil(seg / max_leg - 1e-9)):
+            p = out[k]
+            # on the segment prev -> c: distances add up
+            assert math.dist(prev, p) + math.dist(p, c) == pytest.approx(seg, abs=1e-9)
+            k, pieces = k + 1, pieces + 1
+        assert pieces + 1 == max(1, math.ceil(seg / max_leg - 1e-9))
+        k, prev = k + 1, c
+    assert k == len(out)
+
+
+def test_subdivide_refuses_a_non_positive_bound():
+    with pytest.raises(ValueError, match="max_leg"):
+        route.subdivide((0.0, 0.0), ((10.0, 0.0),), 0.0)
