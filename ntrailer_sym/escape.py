@@ -66,7 +66,7 @@ MAX_REPLANS = 100
 # Leg length bound (README, "Leg length bound"): no leg's sub-target is farther from the tractor
 # than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
 # stays below v_max and S1 is not driven to 0 on the way.
-LEG_SPEED_FRACTION = 0.7
+LEG_SPEED_FRACTION = 0.8
 
 
 def leg_bound(scenario: Scenario) -> float:

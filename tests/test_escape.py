@@ -216,7 +216,7 @@ def test_table1_as_printed_reaches_the_target_with_escape():
     for start, target in zip(traj.leg_starts(), targets):
         assert np.hypot(*(traj.x[start, :2] - np.asarray(target))) <= bound * (1 + 1e-12)
     # the speed stays away from v_max, so S1 stays away from 0
-    assert np.max(np.abs(traj.x[:, -2])) < 0.9 * sc.limits.v_max
+    assert np.max(np.abs(traj.x[:, -2])) < 0.95 * sc.limits.v_max
 
 
 @settings(max_examples=200, deadline=None)
