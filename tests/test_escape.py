@@ -7,8 +7,8 @@ All scenes have Scenario 1's shape (n=4, q=8, m=4), so one compiled module serve
 from __future__ import annotations
 
 import copy
-import math
 import json
+import math
 import tomllib
 from dataclasses import replace
 
