@@ -67,11 +67,17 @@ MAX_REPLANS = 100
 # than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
 # stays below v_max and S1 is not driven to 0 on the way.
 LEG_SPEED_FRACTION = 0.8
+# ... but never below the workspace diagonal over this: bounds the number of legs (time, memory)
+# for degenerate weights (delta1 v_max down to 1e-18 passes the loader)
+MAX_LEGS_PER_DIAGONAL = 1000
 
 
 def leg_bound(scenario: Scenario) -> float:
-    """Longest distance from the tractor to a leg's sub-target: kappa delta1 v_max."""
-    return LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max
+    """Longest distance from the tractor to a leg's sub-target: kappa delta1 v_max (at least
+    the workspace diagonal / MAX_LEGS_PER_DIAGONAL)."""
+    eta1, eta2 = scenario.workspace
+    floor = 2.0 * math.hypot(eta1, eta2) / MAX_LEGS_PER_DIAGONAL
+    return max(LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max, floor)
 
 ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
                "max_replans": int}
@@ -200,7 +206,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if final:
             target, radius = waypoints[0], scenario.target_radius
         elif replans or clamped:  # after a stall: careful legs, aimed at the corners themselves
-            target, radius = _towards(x, waypoints[0], bound), esc.switch_radius
+            target, radius = _towards(x, waypoints[0], bound, esc.switch_radius)
         else:
             target, radius = _aim(scenario, x, waypoints[0], esc, bound)
         if first_target is None:
@@ -258,13 +264,16 @@ def _distance(x: np.ndarray, p: Point2) -> float:
     return math.hypot(p[0] - float(x[0]), p[1] - float(x[1]))
 
 
-def _towards(x: np.ndarray, p: Point2, bound: float) -> Point2:
-    """``p``, or the point ``bound`` from the tractor on the segment to it if ``p`` is farther."""
+def _towards(x: np.ndarray, p: Point2, bound: float, switch_radius: float) -> tuple[Point2, float]:
+    """Sub-target and switch radius of a leg aimed at ``p`` itself: ``p`` (radius
+    ``switch_radius``), or, if ``p`` is farther than ``bound``, the point ``bound`` from the
+    tractor on the segment to it, with a radius below ``bound`` (the leg must move to end)."""
     d = _distance(x, p)
     if d <= bound:
-        return p
+        return p, switch_radius
     f = bound / d
-    return (float(x[0]) + f * (p[0] - float(x[0])), float(x[1]) + f * (p[1] - float(x[1])))
+    return ((float(x[0]) + f * (p[0] - float(x[0])), float(x[1]) + f * (p[1] - float(x[1]))),
+            min(switch_radius, 0.5 * bound))
 
 
 def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions,
@@ -291,7 +300,7 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions,
         if abs(u) > 1e-12:
             reach = min(reach, ((eta - wall) * math.copysign(1.0, u) - c) / u)
     if reach < esc.switch_radius:
-        return _towards(x, corner, bound), esc.switch_radius
+        return _towards(x, corner, bound, esc.switch_radius)
     return (corner[0] + reach * ux, corner[1] + reach * uy), reach + esc.switch_radius
 
 

@@ -231,6 +231,23 @@ def test_intermediate_sub_targets_respect_the_leg_length_bound(x, corner, delta1
     bound = escape.leg_bound(sc)
     assert bound == pytest.approx(escape.LEG_SPEED_FRACTION * delta1 * sc.limits.v_max)
     state = np.array([*x, 0.0])
-    target, _ = escape._aim(sc, state, corner, sc.escape, bound)
-    assert math.dist(x, target) <= bound * (1 + 1e-12)
-    assert math.dist(x, escape._towards(state, corner, bound)) <= bound * (1 + 1e-12)
+    for target, radius in (escape._aim(sc, state, corner, sc.escape, bound),
+                           escape._towards(state, corner, bound, sc.escape.switch_radius)):
+        assert math.dist(x, target) <= bound * (1 + 1e-12)
+        # the leg cannot end before it moves, unless it aims at a corner already in reach
+        assert math.dist(x, target) > radius or math.dist(x, corner) <= sc.escape.switch_radius
+
+
+def test_leg_bound_has_a_floor_for_degenerate_weights():
+    """delta1 v_max as small as the loader allows still gives a bounded number of legs."""
+    doc = copy.deepcopy(DOC)
+    doc["convergence"]["delta1"] = 1e-12
+    sc = parse(doc, "tiny.toml", check=False)
+    assert escape.leg_bound(sc) == pytest.approx(2 * math.hypot(60.0, 60.0) / escape.MAX_LEGS_PER_DIAGONAL)
+    assert len(route_subdivide_of(sc)) <= 2 * escape.MAX_LEGS_PER_DIAGONAL
+
+
+def route_subdivide_of(sc):
+    from ntrailer_sym import route
+    bound = escape.leg_bound(sc)
+    return route.subdivide(sc.start_position, (tuple(sc.target),), escape._piece(bound, sc.escape.switch_radius))
