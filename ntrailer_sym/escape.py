@@ -16,10 +16,15 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
 1. ``route.feasibility``: a scene where the train provably cannot fit ends at once as
    ``no-route`` with a one-line reason;
 2. ``route.plan`` with obstacles inflated by the half width plus ``margin``; a clear direct
-   segment gives one leg to the real target, i.e. exactly the paper's pure LbCS;
+   segment to a target within the leg bound (4.) gives one leg to the real target, i.e.
+   exactly the paper's pure LbCS;
 3. intermediate legs end as soon as the tractor is within ``switch_radius`` of their
    sub-target, without stopping (``arrive_without_stopping`` of the RK loop);
-4. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
+4. every leg's sub-target is within ``leg_bound`` = kappa delta1 v_max of the tractor (route
+   segments subdivided, lookahead shortened): the controller's free speed, about the
+   distance over delta1, stays below v_max, so S1 is not driven to 0 at arrival (Table 1's
+   delta1 = 10 then reaches the target);
+5. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
    from where the train stands, with a larger margin (then smaller ones if that has no
    route), at most ``max_replans`` times.
 """
