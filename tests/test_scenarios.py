@@ -168,9 +168,15 @@ def test_figures_and_animation(tmp_path, short_scenario1, capsys):
 # clearance (geometry.min_trajectory_clearance, equal to the per-record minimum of
 # trajectory_clearance) so they fit the default suite. `make test-slow` adds the complete
 # per-record verification (reproduce.verify) of each.
-@pytest.fixture(scope="module", params=["scenario1", "scenario2", "scenario3"])
+# each paper scenario both ways: the paper's pure LbCS (as reproduced) and with the escape strategy
+FULL_RUNS = [(name, escape) for name in ("scenario1", "scenario2", "scenario3") for escape in (False, True)]
+
+
+@pytest.fixture(scope="module", params=FULL_RUNS, ids=[f"{n}-{'escape' if e else 'pure'}" for n, e in FULL_RUNS])
 def full_run(request):
-    sc = load(SCENARIOS / f"{request.param}.toml")
+    name, escape = request.param
+    sc = load(SCENARIOS / f"{name}.toml")
+    sc = replace(sc, escape=replace(sc.escape, enabled=escape))
     result = runner.run(sc)
     g = reproduce.robot_geometry(sc)
     clearance = geometry.min_trajectory_clearance(result.trajectory.x, g, sc.ellipse_array(), sc.line_array(),
@@ -209,10 +215,11 @@ def test_full_scenario_lyapunov_facts(full_run):
     sc, result, *_ = full_run
     traj = result.trajectory
     opts = sc.integration
-    rises = np.diff(traj.lyapunov)
+    rises = runner.leg_rises(traj)  # within each leg (a switch changes the target, and with it L)
     assert np.all(rises <= opts.l_rtol * np.abs(traj.lyapunov[:-1]) + opts.l_atol), \
-        f"L rose by {rises.max():.3e} between records"
-    assert traj.lyapunov[-1] < 1e-3 * traj.lyapunov[0]
+        f"L rose by {rises.max():.3e} between records of one leg"
+    last_leg = traj.leg_starts()[-1]
+    assert traj.lyapunov[-1] < 1e-3 * traj.lyapunov[last_leg]
     d1, d2 = sc.control.delta1, sc.control.delta2
     target = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2
     dev = np.abs(traj.lyapunov_dot - target) / np.maximum(1.0, np.abs(target))
