@@ -315,6 +315,7 @@ def test_left_domain_run_names_body_obstacle_and_side():
     doc["ellipses"][2]["semi_axes"] = [3.0, 4.0]
     doc["control"]["xi"] = doc["control"]["xi_star"] = 1e-12
     doc["integration"].update(t_final=60.0, dt_min=1e-4)
+    doc["escape"] = {"enabled": False}  # the guard's report of one integration, not a route around
     sc = scenario.parse(doc, "crash.toml")
     result = runner.run(sc)
     s = result.summary
@@ -343,6 +344,7 @@ def test_l_increase_is_produced_and_reported():
     doc = load_doc("scenario1")
     doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
     doc["integration"].update(t_final=40.0, l_rtol=0.0, l_atol=0.0, dt_min=doc["integration"]["dt"])
+    doc["escape"] = {"enabled": False}  # the stall in front of the ellipse is the point here
     sc = scenario.parse(doc, "trap.toml")
     s = runner.run(sc).summary
     assert s["outcome"] == "left-domain", s

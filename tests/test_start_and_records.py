@@ -69,6 +69,7 @@ def test_the_cli_refuses_such_a_start_and_writes_nothing(tmp_path, capsys):
 def _short(doc: dict, **integration) -> scenario.Scenario:
     doc = copy.deepcopy(doc)
     doc["integration"].update(integration)
+    doc["escape"] = {"enabled": False}  # one integration: its chunks, not a route's legs
     return scenario.parse(doc, "short.toml")
 
 

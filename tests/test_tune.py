@@ -33,7 +33,7 @@ from ntrailer_sym.tune import spec as tune_spec
 optuna = pytest.importorskip("optuna")
 
 DATA = Path(__file__).parent / "data"
-TINY = DATA / "sweep_tiny.toml"
+TINY = DATA / "tune_tiny_scene.toml"  # sweep_tiny.toml with escape off (pure LbCS)
 TINY_SPEC = DATA / "tune_tiny.toml"
 ROOT = Path(__file__).resolve().parent.parent
 FIELD = "ellipses[0].centre[1]"
@@ -329,7 +329,7 @@ def test_other_spec_on_the_same_study_is_refused(tiny_study, tmp_path):
     out, _ = tiny_study
     other = tmp_path / "other.toml"
     text = TINY_SPEC.read_text().replace("high = 6.0", "high = 5.0")
-    other.write_text(text.replace('"sweep_tiny.toml"', f'"{TINY}"'))
+    other.write_text(text.replace('"tune_tiny_scene.toml"', f'"{TINY}"'))
     with pytest.raises(TuneError, match="made from a different spec"):
         run_tune(other, out, progress=False)
 
