@@ -177,6 +177,7 @@ def _small_scenario(t_final: float) -> scenario.Scenario:
     data["start"]["angles_deg"] = [0.0]
     data["ellipses"], data["lines"] = data["ellipses"][:1], data["lines"][:1]
     data["integration"]["t_final"] = t_final
+    data["escape"] = {"enabled": False}  # one integration in each coordinate system, compared record by record
     return scenario.parse(data, "small")
 
 

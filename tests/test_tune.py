@@ -406,6 +406,16 @@ def _complete(url: str, name: str = "tiny_ellipse") -> list:
     return [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
 
 
+def _in_flight(url: str, name: str = "tiny_ellipse") -> bool:
+    """A trial has been running for at least 0.1 s (well inside its 0.4 s delay)."""
+    import datetime
+
+    study = optuna.load_study(study_name=name, storage=url)
+    now = datetime.datetime.now()
+    return any(t.state == optuna.trial.TrialState.RUNNING and t.datetime_start is not None
+               and 0.1 <= (now - t.datetime_start).total_seconds() <= 0.3 for t in study.trials)
+
+
 FORKED = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork and PR_SET_PDEATHSIG are Linux")
 
 
@@ -418,10 +428,11 @@ def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
     proc = subprocess.Popen([sys.executable, str(script), str(TINY_SPEC), str(out), "10", "2"], env=_env(),
                             stderr=subprocess.PIPE)
     deadline = time.monotonic() + 300
-    while len(_complete(url)) < 3:
+    # kill once 3 trials are done and one is surely in flight (each trial sleeps 0.4 s first)
+    while len(_complete(url)) < 3 or not _in_flight(url):
         assert proc.poll() is None, proc.stderr.read().decode()
         assert time.monotonic() < deadline, "no trials finished"
-        time.sleep(0.1)
+        time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     before = {t.number: (t.params, t.values) for t in _complete(url)}
