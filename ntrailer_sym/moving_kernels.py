@@ -31,7 +31,13 @@ def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool =
          directory: Path | None = None, quiet: bool = False) -> ModuleType:
     """Import the moving-obstacle module for shape (n, q, m, mdt), generating it if missing or stale."""
     Shape(n, q, m)
-    directory = directory or moving_dir()
+    if directory is None:
+        # the committed module if it is current, else one generated on demand into the per-user
+        # cache (or $NTRAILER_GENERATED_DIR), never into the checkout's generated/
+        committed = module_path(n, q, m, mdt, moving_dir())
+        fresh = committed.exists() and f"generator source hash {moving_codegen.generator_hash()}" in \
+            committed.read_text()[:300]
+        directory = moving_dir() if fresh else kernels.on_demand_dir() / "moving"
     path = module_path(n, q, m, mdt, directory)
     key = (str(path), moving_codegen.generator_hash())
     if key in _LOADED:

@@ -32,8 +32,15 @@ def write_module(ns: tuple[int, ...], q: int, m: int, mdt: str, directory: Path)
 def load(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact", *, directory: Path | None = None,
          quiet: bool = False) -> ModuleType:
     """Import the module for trains with n = ns and shared q, m (generated if missing or stale)."""
-    directory = directory or trains_dir()
-    path = directory / f"{multi_codegen.module_name(tuple(ns), q, m, mdt)}.py"
+    file_name = f"{multi_codegen.module_name(tuple(ns), q, m, mdt)}.py"
+    if directory is None:
+        # the committed module if it is current, else one generated on demand into the per-user
+        # cache (or $NTRAILER_GENERATED_DIR), never into the checkout's generated/
+        committed = trains_dir() / file_name
+        fresh = committed.exists() and f"generator source hash {multi_codegen.generator_hash()}" in \
+            committed.read_text()[:300]
+        directory = trains_dir() if fresh else kernels.on_demand_dir() / "trains"
+    path = directory / file_name
     key = (str(path), multi_codegen.generator_hash())
     if key in _LOADED:
         return _LOADED[key]
