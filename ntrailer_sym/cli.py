@@ -114,6 +114,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = output_folder(args.out)
     from . import runner
 
+    if sc.is_moving:  # its loop sizes the records for t_final up front: bounded before any work
+        from .integrate import OptionError, check_preallocated_records
+        try:
+            check_preallocated_records(sc.integration, sc.shape.state_size + 7)
+        except OptionError as err:
+            raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     module = runner.kernels_for(sc)
     if not sc.is_moving:  # the first-step test uses the static integrator
         scenario.check_first_step(sc, module)
@@ -148,7 +154,7 @@ def _run_trains(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from . import multi, multi_plots, multi_run, plots, scenario
-    from .integrate import OptionError
+    from .integrate import OptionError, check_preallocated_records
 
     ms = multi.load_multi(args.scenario)
     options = ms.integration
@@ -163,6 +169,10 @@ def _run_trains(args: argparse.Namespace) -> int:
                 where = f"{flags[err.field]} ({where})"
             raise InputError(f"{scenario.display_path(args.scenario)}: {where}: {err.reason}") from None
     out = output_folder(args.out)  # checked before any work
+    try:  # the several-trains loop sizes the records for t_final up front: bounded before any work
+        check_preallocated_records(options, ms.initial_state().size + 4)
+    except OptionError as err:
+        raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     result = multi_run.run(ms, options=options)
     try:
         written = multi_run.write_outputs(result, out)

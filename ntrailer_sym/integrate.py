@@ -285,6 +285,24 @@ MAX_CHUNK_RECORDS = 1 << 20
 BUFFER_FULL = 4  # loop status: the record chunk is full, resume
 
 
+MAX_PREALLOCATED_RECORD_BYTES = 512 * 2**20  # the moving / several-trains loops size their records up front
+
+
+def preallocated_record_bytes(options: IntegrationOptions, values_per_record: int) -> int:
+    """Bytes of the record buffers a loop that sizes them for t_final up front would take."""
+    return options.records_bound * (values_per_record + 1) * 8
+
+
+def check_preallocated_records(options: IntegrationOptions, values_per_record: int) -> None:
+    """OptionError (record_every) if those buffers would exceed MAX_PREALLOCATED_RECORD_BYTES."""
+    need = preallocated_record_bytes(options, values_per_record)
+    if need > MAX_PREALLOCATED_RECORD_BYTES:
+        raise OptionError("record_every", f"{options.records_bound:,} records of {values_per_record} values would "
+                                          f"take {need / 2**20:,.0f} MiB (moving-obstacle and several-train runs "
+                                          f"keep at most {MAX_PREALLOCATED_RECORD_BYTES // 2**20} MiB of records): "
+                                          "raise record_every or lower t_final")
+
+
 def _record_buffers(rows: int, nx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.empty(rows), np.empty((rows, nx)), np.empty((rows, 6))
 

@@ -16,7 +16,7 @@ from types import ModuleType
 import numpy as np
 
 from . import geometry, layout, moving, moving_kernels
-from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, Trajectory
+from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, Trajectory, check_preallocated_records
 from .layout import Shape
 from .scenario import Scenario
 
@@ -62,6 +62,7 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, mo: np.nda
         raise ValueError("state or parameter vector does not match the module's shape")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
+    check_preallocated_records(options, shape.state_size + 7)  # bounded memory (the loop sizes records up front)
     capacity = int(np.floor(options.t_final / record_dt)) + 3
     rec_t, rec_x, rec_s = np.empty(capacity), np.empty((capacity, shape.state_size)), np.empty((capacity, 7))
     counters = np.zeros(8)

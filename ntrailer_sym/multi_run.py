@@ -18,7 +18,7 @@ from types import ModuleType
 import numpy as np
 
 from . import geometry, layout, multi_geometry, multi_kernels
-from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions
+from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, check_preallocated_records
 from .multi import MultiScenario, rectangles
 
 
@@ -77,6 +77,7 @@ def integrate(module: ModuleType, scenario: MultiScenario, options: IntegrationO
         raise ValueError("scenario does not match the module's trains")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
+    check_preallocated_records(options, x0.size + 4)  # bounded memory (the loop sizes records up front)
     capacity = int(np.floor(options.t_final / record_dt)) + 3
     rec_t, rec_x, rec_s = np.empty(capacity), np.empty((capacity, x0.size)), np.empty((capacity, 4))
     counters = np.zeros(8)

@@ -314,3 +314,20 @@ def test_sweeps_refuse_a_moving_base(tmp_path):
     spec.write_text(f'base = "{SMALL}"\n[[axes]]\nfield = "convergence.delta1"\nvalues = [10.0, 20.0]\n')
     with pytest.raises(sweep.SweepError, match="base: scenarios with moving obstacles cannot be swept"):
         sweep.load_spec(spec)
+
+
+def test_records_that_would_not_fit_in_memory_are_refused_before_any_work(tmp_path, capsys):
+    """The moving loop sizes its records for t_final up front: a run needing more than the
+    documented 512 MiB of records is one line naming integration.record_every, nothing written."""
+    import re
+
+    src = (Path(__file__).resolve().parent.parent / "scenarios" / "moving" / "crossing.toml").read_text()
+    src = re.sub(r"(?m)^t_final\s*=.*$", "t_final = 1e6", src)
+    src = re.sub(r"(?m)^record_every\s*=.*$", "", src).replace("[integration]", "[integration]\nrecord_every = 21")
+    path = tmp_path / "big.toml"
+    path.write_text(src)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "integration.record_every" in err and "MiB" in err, err
+    assert not out.exists()
