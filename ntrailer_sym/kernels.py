@@ -140,6 +140,14 @@ def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool =
     if key in _LOADED:
         return _LOADED[key]
     path = _resolve(n, q, m, mdt, directory, generate_missing, quiet)
+    module = import_module_file(path)
+    _LOADED[key] = module
+    return module
+
+
+def import_module_file(path: Path) -> ModuleType:
+    """Import a generated module from its file as ``ntrailer_generated.<stem>`` (shared by the
+    static, moving-obstacle and several-trains loaders)."""
     name = f"ntrailer_generated.{path.stem}"
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:
@@ -147,5 +155,4 @@ def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool =
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    _LOADED[key] = module
     return module

@@ -6,7 +6,6 @@ static modules, and are regenerated when their header hash differs from the gene
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -51,12 +50,6 @@ def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool =
             print(f"ntrailer: generating moving-obstacle kernels for n={n}, q={q}, m={m}, mdt={mdt} -> {path}",
                   file=sys.stderr)
         moving_codegen.write_module(n, q, m, mdt, directory)
-    name = f"ntrailer_generated.{path.stem}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise KernelError(f"cannot import {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
+    module = kernels.import_module_file(path)
     _LOADED[key] = module
     return module

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 import sys
 from pathlib import Path
 from types import ModuleType
 
 from . import kernels, multi_codegen
-from .kernels import KernelError
 
 _LOADED: dict[tuple[str, str], ModuleType] = {}
 
@@ -50,12 +48,6 @@ def load(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact", *, directory: 
             print(f"ntrailer: generating kernels for trains n={','.join(map(str, ns))}, q={q}, m={m}, mdt={mdt} "
                   f"-> {path}", file=sys.stderr)
         write_module(tuple(ns), q, m, mdt, directory)
-    name = f"ntrailer_generated.{path.stem}"
-    spec = importlib.util.spec_from_file_location(name, path)
-    if spec is None or spec.loader is None:
-        raise KernelError(f"cannot import {path}")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
+    module = kernels.import_module_file(path)
     _LOADED[key] = module
     return module
