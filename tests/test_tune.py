@@ -399,9 +399,13 @@ def _env() -> dict:
 def _complete(url: str, name: str = "tiny_ellipse") -> list:
     if not Path(url[len("sqlite:///"):]).exists():
         return []
+    import sqlalchemy.exc
+
     try:
         study = optuna.load_study(study_name=name, storage=url)
     except KeyError:
+        return []
+    except sqlalchemy.exc.OperationalError:  # the tune process is creating the schema right now
         return []
     return [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
 

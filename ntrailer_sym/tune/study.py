@@ -315,52 +315,70 @@ class _Heartbeat:
 # ============================================================================ workers
 def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path, contexts: list[dict],
                 seed: int, report: Callable[[tuple], None]) -> int:
-    """Run trials until the study holds ``n_target`` done or in-flight trials."""
+    """Run trials until the study holds ``n_target`` done or in-flight trials.
+
+    The sampler works on this process's in-memory copy of the study (``local.LocalStudy``),
+    synchronised from the storage before every ask; WAITING trials (enqueued points, retries)
+    are taken with Optuna's own ask on the storage."""
     from optuna.trial import TrialState
+
+    from .local import LocalStudy
 
     storage = open_storage(url)
     study = open_study(spec, url, storage, make_sampler(spec, seed))
+    local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
     owner = f"{_HOST}:{os.getpid()}"
     ran = 0
     reclaimed = -math.inf
     while True:
+        mem_trial = None
         with file_lock(lock):
             if time.monotonic() - reclaimed >= RECLAIM_INTERVAL:
                 reclaim_dead_trials(study, storage)
                 reclaimed = time.monotonic()
-            done, running, _ = counts(study, storage)
+            done, running, waiting = local.sync()
             if done + running >= n_target and reclaimed < time.monotonic() - 0.01:
                 reclaim_dead_trials(study, storage)  # before stopping: are those in flight alive?
                 reclaimed = time.monotonic()
-                done, running, _ = counts(study, storage)
+                done, running, waiting = local.sync()
             if done + running >= n_target:
                 break
-            trial = study.ask()
-            trial_id = trial._trial_id
-            storage.record_heartbeat(trial_id)
-            trial.set_user_attr("worker", owner)
             # parameters chosen under the lock: the next ask sees them (constant liar), and a
             # trial killed in flight always has parameters to retry
-            params = suggest(trial, spec.params)
+            if waiting:
+                trial = study.ask()
+                trial_id, number = trial._trial_id, trial.number
+                trial.set_user_attr("worker", owner)
+                params = suggest(trial, spec.params)
+            else:
+                mem_trial, trial_id, number, params = local.ask(spec.params, suggest, owner)
+        storage.record_heartbeat(trial_id)  # from now on a trial of a dead process can be found
         beat = _Heartbeat(storage, trial_id)
-        state, values = TrialState.COMPLETE, None
+        values, attrs = None, {}
         try:
-            result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{trial.number}")
+            result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
             values = result.values(spec)
-            trial.set_user_attr(RESULT_ATTR, {"reached": result.reached, "scenes": result.scenes,
-                                              "mean_time": result.mean_time, "min_clearance": result.min_clearance,
-                                              "runs": compact_rows(result.rows)})  # one write, not five
-        except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done
-            state = TrialState.PRUNED
-            trial.set_user_attr("error", f"{type(err).__name__}: {' '.join(str(err).split())[:300]}")
+            attrs = {RESULT_ATTR: {"reached": result.reached, "scenes": result.scenes,
+                                   "mean_time": result.mean_time, "min_clearance": result.min_clearance,
+                                   "runs": compact_rows(result.rows)}}  # one write, not five
+        except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done (PRUNED)
+            attrs = {"error": f"{type(err).__name__}: {' '.join(str(err).split())[:300]}"}
         finally:
             beat.close()
-        if state == TrialState.COMPLETE:
-            study.tell(trial, values)
-            report((trial.number, values, result.reached, result.scenes, result.mean_time))
+        if mem_trial is not None:
+            if local.finish(mem_trial, trial_id, values, attrs) == "lost":
+                continue  # declared dead by another machine meanwhile: its retry runs it again
         else:
-            study.tell(trial, state=TrialState.PRUNED)
-            report((trial.number, None, 0, len(spec.scenes), None))
+            for key, value in attrs.items():
+                trial.set_user_attr(key, value)
+            if values is not None:
+                study.tell(trial, values)
+            else:
+                study.tell(trial, state=TrialState.PRUNED)
+        if values is not None:
+            report((number, values, result.reached, result.scenes, result.mean_time))
+        else:
+            report((number, None, 0, len(spec.scenes), None))
         ran += 1
     storage.remove_session()
     return ran
