@@ -138,7 +138,20 @@ class LocalStudy:
             trial_id=-1)
         rdb_id = self.rdb.create_new_trial(self.study_id, template_trial=template)
         self.mirror[rdb_id] = (trial._trial_id, "RUNNING")
-        return trial, rdb_id, self.rdb.get_trial_number_from_id(rdb_id), values
+        return trial, rdb_id, self._number(rdb_id), values
+
+    def _number(self, rdb_id: int) -> int:
+        """The trial's number, read alone (Optuna's own lookup reads the whole trial)."""
+        if self._sql:
+            try:
+                from sqlalchemy import text
+
+                with self.rdb.engine.connect() as conn:
+                    return int(conn.execute(text("SELECT number FROM trials WHERE trial_id = :t"),
+                                            {"t": rdb_id}).scalar_one())
+            except Exception:  # noqa: BLE001 - another schema
+                self._sql = False
+        return self.rdb.get_trial_number_from_id(rdb_id)
 
     def finish(self, trial: Any, rdb_id: int, values: list[float] | None, attrs: dict[str, Any]) -> str:
         """Record a trial's end in the RDB study, then in the copy: COMPLETE with ``values``,

@@ -216,17 +216,18 @@ _HOST = socket.gethostname()
 
 def reclaim_dead_trials(study: Any, storage: Any) -> int:
     """Fail (and re-enqueue, via the storage's retry callback) RUNNING trials whose process
-    is gone: by pid for this machine, by heartbeat age for others.  Returns how many."""
+    is gone: by pid for this machine, by heartbeat age for others.  Returns how many.
+    Reads only the RUNNING trials (one SQL query for their ids on an RDB storage)."""
     optuna = _optuna()
     from optuna.trial import TrialState
 
     count = 0
-    for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+    for trial_id in _running_trial_ids(study, storage):
+        t = storage.get_trial(trial_id)
         owner = t.user_attrs.get("worker", "")
         host, _, pid = owner.rpartition(":")
-        if host != _HOST or not pid.isdigit() or _alive(int(pid)):
+        if t.state != TrialState.RUNNING or host != _HOST or not pid.isdigit() or _alive(int(pid)):
             continue
-        trial_id = storage.get_trial_id_from_study_id_trial_number(study._study_id, t.number)
         try:
             if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
                 count += 1
@@ -237,20 +238,37 @@ def reclaim_dead_trials(study: Any, storage: Any) -> int:
                     callback(study, storage.get_trial(trial_id))
         except optuna.exceptions.UpdateFinishedTrialError:
             pass
-    before = len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,)))
+    before = state_counts(study, storage).get(TrialState.FAIL.name, 0)
     optuna.storages.fail_stale_trials(study)
-    return count + len(study.get_trials(deepcopy=False, states=(TrialState.FAIL,))) - before
+    return count + state_counts(study, storage).get(TrialState.FAIL.name, 0) - before
 
 
-def counts(study: Any, storage: Any = None) -> tuple[int, int, int]:
-    """(done, running, waiting): done = complete trials plus pruned ones (a trial whose
-    objective raised is told PRUNED: finished, recorded, not retried); running = in flight
-    anywhere; waiting = enqueued or retries.  One SQL COUNT on an RDB storage (Optuna's own
-    schema) instead of loading every trial; the loaded trials otherwise."""
+def _engine(storage: Any) -> Any:
+    return getattr(storage, "engine", None) or getattr(getattr(storage, "_backend", None), "engine", None)
+
+
+def _running_trial_ids(study: Any, storage: Any) -> list[int]:
     from optuna.trial import TrialState
 
+    engine = _engine(storage)
+    if engine is not None:
+        try:
+            from sqlalchemy import text
+
+            with engine.connect() as conn:
+                return [int(tid) for (tid,) in conn.execute(
+                    text("SELECT trial_id FROM trials WHERE study_id = :s AND state = :r"),
+                    {"s": study._study_id, "r": TrialState.RUNNING.name}).all()]
+        except Exception:  # noqa: BLE001 - another schema: the slow way
+            pass
+    return [t._trial_id for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
+
+
+def state_counts(study: Any, storage: Any = None) -> dict[str, int]:
+    """Trials per state name: one SQL COUNT on an RDB storage (Optuna's own schema) instead
+    of loading every trial; the loaded trials otherwise."""
     by_state: dict[str, int] = {}
-    engine = getattr(storage, "engine", None) or getattr(getattr(storage, "_backend", None), "engine", None)
+    engine = _engine(storage)
     if engine is not None:
         try:
             from sqlalchemy import text
@@ -259,11 +277,22 @@ def counts(study: Any, storage: Any = None) -> tuple[int, int, int]:
                 rows = conn.execute(text("SELECT state, COUNT(*) FROM trials WHERE study_id = :s GROUP BY state"),
                                     {"s": study._study_id}).all()
             by_state = {str(state).split(".")[-1].upper(): int(n) for state, n in rows}
+            if by_state or not study.get_trials(deepcopy=False):
+                return by_state
         except Exception:  # noqa: BLE001 - another schema: count the slow way
             by_state = {}
-    if not by_state:
-        for t in study.get_trials(deepcopy=False):
-            by_state[t.state.name] = by_state.get(t.state.name, 0) + 1
+    for t in study.get_trials(deepcopy=False):
+        by_state[t.state.name] = by_state.get(t.state.name, 0) + 1
+    return by_state
+
+
+def counts(study: Any, storage: Any = None) -> tuple[int, int, int]:
+    """(done, running, waiting): done = complete trials plus pruned ones (a trial whose
+    objective raised is told PRUNED: finished, recorded, not retried); running = in flight
+    anywhere; waiting = enqueued or retries."""
+    from optuna.trial import TrialState
+
+    by_state = state_counts(study, storage)
     done = by_state.get(TrialState.COMPLETE.name, 0) + by_state.get(TrialState.PRUNED.name, 0)
     return done, by_state.get(TrialState.RUNNING.name, 0), by_state.get(TrialState.WAITING.name, 0)
 
