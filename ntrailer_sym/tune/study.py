@@ -413,7 +413,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     return ran
 
 
-def _child_main(queue: Any, args: tuple) -> None:
+def _child_main(conn: Any, args: tuple) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
     if sys.platform.startswith("linux"):
         try:
@@ -423,13 +423,12 @@ def _child_main(queue: Any, args: tuple) -> None:
         except (OSError, AttributeError):  # pragma: no cover
             pass
     try:
-        worker_loop(*args, report=queue.put)
+        worker_loop(*args, report=conn.send)
         code = 0
     except BaseException as err:  # noqa: BLE001
-        queue.put(("error", f"{type(err).__name__}: {err}"))
+        conn.send(("error", f"{type(err).__name__}: {err}"))
         code = 1
-    queue.close()
-    queue.join_thread()
+    conn.close()
     os._exit(code)
 
 
@@ -597,48 +596,56 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
 
 def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: list[dict], bar: Progress,
                 seeds: list[int]) -> int:
+    """Fork one worker per seed; read their events until every one has exited.
+
+    Each worker reports on its own pipe, whose only writing end it holds: the parent wakes
+    on an event or on the end of the pipe (the worker exited, however it died), never on a
+    polling timeout.  The parent's objects are frozen out of the garbage collector while the
+    workers run, so a collection in a worker does not copy the parent's whole heap (copy on
+    write) and one in the parent does not either."""
+    import gc
     import multiprocessing as mp
+    from multiprocessing.connection import wait
 
     ctx = mp.get_context("fork")
-    queue = ctx.Queue()
-    procs = [ctx.Process(target=_child_main, args=(queue, (spec, url, n_target, w, lock, contexts, seeds[w])),
-                         daemon=False) for w in range(len(seeds))]
-    for p in procs:
-        p.start()
-    ran = 0
-    errors: list[str] = []
+    procs, readers = [], []
+    gc.freeze()
     try:
-        while True:
-            try:
-                event = queue.get(timeout=0.2)
-            except Exception:  # noqa: BLE001 - queue.Empty
-                if not any(p.is_alive() for p in procs):
-                    break
-                continue
-            if event and event[0] == "error":
-                errors.append(event[1])
-                continue
-            ran += 1
-            bar.update(event)
-        while True:  # events sent just before exiting
-            try:
-                event = queue.get_nowait()
-            except Exception:  # noqa: BLE001
-                break
-            if event and event[0] != "error":
-                ran += 1
-                bar.update(event)
-            elif event:
-                errors.append(event[1])
-    except BaseException:
-        for p in procs:
-            if p.is_alive():
-                p.kill()
+        for w in range(len(seeds)):
+            reader, writer = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child_main, args=(writer, (spec, url, n_target, w, lock, contexts, seeds[w])),
+                               daemon=False)
+            proc.start()
+            writer.close()  # the worker's end only: its exit ends the pipe
+            procs.append(proc)
+            readers.append(reader)
+        ran = 0
+        errors: list[str] = []
+        try:
+            while readers:
+                for reader in wait(readers):
+                    try:
+                        event = reader.recv()
+                    except (EOFError, OSError):
+                        readers.remove(reader)
+                        reader.close()
+                        continue
+                    if event and event[0] == "error":
+                        errors.append(event[1])
+                    else:
+                        ran += 1
+                        bar.update(event)
+        except BaseException:
+            for p in procs:
+                if p.is_alive():
+                    p.kill()
+            for p in procs:
+                p.join()
+            raise
         for p in procs:
             p.join()
-        raise
-    for p in procs:
-        p.join()
+    finally:
+        gc.unfreeze()
     for message in errors:
         if "TuneError" in message:
             raise TuneError(message.split(": ", 1)[1])
