@@ -2,12 +2,14 @@
 
 Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others):
 
-1. overhead per trial: studies of Scenario 1 cut to 5 RK4 steps (the runs cost ~1 ms), one
-   worker, after a warm-up study (kernels compiled); overhead = (wall time of the trial loop -
-   summed wall time of the runs, i.e. the sweeps' one-run function) / trials.  This is
-   everything ntrailer tune adds: Optuna's ask (the sampler) and tell, the SQLite commits,
-   the per-trial attributes, heartbeats, counting and the lock.  TPE (the default) and the
-   random sampler (which shows the storage's share without TPE's model);
+1. overhead per trial: studies of Scenario 1 cut to 5 RK4 steps (a trial's run costs ~13 ms,
+   most of it the escape strategy's route planner), one worker, after a warm-up study (kernels
+   compiled); overhead = (wall time of the trial loop - wall time inside the runs, the sweeps'
+   one-run function timed around each call) / trials, and the same in CPU time.  This is
+   everything ntrailer tune adds: syncing the worker's in-memory copy, the sampler, creating
+   and finishing the trial in SQLite, heartbeats, counting and the lock.  TPE (the default) and
+   the random sampler (which shows the storage's share without TPE's model); then the CPU
+   time of each of those steps alone;
 2. speed-up: the same 40-trial study of Scenario 1 as it is (converges at 172 s: 17,211
    steps) over integration.l_atol, which leaves every run the same, so every trial costs the
    same; 1 and 2 workers interleaved, median of 3; the trial loop's wall time (kernels
@@ -19,7 +21,6 @@ Usage: python3 bench/tune_bench.py [--quick] [--no-write]
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -73,9 +74,31 @@ trials = {trials}
     return path
 
 
-def run_walls(out: Path) -> float:
-    with open(out / "trials.csv", newline="") as f:
-        return sum(float(r["wall_time"]) for r in csv.DictReader(f))
+class RunClock:
+    """Wall and CPU time spent inside the sweeps' one-run function (``result_row``) of this
+    process: what a trial's runs cost, measured around the call, so the overhead figures do
+    not depend on the runs' own timing."""
+
+    def __init__(self) -> None:
+        from ntrailer_sym.tune import _sweep
+
+        self.module, self.original = _sweep, _sweep.result_row
+        self.wall = self.cpu = 0.0
+
+    def __enter__(self) -> RunClock:
+        def timed(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+            w, c = time.perf_counter(), time.process_time()
+            try:
+                return self.original(*args, **kwargs)
+            finally:
+                self.wall += time.perf_counter() - w
+                self.cpu += time.process_time() - c
+
+        self.module.result_row = timed
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.module.result_row = self.original
 
 
 def overhead(tmp: Path, trials: int) -> list[dict]:
@@ -84,25 +107,44 @@ def overhead(tmp: Path, trials: int) -> list[dict]:
     out = []
     for sampler in ("tpe", "random"):
         spec = spec_file(tmp / f"over_{sampler}.toml", f"over_{sampler}", 0.05, trials, sampler)
-        m = run_tune(spec, tmp / f"over_{sampler}", workers=1, progress=False)
-        runs = run_walls(tmp / f"over_{sampler}")
+        with RunClock() as runs:
+            m = run_tune(spec, tmp / f"over_{sampler}", workers=1, progress=False)
         loop = m["trial_time_this_call"]
         n = m["trials_this_call"]
-        out.append({"sampler": sampler, "trials": n, "loop": loop, "runs": runs, "per_trial": (loop - runs) / n,
-                    "cpu_per_trial": (m["trial_cpu_this_call"] - runs) / n, "whole_call": m["wall_time_this_call"]})
+        out.append({"sampler": sampler, "trials": n, "loop": loop, "runs": runs.wall, "runs_cpu": runs.cpu,
+                    "per_trial": (loop - runs.wall) / n, "cpu_per_trial": (m["trial_cpu_this_call"] - runs.cpu) / n,
+                    "whole_call": m["wall_time_this_call"]})
     return out
 
 
-def breakdown(tmp: Path, trials: int) -> dict[str, float]:
-    """CPU time per trial of each storage step a worker takes (random sampler, 2 parameters,
-    the SQLite storage as ntrailer tune opens it), without runs: where the overhead goes."""
+def breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
+    """CPU time per trial of each storage step a worker takes (2 parameters, the SQLite
+    storage as ntrailer tune opens it, the worker's in-memory copy), without runs."""
     import optuna
 
     from ntrailer_sym.tune import study as st
+    from ntrailer_sym.tune.local import LocalStudy
+    from ntrailer_sym.tune.spec import Param
 
-    storage = st.open_storage(f"sqlite:///{tmp / 'breakdown.db'}")
-    study = optuna.create_study(storage=storage, study_name="b", sampler=optuna.samplers.RandomSampler(seed=0))
+    storage = st.open_storage(f"sqlite:///{tmp / f'breakdown_{sampler}.db'}")
+    rdb = optuna.create_study(storage=storage, study_name="b")
+    sampler_obj = (optuna.samplers.TPESampler(seed=0, multivariate=True, constant_liar=True) if sampler == "tpe"
+                   else optuna.samplers.RandomSampler(seed=0))
+    local = LocalStudy(storage, rdb, sampler_obj, ["minimize"])
+    params = tuple(Param(name=k, fields=(k,), kind="float", low=0.0, high=1.0, log=False, step=None, choices=())
+                   for k in ("a", "b"))
     cost: dict[str, float] = {}
+    create = storage.create_new_trial
+
+    def timed_create(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        t = time.process_time()
+        try:
+            return create(*args, **kwargs)
+        finally:
+            cost["create trial (one transaction)"] = cost.get("create trial (one transaction)", 0.0) + \
+                time.process_time() - t
+
+    storage.create_new_trial = timed_create
 
     def tick(name: str, t0: float) -> float:
         t = time.process_time()
@@ -111,20 +153,17 @@ def breakdown(tmp: Path, trials: int) -> dict[str, float]:
 
     for _ in range(trials):
         t = time.process_time()
-        st.counts(study, storage)
-        t = tick("count (SQL)", t)
-        trial = study.ask()
-        t = tick("study.ask", t)
-        storage.record_heartbeat(trial._trial_id)
-        trial.set_user_attr("worker", "host:1")
-        t = tick("heartbeat + owner", t)
-        trial.suggest_float("a", 0.0, 1.0)
-        trial.suggest_float("b", 0.0, 1.0)
-        t = tick("2 x suggest", t)
-        trial.set_user_attr(st.RESULT_ATTR, {"reached": 1, "runs": [{"outcome": "converged"}]})
-        t = tick("result attribute", t)
-        study.tell(trial, 1.0)
-        tick("study.tell", t)
+        local.sync()
+        t = tick("sync (SQL)", t)
+        trial, trial_id, _number, values = local.ask(params, st.suggest, "host:1")
+        t = tick("sample on the copy", t)
+        storage.record_heartbeat(trial_id)
+        t = tick("heartbeat", t)
+        local.finish(trial, trial_id, [values["a"] + values["b"]],
+                     {st.RESULT_ATTR: {"reached": 1, "runs": [{"outcome": "converged"}]}})
+        tick("result attribute + state, tell the copy", t)
+    sampled = cost.pop("sample on the copy") - cost["create trial (one transaction)"]
+    cost = {"sample on the copy, read the number": sampled, **cost}
     return {k: v / trials for k, v in cost.items()}
 
 
@@ -166,25 +205,31 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
 
 
-def section(over: list[dict], sp: dict, parts: dict[str, float], load0: tuple, load1: tuple, date: str) -> str:
+def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
+            load1: tuple, date: str) -> str:
     lines = [MARK, "",
              f"Written by `python3 bench/tune_bench.py` (`make bench`) on {date}; {platform.machine()}, "
              f"{os.cpu_count()} cores; load average (1/5/15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
              f"at the start, {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} at the end.", "",
              "**Overhead per trial beyond the runs.** Studies over delta1, delta2 of Scenario 1 cut to 5 RK4 steps, "
-             "one worker, SQLite storage in the output folder, after a warm-up study: (trial loop wall time - summed "
-             "wall time of the runs) / trials. The runs' wall time is the sweeps' one-run function (scenario parse and "
-             "checks, integration, true clearance).", "",
+             "one worker, SQLite storage in the output folder, after a warm-up study: (trial loop wall time - wall "
+             "time inside the runs) / trials, the runs being the sweeps' one-run function (scenario parse and checks, "
+             "integration, true clearance), timed around each call. The CPU column is the same difference in this "
+             "process's CPU time: it does not grow with other jobs on the machine as the wall time does.", "",
              "| sampler | trials | trial loop | runs | overhead per trial | CPU per trial beyond runs | target |",
              "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
     for o in over:
         verdict = "met" if o["per_trial"] <= 0.020 else "**missed**"
         lines.append(f"| {o['sampler']} | {o['trials']} | {o['loop']:.2f} s | {o['runs']:.2f} s | "
                      f"{o['per_trial'] * 1e3:.1f} ms | {o['cpu_per_trial'] * 1e3:.1f} ms | <= 20 ms: {verdict} |")
-    lines += ["", "Where it goes (CPU time per trial of each step, no runs, random sampler, 2 parameters): "
-              + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in parts.items())
-              + f"; total {sum(parts.values()) * 1e3:.1f} ms. Optuna's own ask and tell on the RDB storage are "
-                "most of it."]
+    lines += ["", "Where it goes (CPU time per trial of each step of a worker, no runs, 2 parameters, "
+              f"{parts_trials}-trial studies): the sampler works on the "
+              "worker's in-memory copy of the study (`ntrailer_sym/tune/local.py`), each trial is created in the "
+              "SQLite study RUNNING with its parameters and owner in one transaction, and finished with its result "
+              "attribute and state:", ""]
+    for sampler, steps in parts.items():
+        lines.append(f"- {sampler}: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in steps.items())
+                     + f"; total {sum(steps.values()) * 1e3:.1f} ms.")
     verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
     lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 as it is "
                   "(converged at 172.1 s) over `integration.l_atol` in [1e-12, 1e-11], which leaves the trajectory "
@@ -212,10 +257,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         over = overhead(tmp, 60 if args.quick else 200)
-        parts = breakdown(tmp, 40 if args.quick else 100)
+        parts_trials = 40 if args.quick else 100
+        parts = {sampler: breakdown(tmp, parts_trials, sampler) for sampler in ("tpe", "random")}
         sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else 3)
     load1 = os.getloadavg()
-    text = section(over, sp, parts, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
+    text = section(over, sp, parts, parts_trials, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
     print(text)
     record = {"overhead": over, "breakdown": parts, "speedup": sp}
     (ROOT / "bench" / "tune_last_run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
