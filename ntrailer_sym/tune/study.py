@@ -21,6 +21,7 @@ trial, so the study can end up to one trial per process above N.
 from __future__ import annotations
 
 import contextlib
+import gc
 import hashlib
 import json
 import math
@@ -320,19 +321,24 @@ def compact_rows(rows: tuple[dict, ...]) -> list[dict]:
 
 
 class _Heartbeat:
-    """Optuna's heartbeat for one trial, from a thread (numba runs hold the GIL, so beats can
-    be late by one run; GRACE_PERIOD is far longer than a run)."""
+    """Optuna's heartbeat for the worker's trial in flight, from one thread per worker (numba
+    runs hold the GIL, so beats can be late by one run; GRACE_PERIOD is far longer than a run).
+    The first beat of a trial is recorded by the worker itself before the trial runs."""
 
-    def __init__(self, storage: Any, trial_id: int) -> None:
-        self.storage, self.trial_id = storage, trial_id
+    def __init__(self, storage: Any) -> None:
+        self.storage = storage
+        self.trial_id: int | None = None
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._beat, daemon=True)
         self.thread.start()
 
     def _beat(self) -> None:
         while not self.stop.wait(HEARTBEAT_INTERVAL):
+            trial_id = self.trial_id
+            if trial_id is None:
+                continue
             try:
-                self.storage.record_heartbeat(self.trial_id)
+                self.storage.record_heartbeat(trial_id)  # a beat just after the trial ended is harmless
             except Exception:  # noqa: BLE001 - a missed beat only makes the trial look older
                 pass
 
@@ -349,14 +355,27 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     The sampler works on this process's in-memory copy of the study (``local.LocalStudy``),
     synchronised from the storage before every ask; WAITING trials (enqueued points, retries)
     are taken with Optuna's own ask on the storage."""
-    from optuna.trial import TrialState
-
     from .local import LocalStudy
 
     storage = open_storage(url)
     study = open_study(spec, url, storage, make_sampler(spec, seed))
     local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
     owner = f"{_HOST}:{os.getpid()}"
+    beat = _Heartbeat(storage)
+    gc.freeze()  # what this process holds so far (kernels, modules) is not garbage: skip it in collections
+    try:
+        ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, local, owner, beat)
+    finally:
+        beat.close()
+        gc.unfreeze()
+    storage.remove_session()
+    return ran
+
+
+def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict], report: Callable[[tuple], None],
+                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat) -> int:
+    from optuna.trial import TrialState
+
     ran = 0
     reclaimed = -math.inf
     while True:
@@ -382,7 +401,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
             else:
                 mem_trial, trial_id, number, params = local.ask(spec.params, suggest, owner)
         storage.record_heartbeat(trial_id)  # from now on a trial of a dead process can be found
-        beat = _Heartbeat(storage, trial_id)
+        beat.trial_id = trial_id
         values, attrs = None, {}
         try:
             result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
@@ -393,7 +412,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
         except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done (PRUNED)
             attrs = {"error": f"{type(err).__name__}: {' '.join(str(err).split())[:300]}"}
         finally:
-            beat.close()
+            beat.trial_id = None
         if mem_trial is not None:
             if local.finish(mem_trial, trial_id, values, attrs) == "lost":
                 continue  # declared dead by another machine meanwhile: its retry runs it again
@@ -409,7 +428,6 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
         else:
             report((number, None, 0, len(spec.scenes), None))
         ran += 1
-    storage.remove_session()
     return ran
 
 
