@@ -186,13 +186,57 @@ def machine_parallelism(n: int = 3_000_000) -> float:
     return 2 * alone / pair
 
 
+def _bare_worker(count: int) -> None:
+    from ntrailer_sym.tune import evaluate as ev
+
+    spec, contexts = BARE["spec"], BARE["contexts"]
+    assignment = spec.assignment({p.name: p.low for p in spec.params})
+    for i in range(count):
+        ev.evaluate(spec, contexts, spec.scenes, assignment, f"bare{i}")
+
+
+BARE: dict = {}
+
+
+def bare_runs(spec_path: Path, trials: int, processes: int) -> float:
+    """Wall time of the study's runs alone (one trial's runs ``trials`` times: no Optuna, no
+    storage), in one process or split over forked processes: what the machine gives these
+    runs in parallel, the bound for the 2-worker study."""
+    import multiprocessing as mp
+
+    from ntrailer_sym import kernels
+    from ntrailer_sym.tune import evaluate as ev
+    from ntrailer_sym.tune import study as st
+    from ntrailer_sym.tune.spec import load_spec
+
+    if "contexts" not in BARE:  # kernels compiled before the clock starts, as in the study
+        BARE["spec"] = spec = load_spec(spec_path)
+        gdir = kernels.generated_dir()
+        BARE["contexts"] = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
+        st.prepare_kernels(spec, BARE["contexts"], spec.scenes, quiet=True)
+    t = time.perf_counter()
+    if processes == 1:
+        _bare_worker(trials)
+    else:
+        ctx = mp.get_context("fork")
+        procs = [ctx.Process(target=_bare_worker, args=(trials // processes,))
+                 for _ in range(processes)]
+        for proc in procs:
+            proc.start()
+        for proc in procs:
+            proc.join()
+    return time.perf_counter() - t
+
+
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     times: dict[int, list[float]] = {1: [], 2: []}
     cpu: dict[int, list[float]] = {1: [], 2: []}
+    bare: dict[int, list[float]] = {1: [], 2: []}
     for k in range(repeats):
         for workers in (1, 2):
             spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 400.0, trials, "tpe",
                              SAME_COST)
+            bare[workers].append(bare_runs(spec, trials, workers))
             c0 = os.times()
             m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
             c1 = os.times()
@@ -200,9 +244,11 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             cpu[workers].append((c1.user - c0.user) + (c1.system - c0.system)
                                 + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+    b1, b2 = statistics.median(bare[1]), statistics.median(bare[2])
     available = [machine_parallelism() for _ in range(3)]
     return {"available": statistics.median(available), "trials": trials, "repeats": repeats, "t1": t1, "t2": t2,
-            "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()}}
+            "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()},
+            "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2}
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
@@ -242,9 +288,14 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
               f"| 1.00x | |",
               f"| 2 | {sp['t2']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][2])} | {sp['cpu'][2]:.2f} s "
               f"| {sp['speedup']:.2f}x | >= 1.8x: {verdict} |", "",
-              f"Parallelism the machine offered in the same run: two pure-Python CPU loops at once ran "
-              f"{sp['available']:.2f}x as fast as one (2.00x on two free cores; median of 3). With other jobs on "
-              "the machine (see the load average) the 2-worker figure is bounded by that.", ""]
+              f"Parallelism the machine offered in the same run: the same {sp['trials']} trials' runs alone (no "
+              f"Optuna, no storage; interleaved with the studies, median of {sp['repeats']}) took {sp['bare1']:.2f} s "
+              f"in one process and {sp['bare2']:.2f} s split over two forked processes: "
+              f"**{sp['bare_speedup']:.2f}x** (all repeats: {', '.join(f'{t:.2f}' for t in sp['bare'][1])} / "
+              f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s), the bound for the 2-worker study; two "
+              f"pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two free cores; "
+              "median of 3). With other jobs on the machine (see the load average) both bound the 2-worker figure.",
+              ""]
     return "\n".join(lines)
 
 

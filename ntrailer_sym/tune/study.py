@@ -82,10 +82,12 @@ def sqlite_file(url: str) -> Path | None:
     return None
 
 
-def open_storage(url: str):  # noqa: ANN201
-    """An Optuna RDBStorage with heartbeats and retry of dead trials; TuneError if unusable."""
+def open_storage(url: str, *, checked: bool = False):  # noqa: ANN201
+    """An Optuna RDBStorage with heartbeats and retry of dead trials; TuneError if unusable.
+    ``checked``: this call has opened ``url`` already (schema made, version checked), so a
+    worker skips both (Optuna's version check costs ~30 ms a process)."""
     optuna = _optuna()
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = {"skip_table_creation": True, "skip_compatibility_check": True} if checked else {}
     db = sqlite_file(url)
     if db is not None:
         if not db.parent.is_dir():
@@ -357,8 +359,8 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     are taken with Optuna's own ask on the storage."""
     from .local import LocalStudy
 
-    storage = open_storage(url)
-    study = open_study(spec, url, storage, make_sampler(spec, seed))
+    storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
+    study = _optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed))
     local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
     owner = f"{_HOST}:{os.getpid()}"
     beat = _Heartbeat(storage)
