@@ -7,7 +7,10 @@ finished trials the study should hold; running the command again continues a stu
 has fewer (and does nothing more for one that has N).
 
 Every worker (a forked process, or this one for ``--workers 1``) loops: under a lock,
-reclaim dead trials, count, ``study.ask()``; outside it, evaluate and ``study.tell()``.
+reclaim dead trials, bring its in-memory copy of the study up to date and count (one SQL
+query), sample on the copy and create the trial RUNNING with its parameters and owner in one
+transaction (``local.LocalStudy``; WAITING trials are taken with Optuna's own ``study.ask()``
+on the storage); outside the lock, evaluate, then write the result and the final state.
 A trial in flight is RUNNING in the storage and sends Optuna heartbeats; one whose process
 died is failed and re-enqueued with the same parameters (``RetryFailedTrialCallback``):
 at once if the process ran on this machine (its pid is recorded), else when its heartbeat
@@ -360,7 +363,8 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     from .local import LocalStudy
 
     storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
-    study = _optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed))
+    # the storage's own sampler only fills what an enqueued point leaves open: another stream
+    study = _optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed ^ 0x5BD1E995))
     local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
     owner = f"{_HOST}:{os.getpid()}"
     beat = _Heartbeat(storage)
