@@ -113,6 +113,9 @@ class LocalStudy:
         if t.state == TrialState.RUNNING:
             return
         mine = self.mem.get_trial(mem_id)
+        if mine.state.is_finished():  # already final in the copy (e.g. failed there first)
+            self.mirror[t._trial_id] = (mem_id, mine.state.name)
+            return
         for name, value in t.params.items():  # a trial copied while another machine still suggested
             if name not in mine.params:
                 dist = t.distributions[name]
