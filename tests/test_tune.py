@@ -13,6 +13,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -29,6 +30,7 @@ from ntrailer_sym import cli, runner, scenario
 from ntrailer_sym.tune import TuneError, parse_spec, report, run_tune
 from ntrailer_sym.tune import evaluate as tune_eval
 from ntrailer_sym.tune import spec as tune_spec
+from ntrailer_sym.tune import study as tune_study
 
 optuna = pytest.importorskip("optuna")
 
@@ -323,6 +325,29 @@ def test_study_outputs_and_plain_optuna(tiny_study):
     numbers = sorted(t.number for t in optuna.load_study(study_name="tiny_ellipse",
                                                          storage=f"sqlite:///{out / 'study.db'}").trials)
     assert numbers == list(range(30))
+
+
+def test_enqueued_points_run_first_then_the_sampler_and_workers_continue(tmp_path):
+    """Enqueued points go through Optuna's own ask on the storage, sampled trials through the
+    worker's in-memory copy: both end up as one ordinary study, numbered without gaps."""
+    spec = tmp_path / "enq.toml"
+    text = TINY_SPEC.read_text().replace('"tune_tiny_scene.toml"', f'"{TINY}"').replace("trials = 25", "trials = 5")
+    spec.write_text(text + "".join(f'\n[[enqueue]]\n"{FIELD}" = {y}\n' for y in (4.0, -3.5)))
+    first = run_tune(spec, tmp_path / "o", progress=False)
+    more = run_tune(spec, tmp_path / "o", trials=9, workers=2, progress=False)
+    assert (first["trials_this_call"], more["trials_this_call"]) == (5, 4)
+    study = optuna.load_study(study_name="tiny_ellipse", storage=f"sqlite:///{tmp_path / 'o' / 'study.db'}")
+    trials = study.trials
+    assert [t.number for t in trials] == list(range(9))
+    assert all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    assert [t.params[FIELD] for t in trials[:2]] == [4.0, -3.5]
+    assert [bool(t.user_attrs.get("enqueued")) for t in trials] == [True, True] + [False] * 7
+    values = [t.params[FIELD] for t in trials]
+    assert len(set(values)) == 9 and all(-6.0 <= v <= 6.0 for v in values)
+    here = f"{socket.gethostname()}:{os.getpid()}"  # --workers 1 runs in this process, --workers 2 forks
+    assert [t.user_attrs["worker"] == here for t in trials] == [True] * 5 + [False] * 4
+    for t in trials:  # every trial carries its runs' result
+        assert t.user_attrs[tune_study.RESULT_ATTR]["scenes"] == 1
 
 
 def test_other_spec_on_the_same_study_is_refused(tiny_study, tmp_path):
