@@ -198,7 +198,7 @@ def _bare_worker(count: int) -> None:
 BARE: dict = {}
 
 
-def bare_runs(spec_path: Path, trials: int, processes: int) -> float:
+def bare_runs(spec_path: Path, trials: int, processes: int) -> tuple[float, float]:
     """Wall time of the study's runs alone (one trial's runs ``trials`` times: no Optuna, no
     storage), in one process or split over forked processes: what the machine gives these
     runs in parallel, the bound for the 2-worker study."""
@@ -214,7 +214,7 @@ def bare_runs(spec_path: Path, trials: int, processes: int) -> float:
         gdir = kernels.generated_dir()
         BARE["contexts"] = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
         st.prepare_kernels(spec, BARE["contexts"], spec.scenes, quiet=True)
-    t = time.perf_counter()
+    t, c0 = time.perf_counter(), os.times()
     if processes == 1:
         _bare_worker(trials)
     else:
@@ -225,18 +225,22 @@ def bare_runs(spec_path: Path, trials: int, processes: int) -> float:
             proc.start()
         for proc in procs:
             proc.join()
-    return time.perf_counter() - t
+    wall, c1 = time.perf_counter() - t, os.times()
+    return wall, sum(getattr(c1, k) - getattr(c0, k) for k in ("user", "system", "children_user", "children_system"))
 
 
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     times: dict[int, list[float]] = {1: [], 2: []}
     cpu: dict[int, list[float]] = {1: [], 2: []}
     bare: dict[int, list[float]] = {1: [], 2: []}
+    bare_cpu: dict[int, list[float]] = {1: [], 2: []}
     for k in range(repeats):
         for workers in (1, 2):
             spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 400.0, trials, "tpe",
                              SAME_COST)
-            bare[workers].append(bare_runs(spec, trials, workers))
+            wall, cpu_s = bare_runs(spec, trials, workers)
+            bare[workers].append(wall)
+            bare_cpu[workers].append(cpu_s)
             c0 = os.times()
             m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
             c1 = os.times()
@@ -248,7 +252,8 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     available = [machine_parallelism() for _ in range(3)]
     return {"available": statistics.median(available), "trials": trials, "repeats": repeats, "t1": t1, "t2": t2,
             "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()},
-            "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2}
+            "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2,
+            "bare_cpu": {w: statistics.median(v) for w, v in bare_cpu.items()}}
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
@@ -292,7 +297,8 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
               f"Optuna, no storage; interleaved with the studies, median of {sp['repeats']}) took {sp['bare1']:.2f} s "
               f"in one process and {sp['bare2']:.2f} s split over two forked processes: "
               f"**{sp['bare_speedup']:.2f}x** (all repeats: {', '.join(f'{t:.2f}' for t in sp['bare'][1])} / "
-              f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s), the bound for the 2-worker study; two "
+              f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s; CPU time {sp['bare_cpu'][1]:.2f} s / "
+              f"{sp['bare_cpu'][2]:.2f} s), the bound for the 2-worker study; two "
               f"pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two free cores; "
               "median of 3). With other jobs on the machine (see the load average) both bound the 2-worker figure.",
               ""]
