@@ -124,6 +124,30 @@ def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOp
 
 
 @dataclass(frozen=True)
+class Stall:
+    """A leg that ended stalled: when, where the tractor stood, its sub-target, and the
+    barrier closest to zero there (the constraint the train is held against)."""
+
+    t: float
+    position: Point2
+    sub_target: Point2
+    barrier: str  # layout.barrier_name of the smallest barrier
+    value: float
+
+    def as_dict(self) -> dict:
+        return {"t": self.t, "position": list(self.position), "sub_target": list(self.sub_target),
+                "barrier": self.barrier, "value": self.value}
+
+
+def _stall(scenario: Scenario, module: ModuleType, params: np.ndarray, x: np.ndarray, t: float,
+           target: Point2) -> Stall:
+    b = module.barriers(x, with_target(scenario, params, target))
+    k = int(np.argmin(b))
+    return Stall(t, (float(x[0]), float(x[1])), (float(target[0]), float(target[1])),
+                 layout.barrier_name(scenario.shape, k), float(b[k]))
+
+
+@dataclass(frozen=True)
 class EscapeReport:
     """What the strategy did, for summary.json."""
 
@@ -136,13 +160,15 @@ class EscapeReport:
     replans: int
     no_route: str = ""  # the reason, for outcome no-route
     note: str = ""
+    stalls: tuple[Stall, ...] = ()  # every leg that ended stalled, where and against what
 
     def as_dict(self) -> dict:
         return {"route": [list(p) for p in self.route],
                 "routes": [{"t": t, "from": list(a), "corners": [list(p) for p in c]} for t, a, c in self.routes],
                 "margin": self.margin, "planning_time": self.planning_time,
                 "first_planning_time": self.first_planning_time,
-                "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note}
+                "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note,
+                "stalls": [st.as_dict() for st in self.stalls]}
 
 
 def with_target(scenario: Scenario, params: np.ndarray, target: Point2) -> np.ndarray:
@@ -204,6 +230,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     leg_options = replace(options, stall_time=esc.stall_time)
     first_target: Point2 | None = None
     kind = ""
+    stalls: list[Stall] = []
     while True:
         _skip_reached(waypoints, x, esc.switch_radius)
         clamped = _distance(x, waypoints[0]) > bound  # the tractor strayed: a bounded leg towards it
@@ -234,6 +261,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         steps[1] += leg.steps_rejected
         x = leg.x[-1].copy()
         outcome, failure = leg.outcome, leg.failure
+        if leg.outcome == "stalled":
+            stalls.append(_stall(scenario, module, params, x, offset_t, target))
         if leg.outcome == "converged":
             if final:
                 break
@@ -255,7 +284,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         kind = "replanned"
     traj = replace(_join(pieces, events, outcome, failure, steps, offset_t, first_target), routes=tuple(routes))
     report = EscapeReport(first_route, tuple(routes), plan.margin if plan else None, planning, first_planning,
-                          len(pieces), replans, note=note)
+                          len(pieces), replans, note=note, stalls=tuple(stalls))
     return traj, report
 
 

@@ -251,3 +251,27 @@ def route_subdivide_of(sc):
     from ntrailer_sym import route
     bound = escape.leg_bound(sc)
     return route.subdivide(sc.start_position, (tuple(sc.target),), escape._piece(bound, sc.escape.switch_radius))
+
+
+def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
+    """Scenario 1 with its ellipses at random places (seed 246, a map the escape strategy does
+    not solve): with no replans the run ends at its first stall, and summary.json says where,
+    towards which sub-target, and which barrier is nearest zero there."""
+    from ntrailer_sym import fields, layout
+
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=246))
+    module = runner.kernels_for(sc)
+    res = runner.run(replace(sc, escape=replace(sc.escape, max_replans=0)), module=module)
+    s, traj = res.summary, res.trajectory
+    assert s["outcome"] == "stalled" and s["escape"]["replans"] == 0
+    (stall,) = s["escape"]["stalls"]
+    last_target = traj.events[-1].target if traj.events else traj.first_target
+    assert stall["t"] == pytest.approx(s["time"]) and stall["sub_target"] == list(last_target)
+    assert stall["position"] == pytest.approx(list(traj.x[-1, :2]))
+    b = module.barriers(traj.x[-1], escape.with_target(sc, sc.params(), last_target))
+    assert stall["value"] == pytest.approx(b.min()) and stall["barrier"] == layout.barrier_name(sc.shape, int(b.argmin()))
+    assert math.hypot(*(traj.x[-1, :2] - np.asarray(last_target))) > sc.escape.switch_radius
+    # every replan follows a recorded stall
+    again = runner.run(replace(sc, escape=replace(sc.escape, max_replans=1)), module=module).summary
+    assert len(again["escape"]["stalls"]) == again["escape"]["replans"] + (again["outcome"] == "stalled")
+    json.dumps(again)  # summary.json stays serialisable
