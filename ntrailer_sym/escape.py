@@ -26,7 +26,14 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    delta1 = 10 then reaches the target);
 5. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
    from where the train stands, with a larger margin (then smaller ones if that has no
-   route), at most ``max_replans`` times.
+   route), at most ``max_replans`` times; each stall is recorded (``Stall``: where, towards
+   which sub-target, the barrier nearest zero);
+6. where the route turns sharply (more than ``THROUGH_TURN_DEG``) at a corner next to an
+   obstacle, the leg that reaches the corner is followed by a *carry-through* leg straight on
+   along the incoming route segment for the train's length (stopping ``THROUGH_ROOM`` short
+   of anything ahead), then a fresh plan from there (event kind ``through``): the trailers,
+   which cut inside a turn, pass the wall end before the train turns. Measured: most stalls
+   on walls with gaps and corridors held a trailer's long side against a wall end.
 """
 
 from __future__ import annotations
@@ -231,11 +238,15 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     first_target: Point2 | None = None
     kind = ""
     stalls: list[Stall] = []
+    through: tuple[Point2, float] | None = None  # the next leg carries the train straight past a corner
     while True:
         _skip_reached(waypoints, x, esc.switch_radius)
         clamped = _distance(x, waypoints[0]) > bound  # the tractor strayed: a bounded leg towards it
-        final = len(waypoints) == 1 and not clamped
-        if final:
+        final = len(waypoints) == 1 and not clamped and through is None
+        if through is not None:
+            target, radius = through
+            clamped = True  # no corner is popped when it ends
+        elif final:
             target, radius = waypoints[0], scenario.target_radius
         elif replans or clamped:  # after a stall: careful legs, aimed at the corners themselves
             target, radius = _towards(x, waypoints[0], bound, esc.switch_radius)
@@ -266,12 +277,26 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if leg.outcome == "converged":
             if final:
                 break
+            if through is not None:  # past the corner with the whole train: a fresh plan from here
+                through = None
+                clock = time.perf_counter()
+                here = (float(x[0]), float(x[1]))
+                again = _plan(scenario, esc.margin, 0, here)
+                planning += time.perf_counter() - clock
+                corners = again.waypoints if again else (tuple(scenario.target),)
+                waypoints = deque(route.subdivide(here, corners, piece))
+                routes.append((offset_t, here, tuple(waypoints)))
+                kind = "through"
+                continue
             if not clamped:
-                waypoints.popleft()
+                corner = waypoints.popleft()
+                if waypoints:
+                    through = _carry_through(scenario, x, corner, waypoints[0], esc, bound)
             kind = "reached"
             continue
         if leg.outcome != "stalled" or replans >= esc.max_replans:
             break
+        through = None
         replans += 1
         clock = time.perf_counter()
         ahead = _straighten(scenario, x, esc.switch_radius * 3.0, replans)
@@ -338,6 +363,33 @@ def _aim(scenario: Scenario, x: np.ndarray, corner: Point2, esc: EscapeOptions,
     return (corner[0] + reach * ux, corner[1] + reach * uy), reach + esc.switch_radius
 
 
+SIGHT_STEP = 1.0  # spacing of the points tested along a ray (workspace units)
+
+
+def _clear_reach(scenario: Scenario, p: Point2, corner: Point2, u: Point2, reach: float) -> float:
+    """How far (up to ``reach``) beyond ``corner`` along ``u`` the segment from ``p`` keeps
+    the half width from every obstacle (less near ``p`` where one is closer)."""
+    from . import route
+
+    if reach <= 0:
+        return reach
+    ext = np.r_[np.arange(SIGHT_STEP, reach, SIGHT_STEP), reach]
+    pts = np.asarray(corner, dtype=float) + ext[:, None] * np.asarray(u, dtype=float)
+    eta1, eta2 = scenario.workspace
+    wall = scenario.robot.half_width
+    inside = (np.abs(pts[:, 0]) <= eta1 - wall) & (np.abs(pts[:, 1]) <= eta2 - wall)
+    r = np.minimum(wall, 0.95 * route.obstacle_distances(scenario, p))
+    polys = route.obstacle_polygons(scenario, r)
+    ok = inside
+    if polys:
+        a = np.broadcast_to(np.asarray(p, dtype=float), pts.shape)
+        ok = ok & route._clear(a, pts, route.shapely.STRtree(polys))
+    if ok.all():
+        return reach
+    first = int(np.argmin(ok))
+    return float(ext[first - 1]) if first else 0.0
+
+
 def _straighten(scenario: Scenario, x: np.ndarray, distance: float, attempt: int) -> Point2 | None:
     """After a stall: a point ``distance`` ahead of the tractor along one of the train's own
     axes (the last trailer's heading, the first trailer's, the tractor's; stall number
@@ -362,6 +414,46 @@ def _straighten(scenario: Scenario, x: np.ndarray, distance: float, attempt: int
             if route.segment_clear(scenario, (px, py), p, rho):
                 return p
     return None
+
+
+THROUGH_TURN_DEG = 25.0  # a sharper turn at a corner next to an obstacle gets a carry-through leg
+THROUGH_ROOM = 10.0  # a carry-through leg stops this far short of the next obstacle ahead (room to turn)
+
+
+def _carry_through(scenario: Scenario, x: np.ndarray, corner: Point2, after: Point2,
+                   esc: EscapeOptions, bound: float) -> tuple[Point2, float] | None:
+    """A leg straight on along the train's axis for the train's length, when the route turns
+    sharply (more than ``THROUGH_TURN_DEG``) at ``corner``, which lies next to an obstacle:
+    the trailers, which cut inside a turn (most stalls on walls and corridors hold a trailer's
+    long side against a wall end), then pass the obstacle before the train turns. The axis is
+    sum_i l_i (cos theta_i, sin theta_i), the vector from the last trailer's axle to the
+    tractor. The leg stops ``THROUGH_ROOM`` short of anything ahead (the segment from the
+    tractor keeps the half width); None if no such leg is needed or it would carry the
+    tractor less than half the train beyond ``switch_radius``."""
+    from . import route
+
+    n = scenario.robot.trailers
+    lengths = np.asarray(scenario.robot.lengths, dtype=float)
+    th = x[2:3 + n]
+    u = np.array([lengths @ np.cos(th), lengths @ np.sin(th)])
+    w = np.subtract(after, corner)
+    nu, nw = float(np.hypot(*u)), float(np.hypot(*w))
+    if nu < 1e-9 or nw < 1e-9:
+        return None
+    u, w = u / nu, w / nw
+    if float(u @ w) > math.cos(math.radians(THROUGH_TURN_DEG)):
+        return None
+    near = route.obstacle_distances(scenario, corner)
+    if not len(near) or near.min() > scenario.robot.half_width + esc.margin + route.TIGHT:
+        return None
+    p = (float(x[0]), float(x[1]))
+    length = float(lengths.sum())
+    want = length + esc.switch_radius
+    reach = _clear_reach(scenario, p, p, (float(u[0]), float(u[1])), min(want + THROUGH_ROOM, bound))
+    reach = min(reach - THROUGH_ROOM, want)
+    if reach < esc.switch_radius + 0.5 * length:
+        return None
+    return (p[0] + reach * float(u[0]), p[1] + reach * float(u[1])), esc.switch_radius
 
 
 def _skip_reached(waypoints: deque, x: np.ndarray, radius: float) -> None:

@@ -166,7 +166,8 @@ class Event:
     t: float
     record: int
     target: tuple[float, float]
-    kind: str  # "reached" (within the switch radius) or "replanned" (after a stall)
+    kind: str  # "reached" (within the switch radius), "replanned" (after a stall) or "through" (a fresh
+    # plan after a carry-through leg)
 
 
 @dataclass(frozen=True)
