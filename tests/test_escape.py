@@ -275,3 +275,44 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
     again = runner.run(replace(sc, escape=replace(sc.escape, max_replans=1)), module=module).summary
     assert len(again["escape"]["stalls"]) == again["escape"]["replans"] + (again["outcome"] == "stalled")
     json.dumps(again)  # summary.json stays serialisable
+
+
+def gap_doc() -> dict:
+    """Scenario 1's train and shape on a map with one wall across it (x = 0) and a 10-unit gap
+    at y = -20, start and target both above the gap: the route turns sharply in the gap."""
+    doc = copy.deepcopy(DOC)
+    doc["start"]["position"] = [-30.0, 40.0]
+    doc["target"]["position"] = [40.0, 40.0]
+    doc["ellipses"] = [{"centre": [-52.0 + 4.0 * k, -54.0], "semi_axes": [1.0, 1.0]} for k in range(8)]
+    doc["lines"] = [{"from": [0.0, -59.5], "to": [0.0, -25.0]}, {"from": [0.0, -15.0], "to": [0.0, 59.5]},
+                    {"from": [-55.0, -45.0], "to": [-50.0, -45.0]}, {"from": [-45.0, -45.0], "to": [-40.0, -45.0]}]
+    doc["integration"]["t_final"] = 400.0
+    return doc
+
+
+def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_stalls(monkeypatch):
+    sc = parse(gap_doc(), "gap.toml")
+    module = runner.kernels_for(sc)
+    res = runner.run(sc, module=module)
+    s, traj = res.summary, res.trajectory
+    assert s["outcome"] == "converged", s
+    kinds = [e.kind for e in traj.events]
+    assert "through" in kinds
+    assert_leg_facts(sc, module, res)
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    # the carry-through leg (the one before the fresh plan) aims straight ahead along the train's
+    # axis, at most the train's length plus the switch radius away
+    k = kinds.index("through")
+    start = traj.leg_starts()[k]  # the carry-through leg is leg k (leg 0 starts at record 0)
+    target = np.asarray(([traj.first_target] + [e.target for e in traj.events])[k])
+    x = traj.x[start]
+    th = x[2:3 + rb.trailers]
+    axis = np.array([np.dot(rb.lengths, np.cos(th)), np.dot(rb.lengths, np.sin(th))])
+    ahead = target - x[:2]
+    assert np.dot(ahead, axis) / (np.linalg.norm(ahead) * np.linalg.norm(axis)) > 0.999
+    assert np.linalg.norm(ahead) <= sum(rb.lengths) + sc.escape.switch_radius + 1e-9
+    # without carry-through legs the same train stalls at the gap
+    monkeypatch.setattr(escape, "THROUGH_TURN_DEG", 181.0)
+    assert runner.run(sc, module=module).summary["outcome"] == "stalled"
