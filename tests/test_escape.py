@@ -269,7 +269,8 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
     assert stall["t"] == pytest.approx(s["time"]) and stall["sub_target"] == list(last_target)
     assert stall["position"] == pytest.approx(list(traj.x[-1, :2]))
     b = module.barriers(traj.x[-1], escape.with_target(sc, sc.params(), last_target))
-    assert stall["value"] == pytest.approx(b.min()) and stall["barrier"] == layout.barrier_name(sc.shape, int(b.argmin()))
+    assert stall["value"] == pytest.approx(b.min())
+    assert stall["barrier"] == layout.barrier_name(sc.shape, int(b.argmin()))
     assert math.hypot(*(traj.x[-1, :2] - np.asarray(last_target))) > sc.escape.switch_radius
     # every replan follows a recorded stall
     again = runner.run(replace(sc, escape=replace(sc.escape, max_replans=1)), module=module).summary
