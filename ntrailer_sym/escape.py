@@ -28,12 +28,13 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    from where the train stands, with a larger margin (then smaller ones if that has no
    route), at most ``max_replans`` times; each stall is recorded (``Stall``: where, towards
    which sub-target, the barrier nearest zero);
-6. where the route turns sharply (more than ``THROUGH_TURN_DEG``) at a corner next to an
-   obstacle, the leg that reaches the corner is followed by a *carry-through* leg straight on
-   along the incoming route segment for the train's length (stopping ``THROUGH_ROOM`` short
-   of anything ahead), then a fresh plan from there (event kind ``through``): the trailers,
+6. where the route leaves a corner next to an obstacle at more than ``THROUGH_TURN_DEG`` from
+   the train's axis, the leg that reaches the corner is followed by a *carry-through* leg
+   straight on along that axis for the train's length (stopping ``THROUGH_ROOM`` short of
+   anything ahead), then a fresh plan from there (event kind ``through``): the trailers,
    which cut inside a turn, pass the wall end before the train turns. Measured: most stalls
-   on walls with gaps and corridors held a trailer's long side against a wall end.
+   on walls with gaps and corridors held a trailer's long side against a wall end. A
+   carry-through leg is an ordinary leg (all barriers, L non-increasing) like any other.
 """
 
 from __future__ import annotations
@@ -422,8 +423,9 @@ THROUGH_ROOM = 10.0  # a carry-through leg stops this far short of the next obst
 
 def _carry_through(scenario: Scenario, x: np.ndarray, corner: Point2, after: Point2,
                    esc: EscapeOptions, bound: float) -> tuple[Point2, float] | None:
-    """A leg straight on along the train's axis for the train's length, when the route turns
-    sharply (more than ``THROUGH_TURN_DEG``) at ``corner``, which lies next to an obstacle:
+    """A leg straight on along the train's axis for the train's length, when the route leaves
+    ``corner`` (towards ``after``) at more than ``THROUGH_TURN_DEG`` from that axis and the
+    corner lies within the half width + ``margin`` + ``route.TIGHT`` of an obstacle:
     the trailers, which cut inside a turn (most stalls on walls and corridors hold a trailer's
     long side against a wall end), then pass the obstacle before the train turns. The axis is
     sum_i l_i (cos theta_i, sin theta_i), the vector from the last trailer's axle to the
