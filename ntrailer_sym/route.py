@@ -473,8 +473,9 @@ def clearance_grid(scenario: Scenario, cap: float) -> tuple[np.ndarray, np.ndarr
             iy = slice(*np.searchsorted(ys, [o2 - b - cap, o2 + b + cap]))
             sub = pts[iy, ix]
             if sub.size:
-                # distance to an inscribed polygon: at most its sagitta (0.5% of a semi-axis) above the
-                # ellipse's; the route's segments are checked against the outer polygons afterwards
+                # distance to an inscribed polygon: at most its sagitta (0.5% of the largest radius of
+                # curvature) above the ellipse's; the route's segments are checked against the outer
+                # (containing) polygons afterwards
                 d = shapely.distance(shapely.points(sub.reshape(-1, 2)), poly).reshape(sub.shape[:2])
                 np.minimum(dist[iy, ix], d, out=dist[iy, ix])
     return xs, ys, dist

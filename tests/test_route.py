@@ -189,3 +189,75 @@ def test_subdivided_route_respects_the_leg_length_bound(start, corners, max_leg)
 def test_subdivide_refuses_a_non_positive_bound():
     with pytest.raises(ValueError, match="max_leg"):
         route.subdivide((0.0, 0.0), ((10.0, 0.0),), 0.0)
+
+
+# ----------------------------------------------------------------------------- clearance routes
+def _crossing(pts: np.ndarray, x: float) -> tuple[int, float]:
+    """Index of the route segment crossing the vertical line x and the y where it does."""
+    k = int(np.flatnonzero(np.diff(np.sign(pts[:, 0] - x)) != 0)[0])
+    (x1, y1), (x2, y2) = pts[k], pts[k + 1]
+    return k, y1 + (x - x1) * (y2 - y1) / (x2 - x1)
+
+
+@settings(max_examples=12, deadline=None)
+@given(gap_y=st.floats(-35.0, 35.0), gap=st.floats(7.0, 14.0), start_y=st.floats(-45.0, 45.0),
+       target_y=st.floats(-45.0, 45.0))
+def test_clearance_route_crosses_a_gap_square_through_its_middle(gap_y, gap, start_y, target_y):
+    """A wall across the workspace with one gap: the plan goes through the gap's middle (within
+    a grid spacing) and runs straight along the gap's axis (horizontal) for several units on both
+    sides, wherever start and target are; it keeps the inflation (independent distance check)."""
+    sc = scene(lines=wall_with_gap(gap, x=10.0, y=gap_y), start=(-30.0, start_y), target=(50.0, target_y))
+    margin = 0.5
+    plan = route.plan(sc, margin)
+    assert plan is not None
+    pts = np.array([sc.start_position, *plan.waypoints])
+    assert polyline_clearance(sc, pts) >= sc.robot.half_width + margin - 1e-6
+    k, y_cross = _crossing(pts, 10.0)
+    eta = sc.workspace
+    spacing = math.sqrt(4.0 * eta[0] * eta[1] / route.GRID_CELLS)
+    assert abs(y_cross - gap_y) <= spacing
+    # straight through: the crossing segment's direction is within 10 degrees of the axis and the
+    # route stays on the axis line (+- a grid spacing) from 3 units before the wall to 3 after
+    a, b = pts[k], pts[k + 1]
+    assert abs(math.atan2(b[1] - a[1], b[0] - a[0])) < math.radians(10.0)
+    for x in (7.0, 13.0):
+        assert abs(_crossing(pts, x)[1] - gap_y) <= 1.5 * spacing
+
+
+def test_clearance_route_runs_down_a_corridor_and_lines_up_before_it():
+    """A corridor 6 wide and 12 long through a wall: the route keeps to its centre line inside it
+    and is on that line from well before its mouth (the approach point) to after its end."""
+    y0, half, x0, depth = 8.0, 3.0, 0.0, 12.0
+    lines = [((x0, -60.0), (x0, y0 - half)), ((x0, y0 + half), (x0, 60.0)),
+             ((x0, y0 - half), (x0 + depth, y0 - half)), ((x0, y0 + half), (x0 + depth, y0 + half))]
+    sc = scene(lines=lines, start=(-35.0, -40.0), target=(45.0, -40.0))
+    margin = 0.5
+    plan = route.plan(sc, margin)
+    assert plan is not None
+    pts = np.array([sc.start_position, *plan.waypoints])
+    assert polyline_clearance(sc, pts) >= sc.robot.half_width + margin - 1e-6
+    spacing = math.sqrt(4.0 * sc.workspace[0] * sc.workspace[1] / route.GRID_CELLS)
+    for x in np.linspace(x0 - 5.0, x0 + depth + 2.0, 9):
+        assert abs(_crossing(pts, float(x))[1] - y0) <= spacing
+
+
+def test_clearance_grid_distances_match_geometry():
+    """The grid's distances are the exact distances (geometry.py) to segments, ellipses and walls,
+    capped: checked at random cells."""
+    sc = scene([((10.0, -20.0), (6.0, 3.0)), ((-25.0, 15.0), (2.0, 5.0))],
+               lines=[((-10.0, -40.0), (20.0, 35.0))], start=(-20.0, -50.0), target=(45.0, 45.0))
+    cap = 9.0
+    xs, ys, dist = route.clearance_grid(sc, cap)
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        i, j = rng.integers(len(ys)), rng.integers(len(xs))
+        p = np.array([xs[j], ys[i]])
+        d = [float(geometry.point_segment_distance_many(p, np.array(s.start), np.array(s.end))) for s in sc.lines]
+        for e in sc.ellipses:
+            inside = ((p - e.centre) / e.semi_axes) @ ((p - e.centre) / e.semi_axes) <= 1.0
+            d.append(0.0 if inside else float(geometry.point_ellipse_distance_many(p[None], e.centre, e.semi_axes)[0]))
+        d.append(route.wall_distance(sc, tuple(p)))
+        expect = min(min(d), cap)
+        # ellipse distances are to an inscribed 32-gon (normals pi/16 apart): at most its sagitta,
+        # R (1 - cos(pi/32)) with R the largest radius of curvature max(a^2/b, b^2/a) = 12.5, more
+        assert expect - 1e-9 <= dist[i, j] <= expect + 12.5 * (1 - math.cos(math.pi / 32)) + 1e-9
