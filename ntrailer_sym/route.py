@@ -430,7 +430,6 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
 GRID_CELLS = 30000  # cells of the clearance grid (its spacing is about sqrt(workspace area / this))
 GRID_MIN_SPACING = 0.5
 CLEARANCE_WEIGHT = 3.0  # cost per unit length is 1 + this at the hard clearance, 1 at the wanted clearance
-ELLIPSE_GRID_SIDES = 32  # inscribed polygon for the grid's ellipse distances
 PASSAGE = 0.5  # clearance below r + this turn_reach makes a passage
 PASSAGE_RUN = 2.0  # straight run before and after a passage, in turn_reach (+ the width)
 JOIN_TURN = math.radians(80.0)  # largest turn where a passage's straight run joins the path
@@ -446,8 +445,8 @@ def wanted_clearance(scenario: Scenario, inflation: float) -> float:
 
 def clearance_grid(scenario: Scenario, cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Cell centres xs (nx,), ys (ny,) and the distance (ny, nx) from each centre to the nearest
-    obstacle or wall, capped at ``cap`` (exact point-segment and point-ellipse distances;
-    ellipse distances are computed only within ``cap`` of the ellipse's box)."""
+    obstacle or wall, capped at ``cap`` (exact point-segment and point-ellipse distances, the
+    latter only where they can be below ``cap`` and the others)."""
     from . import geometry
 
     eta1, eta2 = scenario.workspace
@@ -465,19 +464,17 @@ def clearance_grid(scenario: Scenario, cap: float) -> tuple[np.ndarray, np.ndarr
         iy = slice(*np.searchsorted(ys, [lo_y, hi_y]))
         d = geometry.point_segment_distance_many(pts[iy, ix], np.array([a1, b1]), np.array([a2, b2]))
         np.minimum(dist[iy, ix], d, out=dist[iy, ix])
-    ell = scenario.ellipse_array()
-    if len(ell):
-        inscribed = shapely.polygons(_ellipse_rings(ell, np.zeros(len(ell)), outer=False, sides=ELLIPSE_GRID_SIDES))
-        for (o1, o2, a, b), poly in zip(ell, inscribed):
-            ix = slice(*np.searchsorted(xs, [o1 - a - cap, o1 + a + cap]))
-            iy = slice(*np.searchsorted(ys, [o2 - b - cap, o2 + b + cap]))
-            sub = pts[iy, ix]
-            if sub.size:
-                # distance to an inscribed polygon: at most its sagitta (0.5% of the largest radius of
-                # curvature) above the ellipse's; the route's segments are checked against the outer
-                # (containing) polygons afterwards
-                d = shapely.distance(shapely.points(sub.reshape(-1, 2)), poly).reshape(sub.shape[:2])
-                np.minimum(dist[iy, ix], d, out=dist[iy, ix])
+    for o1, o2, a, b in scenario.ellipse_array():
+        ix = slice(*np.searchsorted(xs, [o1 - a - cap, o1 + a + cap]))
+        iy = slice(*np.searchsorted(ys, [o2 - b - cap, o2 + b + cap]))
+        sub, cur = pts[iy, ix], dist[iy, ix]
+        # (k - 1) min(a, b), k the point's scaled radius, is a lower bound of its distance to the
+        # ellipse: only cells where that is below their current distance need the exact one
+        k = np.hypot((sub[..., 0] - o1) / a, (sub[..., 1] - o2) / b)
+        todo = (k - 1.0) * min(a, b) < cur
+        if todo.any():
+            d = geometry.point_ellipse_distance_many(sub[todo], np.array([o1, o2]), np.array([a, b]))
+            cur[todo] = np.minimum(cur[todo], d)
     return xs, ys, dist
 
 
@@ -504,7 +501,7 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     gaps and corridors and crosses them square (a slanted crossing spends longer near the
     sides). Then simplified (``_simplify``): every segment is checked against the collision
     polygons. None if the grid has no path (the caller falls back to the visibility graph)."""
-    from scipy.sparse import coo_matrix
+    from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
     want = wanted_clearance(scenario, r)
@@ -515,17 +512,8 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     free = dist >= 1.036 * r
     ny, nx_ = dist.shape
     idx = np.arange(ny * nx_).reshape(ny, nx_)
-    pen = CLEARANCE_WEIGHT * (np.clip((want - dist) / max(want - r, 1e-9), 0.0, 1.0) ** 2)
-    rows, cols, cost = [], [], []
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = (slice(0, ny - dy), slice(0, nx_ - dx) if dx >= 0 else slice(1, nx_))
-        b = (slice(dy, ny), slice(dx, nx_) if dx >= 0 else slice(0, nx_ - 1))
-        ok = free[a] & free[b]
-        rows.append(idx[a][ok])
-        cols.append(idx[b][ok])
-        cost.append(h * math.hypot(dx, dy) * (1.0 + 0.5 * (pen[a][ok] + pen[b][ok])))
     # start and target: joined to the free cells near them by segments that are clear
-    flat_free, flat_pen = free.ravel(), pen.ravel()
+    flat_free = free.ravel()
     reach = want + 3.0 * h
     ends, joins = [], []
     for point, tree in ((s, s_tree), (t, t_tree)):
@@ -543,16 +531,28 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     flat_parts = parts.ravel()
     if not np.intersect1d(flat_parts[joins[0]], flat_parts[joins[1]]).size:
         return None
+    pen = CLEARANCE_WEIGHT * (np.clip((want - dist) / max(want - r, 1e-9), 0.0, 1.0) ** 2)
+    flat_pen = pen.ravel()
+    rows, cols, cost = [], [], []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = (slice(0, ny - dy), slice(0, nx_ - dx) if dx >= 0 else slice(1, nx_))
+        b = (slice(dy, ny), slice(dx, nx_) if dx >= 0 else slice(0, nx_ - 1))
+        ok = free[a] & free[b]
+        ia, ib = idx[a][ok], idx[b][ok]
+        w = h * math.hypot(dx, dy) * (1.0 + 0.5 * (flat_pen[ia] + flat_pen[ib]))
+        rows += [ia, ib]
+        cols += [ib, ia]
+        cost += [w, w]
     for k, (point, near) in enumerate(zip((s, t), joins)):
         node = ny * nx_ + k
-        rows.append(np.full(len(near), node))
-        cols.append(near)
-        cost.append(np.hypot(*(centres[near] - point).T) * (1.0 + flat_pen[near]))
+        w = np.hypot(*(centres[near] - point).T) * (1.0 + flat_pen[near])
+        rows += [np.full(len(near), node), near]
+        cols += [near, np.full(len(near), node)]
+        cost += [w, w]
         ends.append(node)
     n_all = ny * nx_ + 2
-    graph = coo_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(n_all, n_all)).tocsr()
-    _, pred = dijkstra(graph, directed=False, indices=ends[0], return_predecessors=True)
+    graph = csr_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))), shape=(n_all, n_all))
+    _, pred = dijkstra(graph, directed=True, indices=ends[0], return_predecessors=True)
     if pred[ends[1]] < 0:
         return None
     chain = [ends[1]]
