@@ -256,14 +256,15 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
     if not direct or _clear(s[None], t[None], shapely.STRtree(direct))[0]:
         return Route((target,), start, margin, r, _dist(s, t), time.perf_counter() - t0)
 
-    m = _Map(scenario, r)
-    s_tree = m.tree if np.all(rs >= r) else shapely.STRtree(obstacle_polygons(scenario, rs))
-    t_tree = m.tree if np.all(rt >= r) else shapely.STRtree(obstacle_polygons(scenario, rt))
-    pts = _clearance_path(scenario, r, s, t, m.tree, s_tree, t_tree)
+    m_tree = shapely.STRtree(obstacle_polygons(scenario, r))
+    s_tree = m_tree if np.all(rs >= r) else shapely.STRtree(obstacle_polygons(scenario, rs))
+    t_tree = m_tree if np.all(rt >= r) else shapely.STRtree(obstacle_polygons(scenario, rt))
+    pts = _clearance_path(scenario, r, s, t, m_tree, s_tree, t_tree)
     if pts is not None:
         # points every ROUTE_STEP along it: each leg then aims at a point close ahead on the route,
         # so the tractor converges onto the route (onto a passage's axis) instead of cutting across
         return _route(pts, start, target, margin, r, t0, step=ROUTE_STEP)
+    m = _Map(scenario, r)  # the visibility graph's nodes, only when it is needed
     nodes, prev, nxt = m.nodes, m.prev, m.next
     k = len(nodes)
     if not k:
@@ -427,7 +428,7 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # ----------------------------------------------------------------------------- clearance routes
-GRID_CELLS = 30000  # cells of the clearance grid (its spacing is about sqrt(workspace area / this))
+GRID_CELLS = 20000  # cells of the clearance grid (its spacing is about sqrt(workspace area / this))
 GRID_MIN_SPACING = 0.5
 CLEARANCE_WEIGHT = 3.0  # cost per unit length is 1 + this at the hard clearance, 1 at the wanted clearance
 PASSAGE = 0.5  # clearance below r + this turn_reach makes a passage
@@ -501,7 +502,7 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     gaps and corridors and crosses them square (a slanted crossing spends longer near the
     sides). Then simplified (``_simplify``): every segment is checked against the collision
     polygons. None if the grid has no path (the caller falls back to the visibility graph)."""
-    from scipy.sparse import csr_matrix
+    from scipy.sparse import csr_matrix, dia_matrix
     from scipy.sparse.csgraph import dijkstra
 
     want = wanted_clearance(scenario, r)
@@ -527,32 +528,42 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
         joins.append(near)
     from scipy.ndimage import label  # one component must hold cells next to both ends
 
-    parts, _ = label(free, structure=np.ones((3, 3), dtype=int))
+    parts, _ = label(free, structure=np.ones((3, 3), dtype=bool))
     flat_parts = parts.ravel()
     if not np.intersect1d(flat_parts[joins[0]], flat_parts[joins[1]]).size:
         return None
     pen = CLEARANCE_WEIGHT * (np.clip((want - dist) / max(want - r, 1e-9), 0.0, 1.0) ** 2)
     flat_pen = pen.ravel()
-    rows, cols, cost = [], [], []
+    n_cells = ny * nx_
+    n_all = n_cells + 2
+    # grid steps as the diagonals of one banded matrix (cell i -> i + offset, both cells free, no
+    # wrap around a row): weight h |step| (1 + mean penalty of the two cells)
+    column = idx.ravel() % nx_
+    bands, offsets = [], []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = (slice(0, ny - dy), slice(0, nx_ - dx) if dx >= 0 else slice(1, nx_))
-        b = (slice(dy, ny), slice(dx, nx_) if dx >= 0 else slice(0, nx_ - 1))
-        ok = free[a] & free[b]
-        ia, ib = idx[a][ok], idx[b][ok]
-        w = h * math.hypot(dx, dy) * (1.0 + 0.5 * (flat_pen[ia] + flat_pen[ib]))
-        rows += [ia, ib]
-        cols += [ib, ia]
-        cost += [w, w]
+        off = dy * nx_ + dx
+        ok = flat_free[: n_cells - off] & flat_free[off:]
+        if dx == 1:
+            ok &= column[: n_cells - off] < nx_ - 1
+        elif dx == -1:
+            ok &= column[: n_cells - off] > 0
+        band = np.zeros(n_all)
+        band[off: n_cells] = np.where(ok, h * math.hypot(dx, dy) * (1.0 + 0.5 * (flat_pen[: n_cells - off]
+                                                                              + flat_pen[off:])), 0.0)
+        bands.append(band)
+        offsets.append(off)
+    graph = dia_matrix((np.array(bands), np.array(offsets)), shape=(n_all, n_all)).tocsr()
+    rows, cols, cost = [], [], []
     for k, (point, near) in enumerate(zip((s, t), joins)):
-        node = ny * nx_ + k
-        w = np.hypot(*(centres[near] - point).T) * (1.0 + flat_pen[near])
-        rows += [np.full(len(near), node), near]
-        cols += [near, np.full(len(near), node)]
-        cost += [w, w]
+        node = n_cells + k
+        rows.append(np.full(len(near), node))
+        cols.append(near)
+        cost.append(np.hypot(*(centres[near] - point).T) * (1.0 + flat_pen[near]))
         ends.append(node)
-    n_all = ny * nx_ + 2
-    graph = csr_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))), shape=(n_all, n_all))
-    _, pred = dijkstra(graph, directed=True, indices=ends[0], return_predecessors=True)
+    graph = graph + csr_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))),
+                               shape=(n_all, n_all))
+    graph.eliminate_zeros()  # explicit zeros would be edges of length 0
+    _, pred = dijkstra(graph, directed=False, indices=ends[0], return_predecessors=True)
     if pred[ends[1]] < 0:
         return None
     chain = [ends[1]]

@@ -210,6 +210,7 @@ def test_clearance_route_crosses_a_gap_square_through_its_middle(gap_y, gap, sta
     margin = 0.5
     plan = route.plan(sc, margin)
     assert plan is not None
+    assume(not plan.direct)  # a clear straight line to the target is left to pure LbCS
     pts = np.array([sc.start_position, *plan.waypoints])
     assert polyline_clearance(sc, pts) >= sc.robot.half_width + margin - 1e-6
     k, y_cross = _crossing(pts, 10.0)
