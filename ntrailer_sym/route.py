@@ -508,8 +508,9 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     want = wanted_clearance(scenario, r)
     xs, ys, dist, centres = _cached_grid(scenario, want)
     h = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
-    # free cells keep r from the true obstacles with 5% to spare for the collision polygons' excess
-    # over them; whether the steps between them do is checked exactly in ``_simplify``
+    # free cells keep r from the true obstacles with 3.6% to spare for the collision polygons'
+    # excess over them (1 / cos(15 deg) - 1 for the segments' 12-sided caps); whether the steps
+    # between them do is checked exactly in ``_simplify``
     free = dist >= 1.036 * r
     ny, nx_ = dist.shape
     idx = np.arange(ny * nx_).reshape(ny, nx_)
