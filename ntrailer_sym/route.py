@@ -40,6 +40,9 @@ from typing import TYPE_CHECKING
 import networkx as nx
 import numpy as np
 import shapely
+from scipy.ndimage import label as label_components
+from scipy.sparse import csr_matrix, dia_matrix
+from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Point, Polygon, box
 
 if TYPE_CHECKING:
@@ -502,9 +505,6 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     gaps and corridors and crosses them square (a slanted crossing spends longer near the
     sides). Then simplified (``_simplify``): every segment is checked against the collision
     polygons. None if the grid has no path (the caller falls back to the visibility graph)."""
-    from scipy.sparse import csr_matrix, dia_matrix
-    from scipy.sparse.csgraph import dijkstra
-
     want = wanted_clearance(scenario, r)
     xs, ys, dist, centres = _cached_grid(scenario, want)
     h = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
@@ -527,9 +527,8 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
         if not len(near):
             return None
         joins.append(near)
-    from scipy.ndimage import label  # one component must hold cells next to both ends
-
-    parts, _ = label(free, structure=np.ones((3, 3), dtype=bool))
+    # one component of free cells must hold cells next to both ends
+    parts, _ = label_components(free, structure=np.ones((3, 3), dtype=bool))
     flat_parts = parts.ravel()
     if not np.intersect1d(flat_parts[joins[0]], flat_parts[joins[1]]).size:
         return None
