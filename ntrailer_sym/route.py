@@ -433,7 +433,7 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
 # ----------------------------------------------------------------------------- clearance routes
 GRID_CELLS = 20000  # cells of the clearance grid (its spacing is about sqrt(workspace area / this))
 GRID_MIN_SPACING = 0.5
-CLEARANCE_WEIGHT = 3.0  # cost per unit length is 1 + this at the hard clearance, 1 at the wanted clearance
+CLEARANCE_WEIGHT = 2.0  # cost per unit length is 1 + this at the hard clearance, 1 at the wanted clearance
 PASSAGE = 0.5  # clearance below r + this turn_reach makes a passage
 PASSAGE_RUN = 2.0  # straight run before and after a passage, in turn_reach (+ the width)
 JOIN_TURN = math.radians(80.0)  # largest turn where a passage's straight run joins the path
