@@ -254,12 +254,12 @@ def route_subdivide_of(sc):
 
 
 def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
-    """Scenario 1 with its ellipses at random places (seed 246, a map the escape strategy does
-    not solve): with no replans the run ends at its first stall, and summary.json says where,
+    """Scenario 1 with its ellipses at random places (seed 5, a map where the first route
+    stalls): with no replans the run ends at its first stall, and summary.json says where,
     towards which sub-target, and which barrier is nearest zero there."""
     from ntrailer_sym import fields, layout
 
-    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=246))
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=5))
     module = runner.kernels_for(sc)
     res = runner.run(replace(sc, escape=replace(sc.escape, max_replans=0)), module=module)
     s, traj = res.summary, res.trajectory
