@@ -114,10 +114,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = output_folder(args.out)
     from . import runner
 
-    if sc.is_moving:  # its loop sizes the records for t_final up front: bounded before any work
-        from .integrate import OptionError, check_preallocated_records
+    if sc.is_moving:  # its records are wider: their bound is checked before any work
+        from .integrate import OptionError, check_record_bytes
         try:
-            check_preallocated_records(sc.integration, sc.shape.state_size + 7)
+            check_record_bytes(sc.integration, sc.shape.state_size + 7)
         except OptionError as err:
             raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     module = runner.kernels_for(sc)
@@ -154,7 +154,7 @@ def _run_trains(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from . import multi, multi_plots, multi_run, plots, scenario
-    from .integrate import OptionError, check_preallocated_records
+    from .integrate import OptionError, check_record_bytes
 
     ms = multi.load_multi(args.scenario)
     options = ms.integration
@@ -169,8 +169,8 @@ def _run_trains(args: argparse.Namespace) -> int:
                 where = f"{flags[err.field]} ({where})"
             raise InputError(f"{scenario.display_path(args.scenario)}: {where}: {err.reason}") from None
     out = output_folder(args.out)  # checked before any work
-    try:  # the several-trains loop sizes the records for t_final up front: bounded before any work
-        check_preallocated_records(options, ms.initial_state().size + 4)
+    try:  # several trains' records are wider: their bound is checked before any work
+        check_record_bytes(options, ms.initial_state().size + 4)
     except OptionError as err:
         raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     result = multi_run.run(ms, options=options)

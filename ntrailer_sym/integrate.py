@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -285,26 +286,73 @@ MAX_CHUNK_RECORDS = 1 << 20
 BUFFER_FULL = 4  # loop status: the record chunk is full, resume
 
 
-MAX_PREALLOCATED_RECORD_BYTES = 512 * 2**20  # the moving / several-trains loops size their records up front
+MAX_RECORD_BYTES = 512 * 2**20  # what the record buffer of a moving / several-train run may grow to
 
 
-def preallocated_record_bytes(options: IntegrationOptions, values_per_record: int) -> int:
-    """Bytes of the record buffers a loop that sizes them for t_final up front would take."""
+def record_bytes(options: IntegrationOptions, values_per_record: int) -> int:
+    """Bytes the growing record buffer reaches if the run writes every record it can."""
     return options.records_bound * (values_per_record + 1) * 8
 
 
-def check_preallocated_records(options: IntegrationOptions, values_per_record: int) -> None:
-    """OptionError (record_every) if those buffers would exceed MAX_PREALLOCATED_RECORD_BYTES."""
-    need = preallocated_record_bytes(options, values_per_record)
-    if need > MAX_PREALLOCATED_RECORD_BYTES:
-        raise OptionError("record_every", f"{options.records_bound:,} records of {values_per_record} values would "
+def check_record_bytes(options: IntegrationOptions, values_per_record: int) -> None:
+    """OptionError (record_every) if a run's records could exceed MAX_RECORD_BYTES (moving-obstacle and
+    several-train runs, whose records are wider: every train's state, dL/dt)."""
+    need = record_bytes(options, values_per_record)
+    if need > MAX_RECORD_BYTES:
+        raise OptionError("record_every", f"{options.records_bound:,} records of {values_per_record} values could "
                                           f"take {need / 2**20:,.0f} MiB (moving-obstacle and several-train runs "
-                                          f"keep at most {MAX_PREALLOCATED_RECORD_BYTES // 2**20} MiB of records): "
+                                          f"keep at most {MAX_RECORD_BYTES // 2**20} MiB of records): "
                                           "raise record_every or lower t_final")
 
 
-def _record_buffers(rows: int, nx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return np.empty(rows), np.empty((rows, nx)), np.empty((rows, 6))
+def _record_buffers(rows: int, nx: int, columns: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return np.empty(rows), np.empty((rows, nx)), np.empty((rows, columns))
+
+
+LoopCall = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
+
+
+def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Run a generated loop (``templates.rk_loop``) with a record buffer that grows with the run.
+
+    ``loop(x, rec_t, rec_x, rec_s, counters)`` calls the module's ``integrate`` from state x. The
+    buffer is not sized for t_final up front: the loop stops with status 4 when a chunk is full and
+    is resumed from the recorded state (in the integrator's own coordinates), bit-identical to an
+    uninterrupted run. Returns the records, the counters and the wall time of the loop itself.
+    """
+    capacity = min(records_bound, FIRST_CHUNK_RECORDS)
+    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    counters = np.zeros(16)
+    x = x0
+    wall = 0.0
+    while True:
+        rec_t, rec_x, rec_s = _record_buffers(capacity, x0.shape[0], columns)
+        start = time.perf_counter()
+        loop(x, rec_t, rec_x, rec_s, counters)
+        wall += time.perf_counter() - start
+        filled = int(counters[2])
+        chunks.append((rec_t[:filled], rec_x[:filled], rec_s[:filled]))
+        if int(counters[3]) != BUFFER_FULL:
+            break
+        x = rec_x[filled - 1].copy()  # the loop stopped right after recording this state
+        counters[8] = 1.0  # resume with the carry (t, h, next record, slow-since) in counters[9:13]
+        capacity = min(2 * capacity, MAX_CHUNK_RECORDS)
+    if len(chunks) == 1:
+        rec_t, rec_x, rec_s = (a.copy() for a in chunks[0])
+    else:
+        rec_t, rec_x, rec_s = (np.concatenate([c[i] for c in chunks]) for i in range(3))
+    return rec_t, rec_x, rec_s, counters, wall
+
+
+def failure_text(counters: np.ndarray, options: IntegrationOptions, barrier: Callable[[int], str]) -> str:
+    """Why a run left the domain ("" otherwise); ``barrier(index)`` names a barrier."""
+    if OUTCOMES[int(counters[3])] != "left-domain":
+        return ""
+    index, kind = int(counters[4]), int(counters[6])
+    where = barrier(index) if index >= 0 else "no single barrier"
+    text = f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: {where}"
+    return text + (f" (L rose by {counters[7]:.3e})" if kind == 2 else "")
 
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
@@ -337,43 +385,18 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
         options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1,
         *_record_buffers(2, shape.state_size), counters, 0.0)
     compile_time = time.perf_counter() - start
-    # The record buffer grows with the run instead of being sized for t_final up front: the
-    # loop stops with status 4 when a chunk is full and is resumed from the recorded state
-    # (in the integrator's own coordinates, mapped back only at the end).
-    capacity = min(options.records_bound, FIRST_CHUNK_RECORDS)
-    chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    counters[:] = 0.0
-    x = x0
-    wall = 0.0
-    while True:
-        rec_t, rec_x, rec_s = _record_buffers(capacity, shape.state_size)
-        start = time.perf_counter()
+
+    def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
         run(x, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
             options.l_rtol, options.l_atol, goal[0], goal[1], float(target_radius),
             v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s, counters,
             1.0 if arrive_without_stopping else 0.0)
-        wall += time.perf_counter() - start
-        filled = int(counters[2])
-        chunks.append((rec_t[:filled], rec_x[:filled], rec_s[:filled]))
-        if int(counters[3]) != BUFFER_FULL:
-            break
-        x = rec_x[filled - 1].copy()  # the loop stopped right after recording this state
-        counters[8] = 1.0  # resume with the carry (t, h, next record, slow-since) in counters[9:13]
-        capacity = min(2 * capacity, MAX_CHUNK_RECORDS)
-    if len(chunks) == 1:
-        rec_t, rec_x, rec_s = (a.copy() for a in chunks[0])
-    else:
-        rec_t, rec_x, rec_s = (np.concatenate([c[i] for c in chunks]) for i in range(3))
+
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, 6, options.records_bound)
     if options.coordinates == "accurate":
         rec_x = frame.to_original(rec_x)  # records are shown in the original variables
     outcome = OUTCOMES[int(counters[3])]
-    failure = ""
-    if outcome == "left-domain":
-        index, kind = int(counters[4]), int(counters[6])
-        where = layout.barrier_name(shape, index) if index >= 0 else "no single barrier"
-        failure = f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: {where}"
-        if kind == 2:
-            failure += f" (L rose by {counters[7]:.3e})"
+    failure = failure_text(counters, options, lambda index: layout.barrier_name(shape, index))
     return Trajectory(shape, tuple(module.STATE), rec_t, rec_x,
                       rec_s[:, 0].copy(), rec_s[:, 1].copy(), rec_s[:, 2].copy(),
                       rec_s[:, 3].copy(), rec_s[:, 4].copy(), rec_s[:, 5].copy(),

@@ -12,7 +12,7 @@ with time as a kernel input:
   dL/dt = F sum_k -w_k (dB_k/dt) / B_k^2 with L;
 * ``_rhs`` adds the dL/dt compensation to the paper's controllers (``moving_model``) and
   returns L-dot = grad_x L . x' + dL/dt;
-* the guarded RK loop evaluates every stage at its own time (``templates_moving.RK_LOOP``).
+* the guarded RK loop evaluates every stage at its own time (``templates.rk_loop(templates.MOVING_LOOP)``).
 
 Modules go to ``generated/moving/`` (``moving_kernels``).
 """
@@ -195,7 +195,7 @@ def generate(n: int, q: int, m: int, mdt: str = "exact") -> codegen.GeneratedMod
     src += _emit_evaluate(shape, blocks, offs)
     src += _emit_rhs(shape, blocks, comp, offs)
     src += templates_moving.PUBLIC_API.format(state_doc=", ".join(names), nx=len(names)).splitlines()
-    src += templates_moving.RK_LOOP.splitlines()
+    src += templates.rk_loop(templates.MOVING_LOOP).splitlines()
     text = "\n".join(src).rstrip() + "\n"
     text = re.sub(r"[ \t]+\n", "\n", text)
     return codegen.GeneratedModule(name, text, ops)

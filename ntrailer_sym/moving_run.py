@@ -16,7 +16,7 @@ from types import ModuleType
 import numpy as np
 
 from . import geometry, layout, moving, moving_kernels
-from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, Trajectory, check_preallocated_records
+from .integrate import METHODS, OUTCOMES, IntegrationOptions, Trajectory, check_record_bytes, failure_text, run_growing
 from .layout import Shape
 from .scenario import Scenario
 
@@ -52,7 +52,7 @@ def motion_vector(scenario: Scenario) -> np.ndarray:
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, mo: np.ndarray, *,
               target: tuple[float, float], target_radius: float,
               options: IntegrationOptions | None = None) -> MovingTrajectory:
-    """Run the moving module's guarded integrator (``templates_moving.RK_LOOP``)."""
+    """Run the moving module's guarded integrator (``templates.rk_loop(templates.MOVING_LOOP)``)."""
     options = options or IntegrationOptions()
     shape = Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
@@ -62,32 +62,24 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, mo: np.nda
         raise ValueError("state or parameter vector does not match the module's shape")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
-    check_preallocated_records(options, shape.state_size + 7)  # bounded memory (the loop sizes records up front)
-    capacity = int(np.floor(options.t_final / record_dt)) + 3
-    rec_t, rec_x, rec_s = np.empty(capacity), np.empty((capacity, shape.state_size)), np.empty((capacity, 7))
-    counters = np.zeros(8)
-    args_tail = (rec_t, rec_x, rec_s, counters)
-    start = time.perf_counter()
+    check_record_bytes(options, shape.state_size + 7)  # bounded memory: what the record buffer may grow to
+    goal = (float(target[0]), float(target[1]), float(target_radius))
+    start = time.perf_counter()  # a zero-length run first: numba's compile or cache load is not run time
     module.integrate(x0, params, mo, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
-                     options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1, *args_tail)
+                     options.l_atol, 0.0, 0.0, 0.0, options.v_tol, options.w_tol, options.stall_time, 1,
+                     np.empty(2), np.empty((2, shape.state_size)), np.empty((2, 7)), np.zeros(16))
     compile_time = time.perf_counter() - start
-    start = time.perf_counter()
-    module.integrate(x0, params, mo, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
-                     options.l_rtol, options.l_atol, float(target[0]), float(target[1]), float(target_radius),
-                     options.v_tol, options.w_tol, options.stall_time, options.max_steps, *args_tail)
-    wall = time.perf_counter() - start
-    nrec = int(counters[2])
-    outcome = OUTCOMES[int(counters[3])]
-    failure = ""
-    if outcome == "left-domain":
-        index, kind = int(counters[4]), int(counters[6])
-        where = layout.barrier_name(shape, index) if index >= 0 else "no single barrier"
-        failure = f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: {where}"
-        if kind == 2:
-            failure += f" (L rose by {counters[7]:.3e})"
-    cols = [rec_s[:nrec, c].copy() for c in range(7)]
-    return MovingTrajectory(shape, tuple(module.STATE), rec_t[:nrec].copy(), rec_x[:nrec].copy(), cols[0], cols[1],
-                            cols[2], cols[3], cols[4], cols[5], outcome, int(counters[0]), int(counters[1]),
+
+    def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
+        module.integrate(x, params, mo, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
+                         options.l_rtol, options.l_atol, *goal, options.v_tol, options.w_tol, options.stall_time,
+                         options.max_steps, rec_t, rec_x, rec_s, counters)
+
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, 7, options.records_bound)
+    failure = failure_text(counters, options, lambda index: layout.barrier_name(shape, index))
+    cols = [rec_s[:, c].copy() for c in range(7)]
+    return MovingTrajectory(shape, tuple(module.STATE), rec_t, rec_x, cols[0], cols[1], cols[2], cols[3], cols[4],
+                            cols[5], OUTCOMES[int(counters[3])], int(counters[0]), int(counters[1]),
                             float(counters[5]), failure, wall, compile_time, lyapunov_t=cols[6])
 
 

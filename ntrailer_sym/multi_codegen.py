@@ -160,7 +160,7 @@ def generate(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact") -> codegen
         src += _emit_kin(a, sh, blocks)
     src += _emit_joint(shapes, xo, po, wo, bo, pairs, pair_base, pair_work, fs_work, scratch)
     src += templates_multi.PUBLIC_API.format(nx=xo[-1]).splitlines()
-    src += templates_multi.RK_LOOP.splitlines()
+    src += templates.rk_loop(templates.TRAINS_LOOP).splitlines()
     text = "\n".join(src).rstrip() + "\n"
     text = re.sub(r"[ \t]+\n", "\n", text)
     return codegen.GeneratedModule(name, text, ops)

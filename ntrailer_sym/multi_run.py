@@ -18,7 +18,7 @@ from types import ModuleType
 import numpy as np
 
 from . import geometry, layout, multi_geometry, multi_kernels
-from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, check_preallocated_records
+from .integrate import METHODS, OUTCOMES, IntegrationOptions, check_record_bytes, failure_text, run_growing
 from .multi import MultiScenario, rectangles
 
 
@@ -77,34 +77,27 @@ def integrate(module: ModuleType, scenario: MultiScenario, options: IntegrationO
         raise ValueError("scenario does not match the module's trains")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
-    check_preallocated_records(options, x0.size + 4)  # bounded memory (the loop sizes records up front)
-    capacity = int(np.floor(options.t_final / record_dt)) + 3
-    rec_t, rec_x, rec_s = np.empty(capacity), np.empty((capacity, x0.size)), np.empty((capacity, 4))
-    counters = np.zeros(8)
+    check_record_bytes(options, x0.size + 4)  # bounded memory: what the record buffer may grow to
     xoff = scenario.state_offsets()
     targets = np.array([t.target for t in scenario.trains], dtype=float)
     radii = np.array([t.target_radius for t in scenario.trains], dtype=float)
     common = (options.v_tol, options.w_tol, options.stall_time)
-    start = time.perf_counter()
+    start = time.perf_counter()  # a zero-length run first: numba's compile or cache load is not run time
     module.integrate(x0, p, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol, options.l_atol,
-                     xoff, targets, radii, *common, 1, rec_t, rec_x, rec_s, counters)
+                     xoff, targets, radii, *common, 1, np.empty(2), np.empty((2, x0.size)), np.empty((2, 4)),
+                     np.zeros(16))
     compile_time = time.perf_counter() - start
-    start = time.perf_counter()
-    module.integrate(x0, p, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
-                     options.l_atol, xoff, targets, radii, *common, options.max_steps, rec_t, rec_x, rec_s, counters)
-    wall = time.perf_counter() - start
-    nrec = int(counters[2])
-    outcome = OUTCOMES[int(counters[3])]
-    failure = ""
-    if outcome == "left-domain":
-        index, kind = int(counters[4]), int(counters[6])
-        failure = (f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: "
-                   f"{barrier_name(scenario, module, index) if index >= 0 else 'no single barrier'}")
-        if kind == 2:
-            failure += f" (L rose by {counters[7]:.3e})"
-    return MultiTrajectory(rec_t[:nrec].copy(), rec_x[:nrec].copy(), rec_s[:nrec, 0].copy(), rec_s[:nrec, 1].copy(),
-                           rec_s[:nrec, 2].copy(), rec_s[:nrec, 3].copy(), outcome, int(counters[0]),
-                           int(counters[1]), float(counters[5]), failure, wall, compile_time)
+
+    def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
+        module.integrate(x, p, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
+                         options.l_atol, xoff, targets, radii, *common, options.max_steps, rec_t, rec_x, rec_s,
+                         counters)
+
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, 4, options.records_bound)
+    failure = failure_text(counters, options, lambda index: barrier_name(scenario, module, index))
+    return MultiTrajectory(rec_t, rec_x, rec_s[:, 0].copy(), rec_s[:, 1].copy(), rec_s[:, 2].copy(),
+                           rec_s[:, 3].copy(), OUTCOMES[int(counters[3])], int(counters[0]), int(counters[1]),
+                           float(counters[5]), failure, wall, compile_time)
 
 
 def ldot_identity(scenario: MultiScenario, traj: MultiTrajectory) -> np.ndarray:

@@ -253,6 +253,26 @@ def test_obstacle_faster_than_the_robot_ends_the_run_before_a_collision(small_do
     assert np.all(traj.min_barrier > 0.0)
 
 
+def test_a_run_in_many_small_record_chunks_is_bit_identical(small_doc, monkeypatch):
+    """The record buffer grows with the run (stop when a chunk is full, resume with the carried
+    time, step, next record time and slow-since): chunks change nothing, not even the last bit."""
+    from ntrailer_sym import integrate
+
+    doc = copy.deepcopy(small_doc)
+    doc["integration"]["t_final"] = 6.0
+    sc = scenario.parse(doc, "chunks.toml")
+    whole = runner.run(sc).trajectory
+    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
+    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 37)
+    chunked = runner.run(sc).trajectory
+    assert len(chunked.t) > 10 * 37  # many resumptions
+    for name in ("t", "x", "lyapunov", "lyapunov_dot", "lyapunov_t", "sigma1", "sigma2", "min_barrier", "step"):
+        assert np.array_equal(getattr(whole, name), getattr(chunked, name)), name
+    for name in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
+        assert getattr(whole, name) == getattr(chunked, name), name
+    assert np.all(np.diff(chunked.t) > 0)  # no record lost or repeated at a chunk boundary
+
+
 def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small_doc):
     doc = copy.deepcopy(small_doc)
     doc["moving"] = {"compensation": 0.0}
@@ -317,8 +337,8 @@ def test_sweeps_refuse_a_moving_base(tmp_path):
 
 
 def test_records_that_would_not_fit_in_memory_are_refused_before_any_work(tmp_path, capsys):
-    """The moving loop sizes its records for t_final up front: a run needing more than the
-    documented 512 MiB of records is one line naming integration.record_every, nothing written."""
+    """A moving run whose records could grow past the documented 512 MiB is refused before any
+    work: one line naming integration.record_every, nothing written."""
     import re
 
     src = (Path(__file__).resolve().parent.parent / "scenarios" / "moving" / "crossing.toml").read_text()
