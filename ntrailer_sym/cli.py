@@ -153,7 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _run_trains(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from . import multi, multi_plots, multi_run, plots, scenario
+    from . import multi, multi_plots, multi_run, plots, runner, scenario
     from .integrate import OptionError, check_record_bytes
 
     ms = multi.load_multi(args.scenario)
@@ -175,7 +175,7 @@ def _run_trains(args: argparse.Namespace) -> int:
         raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     result = multi_run.run(ms, options=options)
     try:
-        written = multi_run.write_outputs(result, out)
+        written = list(runner.write_outputs(result, out))
     except OSError as err:
         raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
     if args.plot:

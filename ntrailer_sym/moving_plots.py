@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -139,38 +138,16 @@ def lyapunov_figure(scenario: Scenario, trajectory) -> object:  # noqa: ANN001
 def write_figures(scenario: Scenario, trajectory, out_dir: Path, fmt: str = "png", *,  # noqa: ANN001
                   dpi: int = 130) -> list[Path]:
     """trajectory, velocities, controllers, lyapunov as ``out_dir/<name>.<fmt>``."""
-    if fmt not in plots.FORMATS:
-        raise ValueError(f"figure format must be one of {', '.join(plots.FORMATS)}, got {fmt!r}")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     makers = {"trajectory": trajectory_figure, "velocities": plots.velocities_figure,
               "controllers": plots.controllers_figure, "lyapunov": lyapunov_figure}
-    written = []
-    for name in plots.FIGURES:
-        fig = makers[name](scenario, trajectory)
-        path = out_dir / f"{name}.{fmt}"
-        fig.savefig(path, format=fmt, dpi=dpi)
-        written.append(path)
-    return written
+    return plots.save_figures({name: makers[name] for name in plots.FIGURES}, scenario, trajectory, out_dir, fmt,
+                              dpi=dpi)
 
 
 def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, progress: bool = True,
                     fps: int = 20, max_frames: int = 240, dpi: int = 80) -> Path:
     """Animate the train and the moving obstacles (MP4 with ffmpeg, else GIF); returns the path."""
-    from matplotlib.animation import FFMpegWriter, PillowWriter
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
-        writer = FFMpegWriter(fps=fps, bitrate=1800)
-    else:
-        if path.suffix.lower() != ".gif":
-            path = path.with_suffix(".gif")
-        writer = PillowWriter(fps=fps)
-    eta1, eta2 = scenario.workspace
-    fig = plots._figure(6.4, max(3.5, 6.0 * eta2 / eta1))
-    ax = fig.add_subplot()
-    plots.draw_scene(ax, static_part(scenario))
+    fig, ax, clock = plots.animation_canvas(static_part(scenario))
     x, t = trajectory.x, trajectory.t
     _draw_paths(ax, scenario, float(t[-1]))
     idx = plots.frame_indices(trajectory, fps, max_frames, None)
@@ -184,27 +161,20 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
         artist = _obstacle_artist(scenario, j, float(t[idx[0]]), fc="0.55", ec="black", alpha=0.9)
         ax.add_patch(artist)
         obstacles.append((j, artist))
-    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
-                    bbox={"fc": "white", "ec": "0.7", "alpha": 0.85})
     ax.set_title(f"{scenario.name}: {scenario.robot.trailers}-trailer system among moving obstacles", fontsize=10)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
     q = len(scenario.ellipses)
-    bar = plots._Progress(len(idx), progress, f"animating {scenario.name}")
-    try:
-        with writer.saving(fig, str(path), dpi=dpi):
-            for k in idx:
-                trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
-                bodies.set_verts(list(plots.rectangles(scenario, x[k])))
-                ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions,
-                                               float(t[k]))
-                for j, artist in obstacles:
-                    if j < q:
-                        artist.set_center(tuple(ell[j, :2]))
-                    else:
-                        artist.set_xy(seg[j - q].reshape(2, 2))
-                clock.set_text(f"t = {t[k]:6.1f} s   v = {x[k, -2]:+.2f}   $\\omega$ = {x[k, -1]:+.2f}")
-                writer.grab_frame()
-                bar.update()
-    finally:
-        bar.close()
-    return path
+
+    def draw(k: int) -> None:
+        trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
+        bodies.set_verts(list(plots.rectangles(scenario, x[k])))
+        ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions, float(t[k]))
+        for j, artist in obstacles:
+            if j < q:
+                artist.set_center(tuple(ell[j, :2]))
+            else:
+                artist.set_xy(seg[j - q].reshape(2, 2))
+        clock.set_text(f"t = {t[k]:6.1f} s   v = {x[k, -2]:+.2f}   $\\omega$ = {x[k, -1]:+.2f}")
+
+    return plots.write_frames(fig, path, idx, draw, fps=fps, progress=progress, desc=f"animating {scenario.name}",
+                              dpi=dpi)

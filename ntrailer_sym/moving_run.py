@@ -228,56 +228,22 @@ def verify(scenario: Scenario, traj: MovingTrajectory, summary: dict | None = No
 
 
 # ----------------------------------------------------------------------------- bundled scenarios
-def bundled_scenarios() -> list:
-    from .kernels import PROJECT_ROOT
-
-    return sorted((PROJECT_ROOT / "scenarios" / "moving").glob("*.toml"))
+def _row(row: dict) -> str:
+    return (f"| {row['scenario']} | {row['outcome']} | {row['time_to_converge'] or '-'} | "
+            f"{row['min_clearance']:.3f} (t = {row['min_clearance_at']['t']:.1f} s) | "
+            f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
+            f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |")
 
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m ntrailer_sym.moving_run`` (``make moving``): run, verify and draw the bundled
     moving-obstacle scenarios; prints one table row per scenario, exit 1 if a check fails."""
-    import argparse
-    import json
-    import sys
-    from dataclasses import replace
-    from pathlib import Path
+    from . import bundled, moving_plots
+    from .scenario import load
 
-    from . import moving_plots, plots, runner
-    from .scenario import ScenarioError, load
-
-    parser = argparse.ArgumentParser(prog="python -m ntrailer_sym.moving_run", description=main.__doc__)
-    parser.add_argument("--out", default="out", help="output folder; OUT/<name>/ per scenario (default out)")
-    parser.add_argument("--scenarios", nargs="+", help="TOML files (default: scenarios/moving/*.toml)")
-    parser.add_argument("--animate", action="store_true", help="also write an animation per scenario")
-    parser.add_argument("--docs", metavar="DIR", help="also write DIR/<name>.png (README figure)")
-    args = parser.parse_args(argv)
-    rows = []
-    for path in args.scenarios or bundled_scenarios():
-        try:
-            sc = load(path)
-        except ScenarioError as err:
-            print(f"moving_run: error: {err}", file=sys.stderr)
-            return 2
-        module = runner.kernels_for(sc)
-        run(sc, options=replace(sc.integration, t_final=sc.integration.dt), module=module)  # compile outside timing
-        result = run(sc, module=module)
-        row = verify(sc, result.trajectory, result.summary)
-        target = Path(args.out) / sc.name
-        runner.write_outputs(result, target)
-        (target / "verification.json").write_text(json.dumps(row, indent=2) + "\n")
-        moving_plots.write_figures(sc, result.trajectory, target)
-        if args.animate:
-            moving_plots.write_animation(sc, result.trajectory, target / plots.animation_filename())
-        if args.docs:
-            Path(args.docs).mkdir(parents=True, exist_ok=True)
-            moving_plots.trajectory_figure(sc, result.trajectory).savefig(Path(args.docs) / f"{sc.name}.png", dpi=62)
-        rows.append(row)
-        print(f"| {row['scenario']} | {row['outcome']} | {row['time_to_converge'] or '-'} | "
-              f"{row['min_clearance']:.3f} (t = {row['min_clearance_at']['t']:.1f} s) | "
-              f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
-              f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |", flush=True)
-    return 0 if all(r["ok"] for r in rows) else 1
+    kind = bundled.BundledKind("moving_run", "moving", load, kernels_for, run,
+                               lambda r: verify(r.scenario, r.trajectory, r.summary), moving_plots, _row)
+    return bundled.main(kind, main.__doc__, argv)
 
 
 if __name__ == "__main__":

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -90,37 +89,14 @@ def lyapunov_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: AN
 
 def write_figures(scenario: MultiScenario, traj: MultiTrajectory, out_dir: Path, fmt: str = "png", *,
                   dpi: int = 130) -> list[Path]:
-    if fmt not in plots.FORMATS:
-        raise ValueError(f"figure format must be one of {', '.join(plots.FORMATS)}, got {fmt!r}")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, maker in (("trajectory", trajectory_figure), ("velocities", velocities_figure),
-                        ("lyapunov", lyapunov_figure)):
-        path = out_dir / f"{name}.{fmt}"
-        maker(scenario, traj).savefig(path, format=fmt, dpi=dpi)
-        written.append(path)
-    return written
+    makers = {"trajectory": trajectory_figure, "velocities": velocities_figure, "lyapunov": lyapunov_figure}
+    return plots.save_figures(makers, scenario, traj, out_dir, fmt, dpi=dpi)
 
 
 def write_animation(scenario: MultiScenario, traj: MultiTrajectory, path: Path, *, progress: bool = True,
                     fps: int = 20, max_frames: int = 240, dpi: int = 80) -> Path:
-    from matplotlib.animation import FFMpegWriter, PillowWriter
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
-        writer = FFMpegWriter(fps=fps, bitrate=1800)
-    else:
-        path = path.with_suffix(".gif")
-        writer = PillowWriter(fps=fps)
-    first = scenario.trains[0]
-    eta1, eta2 = first.workspace
-    fig = plots._figure(6.4, max(3.5, 6.0 * eta2 / eta1))
-    ax = fig.add_subplot()
-    plots.draw_scene(ax, first)
-    frames = min(max_frames, len(traj.t))
-    idx = np.unique(np.clip(np.searchsorted(traj.t, np.linspace(traj.t[0], traj.t[-1], frames)), 0, len(traj.t) - 1))
+    fig, ax, clock = plots.animation_canvas(scenario.trains[0])
+    idx = _snapshot_records(traj, min(max_frames, len(traj.t)))
     artists = []
     for a, train in enumerate(scenario.trains):
         colour = COLOURS[a % len(COLOURS)]
@@ -129,20 +105,14 @@ def write_animation(scenario: MultiScenario, traj: MultiTrajectory, path: Path, 
                                 edgecolors="black", linewidths=0.5, alpha=0.75)
         ax.add_collection(bodies)
         artists.append((trail, bodies))
-    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
-                    bbox={"fc": "white", "ec": "0.7", "alpha": 0.85})
     ax.set_title(f"{scenario.name}: {len(scenario.trains)} trains", fontsize=10)
-    bar = plots._Progress(len(idx), progress, f"animating {scenario.name}")
-    try:
-        with writer.saving(fig, str(path), dpi=dpi):
-            for k in idx:
-                for a, (trail, bodies) in enumerate(artists):
-                    xa = traj.part(scenario, a)
-                    trail.set_data(xa[: k + 1, 0], xa[: k + 1, 1])
-                    bodies.set_verts(list(rectangles(scenario.trains[a], xa[k])))
-                clock.set_text(f"t = {traj.t[k]:6.1f} s")
-                writer.grab_frame()
-                bar.update()
-    finally:
-        bar.close()
-    return path
+
+    def draw(k: int) -> None:
+        for a, (trail, bodies) in enumerate(artists):
+            xa = traj.part(scenario, a)
+            trail.set_data(xa[: k + 1, 0], xa[: k + 1, 1])
+            bodies.set_verts(list(rectangles(scenario.trains[a], xa[k])))
+        clock.set_text(f"t = {traj.t[k]:6.1f} s")
+
+    return plots.write_frames(fig, path, idx, draw, fps=fps, progress=progress, desc=f"animating {scenario.name}",
+                              dpi=dpi)

@@ -8,11 +8,9 @@ movements of both trains.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -159,18 +157,6 @@ def run(scenario: MultiScenario, *, options: IntegrationOptions | None = None,
     return MultiResult(scenario, traj, summarize(scenario, traj))
 
 
-def write_outputs(result: MultiResult, out_dir: Path) -> list[Path]:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    npz, js = out_dir / "trajectory.npz", out_dir / "summary.json"
-    tmp = out_dir / "trajectory.tmp.npz"
-    result.trajectory.save(tmp)
-    tmp.replace(npz)
-    tmp_js = out_dir / "summary.json.tmp"
-    tmp_js.write_text(json.dumps(result.summary, indent=2) + "\n")
-    tmp_js.replace(js)
-    return [npz, js]
-
-
 # ----------------------------------------------------------------------------- verification
 def _corner_motion(corners: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(corners, axis=0), axis=-1).reshape(corners.shape[0] - 1, -1).max(axis=1)
@@ -239,49 +225,22 @@ def quick_options(scenario: MultiScenario) -> IntegrationOptions:
 
 
 # ----------------------------------------------------------------------------- bundled scenarios
+def _row(row: dict) -> str:
+    trains = ", ".join(f"{t['train']} {t['status']}" for t in row["trains"])
+    return (f"| {row['scenario']} | {row['outcome']} ({trains}) | {row['time_to_converge'] or '-'} | "
+            f"{row['min_clearance']:.3f} | {row['min_train_train_clearance']:.3f} | "
+            f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
+            f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m ntrailer_sym.multi_run`` (``make trains``): run, verify and draw the bundled
     several-trains scenarios (scenarios/trains/*.toml); one table row each, exit 1 if a check fails."""
-    import argparse
-    import sys
+    from . import bundled, multi, multi_plots
 
-    from . import multi, multi_plots, plots
-    from .kernels import PROJECT_ROOT
-    from .scenario import ScenarioError
-
-    parser = argparse.ArgumentParser(prog="python -m ntrailer_sym.multi_run", description=main.__doc__)
-    parser.add_argument("--out", default="out", help="output folder; OUT/<name>/ per scenario (default out)")
-    parser.add_argument("--scenarios", nargs="+", help="TOML files (default: scenarios/trains/*.toml)")
-    parser.add_argument("--animate", action="store_true", help="also write an animation per scenario")
-    parser.add_argument("--docs", metavar="DIR", help="also write DIR/<name>.png (README figure)")
-    args = parser.parse_args(argv)
-    rows = []
-    for path in args.scenarios or sorted((PROJECT_ROOT / "scenarios" / "trains").glob("*.toml")):
-        try:
-            ms = multi.load_multi(path)
-        except ScenarioError as err:
-            print(f"multi_run: error: {err}", file=sys.stderr)
-            return 2
-        module = kernels_for(ms)
-        run(ms, options=quick_options(ms), module=module)  # compile outside the timing
-        result = run(ms, module=module)
-        row = verify(ms, result.trajectory)
-        target = Path(args.out) / ms.name
-        write_outputs(result, target)
-        (target / "verification.json").write_text(json.dumps(row, indent=2) + "\n")
-        multi_plots.write_figures(ms, result.trajectory, target)
-        if args.animate:
-            multi_plots.write_animation(ms, result.trajectory, target / plots.animation_filename())
-        if args.docs:
-            Path(args.docs).mkdir(parents=True, exist_ok=True)
-            multi_plots.trajectory_figure(ms, result.trajectory).savefig(Path(args.docs) / f"{ms.name}.png", dpi=62)
-        rows.append(row)
-        trains = ", ".join(f"{t['train']} {t['status']}" for t in row["trains"])
-        print(f"| {row['scenario']} | {row['outcome']} ({trains}) | {row['time_to_converge'] or '-'} | "
-              f"{row['min_clearance']:.3f} | {row['min_train_train_clearance']:.3f} | "
-              f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
-              f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |", flush=True)
-    return 0 if all(r["ok"] for r in rows) else 1
+    kind = bundled.BundledKind("multi_run", "trains", multi.load_multi, kernels_for, run,
+                               lambda r: verify(r.scenario, r.trajectory), multi_plots, _row)
+    return bundled.main(kind, main.__doc__, argv)
 
 
 if __name__ == "__main__":

@@ -21,13 +21,16 @@ from __future__ import annotations
 
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Polygon, Rectangle
+from matplotlib.text import Text
 
 from . import geometry, steering
 from .integrate import Trajectory
@@ -221,22 +224,27 @@ def lyapunov_figure(scenario: Scenario, trajectory: Trajectory) -> Figure:
     return fig
 
 
-def write_figures(scenario: Scenario, trajectory: Trajectory, out_dir: Path, fmt: str = "png", *,
-                  dpi: int = 130) -> list[Path]:
-    """Write trajectory, velocities, controllers and lyapunov figures as ``out_dir/<name>.<fmt>``."""
+def save_figures(makers: dict[str, Callable], scenario, trajectory, out_dir: Path, fmt: str = "png", *,  # noqa: ANN001
+                 dpi: int = 130) -> list[Path]:
+    """``maker(scenario, trajectory)`` of each entry as ``out_dir/<name>.<fmt>``, in order."""
     if fmt not in FORMATS:
         raise ValueError(f"figure format must be one of {', '.join(FORMATS)}, got {fmt!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    makers = {"trajectory": trajectory_figure, "velocities": velocities_figure,
-              "controllers": controllers_figure, "lyapunov": lyapunov_figure}
     written = []
-    for name in FIGURES:
-        fig = makers[name](scenario, trajectory)
+    for name, maker in makers.items():
         path = out_dir / f"{name}.{fmt}"
-        fig.savefig(path, format=fmt, dpi=dpi)
+        maker(scenario, trajectory).savefig(path, format=fmt, dpi=dpi)
         written.append(path)
     return written
+
+
+def write_figures(scenario: Scenario, trajectory: Trajectory, out_dir: Path, fmt: str = "png", *,
+                  dpi: int = 130) -> list[Path]:
+    """Write trajectory, velocities, controllers and lyapunov figures as ``out_dir/<name>.<fmt>``."""
+    makers = {"trajectory": trajectory_figure, "velocities": velocities_figure,
+              "controllers": controllers_figure, "lyapunov": lyapunov_figure}
+    return save_figures({name: makers[name] for name in FIGURES}, scenario, trajectory, out_dir, fmt, dpi=dpi)
 
 
 # ----------------------------------------------------------------------------- animation
@@ -300,6 +308,43 @@ def animation_filename(stem: str = "animation") -> str:
     return f"{stem}.mp4" if shutil.which("ffmpeg") else f"{stem}.gif"
 
 
+def animation_canvas(scene: Scenario) -> tuple[Figure, Axes, Text]:
+    """An animation's figure, its axes with ``scene`` drawn, and the clock text in the corner."""
+    eta1, eta2 = scene.workspace
+    fig = _figure(6.4, max(3.5, 6.0 * eta2 / eta1))
+    ax = fig.add_subplot()
+    draw_scene(ax, scene)
+    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
+                    bbox={"fc": "white", "ec": "0.7", "alpha": 0.85})
+    return fig, ax, clock
+
+
+def write_frames(fig: Figure, path: Path, frames: np.ndarray, draw: Callable[[int], None], *, fps: int,
+                 progress: bool, desc: str, dpi: int) -> Path:
+    """Render ``draw(k)`` for each record k of ``frames`` into ``path``: MP4 with ffmpeg when the
+    path asks for it and ffmpeg is on PATH, else a GIF with Pillow. Returns the path written."""
+    from matplotlib.animation import FFMpegWriter, PillowWriter
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
+        writer = FFMpegWriter(fps=fps, bitrate=1800)
+    else:
+        if path.suffix.lower() != ".gif":
+            path = path.with_suffix(".gif")
+        writer = PillowWriter(fps=fps)
+    bar = _Progress(len(frames), progress, desc)
+    try:
+        with writer.saving(fig, str(path), dpi=dpi):
+            for k in frames:
+                draw(int(k))
+                writer.grab_frame()
+                bar.update()
+    finally:
+        bar.close()
+    return path
+
+
 def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, progress: bool = True,
                     fps: int = 20, max_frames: int = 240, speedup: float | None = None, dpi: int = 80) -> Path:
     """Animate the train along its trajectory; returns the path written.
@@ -311,20 +356,7 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
     most (``speedup`` = simulated seconds per real second; default: ``max_frames`` frames).
     Progress: a tqdm bar on stderr when tqdm is installed, else a frame counter.
     """
-    from matplotlib.animation import FFMpegWriter, PillowWriter
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() == ".mp4" and shutil.which("ffmpeg"):
-        writer = FFMpegWriter(fps=fps, bitrate=1800)
-    else:
-        if path.suffix.lower() != ".gif":
-            path = path.with_suffix(".gif")
-        writer = PillowWriter(fps=fps)
-    eta1, eta2 = scenario.workspace
-    fig = _figure(6.4, max(3.5, 6.0 * eta2 / eta1))
-    ax = fig.add_subplot()
-    draw_scene(ax, scenario)
+    fig, ax, clock = animation_canvas(scenario)
     x = trajectory.x
     idx = frame_indices(trajectory, fps, max_frames, speedup)
     (trail,) = ax.plot([], [], color=TRACTOR_COLOUR, lw=1.0, label="tractor path")
@@ -336,25 +368,18 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
     polys, colours = _body_polys(scenario, x[idx[0]])
     bodies = PolyCollection(polys, facecolors=colours, edgecolors="black", linewidths=0.5, alpha=0.75)
     ax.add_collection(bodies)
-    clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", ha="left", fontsize=9,
-                    bbox={"fc": "white", "ec": "0.7", "alpha": 0.85})
     ax.set_title(f"{scenario.name}: {scenario.robot.trailers}-trailer system", fontsize=10)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85)
-    bar = _Progress(len(idx), progress, f"animating {scenario.name}")
-    try:
-        with writer.saving(fig, str(path), dpi=dpi):
-            for k in idx:
-                trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
-                if leg_targets:
-                    leg = int(np.searchsorted(leg_starts, k, side="right")) - 1
-                    aim.set_data([leg_targets[leg][0]], [leg_targets[leg][1]])
-                polys, _ = _body_polys(scenario, x[k])
-                bodies.set_verts(polys)
-                clock.set_text(f"t = {trajectory.t[k]:6.1f} s   v = {x[k, -2]:+.2f}   "
-                               f"$\\omega$ = {x[k, -1]:+.2f}"
-                               + (f"   leg {leg + 1}/{len(leg_targets)}" if leg_targets else ""))
-                writer.grab_frame()
-                bar.update()
-    finally:
-        bar.close()
-    return path
+
+    def draw(k: int) -> None:
+        trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
+        if leg_targets:
+            leg = int(np.searchsorted(leg_starts, k, side="right")) - 1
+            aim.set_data([leg_targets[leg][0]], [leg_targets[leg][1]])
+        polys, _ = _body_polys(scenario, x[k])
+        bodies.set_verts(polys)
+        clock.set_text(f"t = {trajectory.t[k]:6.1f} s   v = {x[k, -2]:+.2f}   "
+                       f"$\\omega$ = {x[k, -1]:+.2f}"
+                       + (f"   leg {leg + 1}/{len(leg_targets)}" if leg_targets else ""))
+
+    return write_frames(fig, path, idx, draw, fps=fps, progress=progress, desc=f"animating {scenario.name}", dpi=dpi)
