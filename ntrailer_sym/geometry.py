@@ -165,7 +165,11 @@ def rectangle_segment_clearance_many(corners: ArrayLike, a: ArrayLike, b: ArrayL
     for i in range(4):
         for j in range(i + 1, 4):
             ds = g1[..., i] - g1[..., j]
-            t = np.where(ds != 0.0, (g0[..., j] - g0[..., i]) / np.where(ds != 0.0, ds, 1.0), 0.0)
+            # a segment almost parallel to two sides has a tiny ds, and the crossing parameter may
+            # overflow to +-inf: it is then far outside [0, 1] and the clip makes it an endpoint,
+            # already a candidate (ds != 0, so never 0/0 = nan)
+            with np.errstate(over="ignore"):
+                t = np.where(ds != 0.0, (g0[..., j] - g0[..., i]) / np.where(ds != 0.0, ds, 1.0), 0.0)
             cand.append(np.clip(t, 0.0, 1.0))
     ts = np.stack(cand, axis=-1)                                          # (..., 14)
     depth = np.max(g0[..., None, :] + ts[..., :, None] * g1[..., None, :], axis=-1).min(axis=-1)

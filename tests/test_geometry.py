@@ -276,6 +276,21 @@ def test_rectangle_segment_inside_is_negative() -> None:
     assert geometry.rectangle_segment_clearance(corners, a, b) < 0.0
 
 
+@pytest.mark.parametrize("tiny", [1e-310, -1e-310, 5e-324, 1e-300])
+@pytest.mark.parametrize("a, expected", [((3.0, 0.0), 2.0), ((0.0, -4.0), 3.0), ((0.5, 0.25), -0.5),
+                                         ((2.0, 2.0), math.sqrt(2.0))])
+def test_a_segment_of_subnormal_length_gives_its_point_clearance(tiny, a, expected) -> None:
+    """The depths of two parallel sides then have slopes differing by ~tiny and their crossing
+    parameter overflows (once a RuntimeWarning): the clearance is still that of the point a."""
+    corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+    a = np.array(a)
+    for b in (a + [0.0, tiny], a + [tiny, 0.0]):
+        with np.errstate(over="raise", divide="raise", invalid="raise"):
+            clear = geometry.rectangle_segment_clearance(corners, a, b)
+        assert clear == pytest.approx(expected, rel=1e-15)
+        assert clear == geometry.rectangle_segment_clearance(corners, a, a)
+
+
 ellipse_axes = st.tuples(st.floats(0.3, 6.0), st.floats(0.3, 6.0)).map(np.array)
 
 
