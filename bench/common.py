@@ -11,10 +11,12 @@ import json
 import math
 import os
 import platform
+import re
 import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -417,3 +419,39 @@ def layout_offset(shape, name: str) -> int:  # noqa: ANN001
     from ntrailer_sym import layout
     return layout.field(shape, name).offset
 
+
+
+# ----------------------------------------------------------------------------- BENCHMARKS.md
+def split_sections(text: str) -> tuple[str, list[tuple[str, str]]]:
+    """Markdown -> (preamble before the first ``## `` heading, [(heading line, section text)])."""
+    parts = re.split(r"(?m)^(?=## )", text)
+    preamble, sections = parts[0], []
+    for part in parts[1:]:
+        sections.append((part.split("\n", 1)[0].rstrip(), part))
+    return preamble, sections
+
+
+def merge_sections(old: str, new: str, owned: Callable[[str], bool], *, own_preamble: bool) -> str:
+    """``old`` with the sections of ``new`` written in: a section whose heading ``owned`` claims
+    is dropped from old unless new has it (then it is replaced in place); a section old lacks goes
+    right after the section before it in new (at the end if that one is not in the file); every
+    other section of old (hand-kept, or written by another script) stays as it is, where it is.
+    The preamble is new's if ``own_preamble``, else old's."""
+    old_pre, old_sections = split_sections(old)
+    new_pre, new_sections = split_sections(new)
+    fresh = dict(new_sections)
+    out: list[tuple[str, str]] = []
+    for heading, body in old_sections:
+        if not owned(heading):
+            out.append((heading, body))
+        elif heading in fresh and all(heading != h for h, _ in out):
+            out.append((heading, fresh[heading]))
+    previous = None
+    for heading, body in new_sections:
+        placed = [h for h, _ in out]
+        if heading not in placed:
+            at = placed.index(previous) + 1 if previous in placed else len(out)
+            out.insert(at, (heading, body))
+        previous = heading
+    pieces = [new_pre if own_preamble else old_pre, *(body for _, body in out)]
+    return "\n\n".join(p.rstrip("\n") for p in pieces if p.strip()) + "\n"

@@ -1,5 +1,8 @@
 """``make bench``: every benchmark of the project, written to BENCHMARKS.md.
 
+Only the preamble and the sections this script writes (``GENERATED``) are replaced: the other
+sections of BENCHMARKS.md (escape benchmark, sweeps, tune, notes kept by hand) are kept in place.
+
     python3 bench/run_all.py            # full run (about 15-20 min on 2 cores) -> BENCHMARKS.md
     python3 bench/run_all.py --quick    # reduced sizes and repeats (< ~2 min) -> bench/BENCHMARKS.quick.md
 
@@ -914,7 +917,23 @@ def write_report(results: dict, path: Path) -> None:
           else "All measured targets are met.", "", _caption(meta), ""]
     if results.get("errors"):
         L += ["## Errors during the run", ""] + [f"* {e}" for e in results["errors"]] + [""]
-    path.write_text("\n".join(L))
+    text = "\n".join(L)
+    stray = [h for h, _ in common.split_sections(text)[1] if not _generated(h)]
+    if stray:  # a heading renamed here must be renamed in GENERATED too, or the old section would stay
+        raise ValueError(f"headings missing from GENERATED: {stray}")
+    old = path.read_text() if path.exists() else ""
+    path.write_text(common.merge_sections(old, text, _generated, own_preamble=True))
+
+
+# The sections write_report writes (heading prefixes): a rerun replaces these and the preamble;
+# every other section of the file (the escape benchmark, sweep_bench.py's section 5, tune_bench.py's
+# section 6, notes kept by hand) stays as it is, where it is.
+GENERATED = ("## 1. ", "## 2. ", "## 3. ", "## 4. ", "## Where the generated code spends its time", "## Targets",
+             "## Errors during the run")
+
+
+def _generated(heading: str) -> bool:
+    return heading.startswith(GENERATED)
 
 
 def main() -> int:

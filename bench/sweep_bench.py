@@ -1,6 +1,7 @@
 """Sweep benchmarks: per-run overhead and the 1,000-run Scenario 1 sweep.
 
-Appends a section to BENCHMARKS.md (run after bench/run_all.py, as `make bench` does):
+Writes its section of BENCHMARKS.md in place, keeping the others (run after bench/run_all.py, as
+`make bench` does):
 
 1. overhead per run beyond the integration itself: a sweep of very short runs (5 RK4 steps)
    on one worker; overhead = (whole sweep wall time - integration time) / runs, and the
@@ -28,6 +29,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from common import merge_sections  # noqa: E402  (bench/ is this script's folder, on sys.path)
 
 from ntrailer_sym import sweep  # noqa: E402
 
@@ -124,9 +127,7 @@ def main() -> int:
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
         old = path.read_text() if path.exists() else "# Benchmarks\n"
-        if MARK in old:
-            old = old[: old.index(MARK)].rstrip() + "\n"
-        path.write_text(old.rstrip() + "\n\n" + text)
+        path.write_text(merge_sections(old, text, lambda heading: heading.startswith(MARK), own_preamble=False))
     return 0
 
 

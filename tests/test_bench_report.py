@@ -1,0 +1,88 @@
+"""bench/run_all.py and bench/sweep_bench.py write their own sections of BENCHMARKS.md and keep
+every other section (escape benchmark, tune, notes kept by hand) as it is, where it is."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+
+import common  # noqa: E402
+
+OLD = """# Benchmarks
+
+Written on day 1.
+
+## 1. Generation
+
+old gen table
+
+## Targets
+
+old targets
+
+## Errors during the run
+
+* old error
+
+## Escape benchmark
+
+hand-kept escape table
+
+## 6. Tune
+
+tune section
+"""
+
+NEW = """# Benchmarks
+
+Written on day 2.
+
+## 1. Generation
+
+new gen table
+
+## 2. numba
+
+new numba table
+
+## Targets
+
+new targets
+"""
+
+
+def owned(heading: str) -> bool:
+    return heading.startswith(("## 1. ", "## 2. ", "## Targets", "## Errors during the run"))
+
+
+def test_a_rerun_replaces_its_sections_and_keeps_the_others_in_place():
+    merged = common.merge_sections(OLD, NEW, owned, own_preamble=True)
+    pre, sections = common.split_sections(merged)
+    assert "day 2" in pre and "day 1" not in pre
+    assert [h for h, _ in sections] == ["## 1. Generation", "## 2. numba", "## Targets", "## Escape benchmark",
+                                        "## 6. Tune"]
+    body = dict(sections)
+    assert "new gen table" in body["## 1. Generation"] and "old gen table" not in merged
+    assert "old error" not in merged  # an owned section the rerun did not write is gone
+    assert body["## Escape benchmark"] == "## Escape benchmark\n\nhand-kept escape table\n\n"
+    assert body["## 6. Tune"].rstrip() == "## 6. Tune\n\ntune section"
+    assert common.merge_sections(merged, NEW, owned, own_preamble=True) == merged  # idempotent
+
+
+def test_a_section_script_keeps_the_preamble_and_every_other_section():
+    section = "## 6. Tune\n\nnew tune numbers\n"
+    merged = common.merge_sections(OLD, section, lambda h: h.startswith("## 6. "), own_preamble=False)
+    assert merged.replace("new tune numbers", "tune section") == OLD
+    added = common.merge_sections(OLD, "## 5. Sweeps\n\nsweeps\n", lambda h: h.startswith("## 5. "),
+                                  own_preamble=False)
+    assert added.startswith(OLD.rstrip("\n")) and added.endswith("## 5. Sweeps\n\nsweeps\n")
+
+
+def test_run_all_claims_every_heading_it_writes():
+    import run_all
+
+    src = (Path(run_all.__file__)).read_text()
+    written = [line.split('"')[1] for line in src.splitlines() if '"## ' in line and "L +=" in line]
+    assert written and all(run_all._generated(h) for h in written), written
