@@ -33,3 +33,21 @@ def cli_first_run(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path, 
 def cli_kernel_dir(cli_first_run) -> Path:
     """The kernel folder of ``cli_first_run``, holding the compiled tiny shape."""
     return cli_first_run[2]
+
+
+@pytest.fixture(scope="session")
+def kernel_dir(tmp_path_factory) -> Path:
+    """One folder of on-demand kernels for the session: a small shape that several test files load
+    (the derivation, coordinate and geometry checks) is generated and compiled once, not per file."""
+    return tmp_path_factory.mktemp("kernels")
+
+
+@pytest.fixture(scope="session")
+def symbolic_system():
+    """``model.build_system`` memoised for the session: SymPy's L and its exact gradient (a cached
+    property of the system) are derived once per shape for every file that checks against them."""
+    import functools
+
+    from ntrailer_sym import model
+
+    return functools.cache(model.build_system)

@@ -35,11 +35,6 @@ def _close(actual, expected, rel: float) -> bool:
     return bool(np.all(np.abs(actual - expected) <= rel * np.max(np.abs(expected))))
 
 
-@pytest.fixture(scope="module")
-def kernel_dir(tmp_path_factory) -> Path:
-    return tmp_path_factory.mktemp("kernels")
-
-
 def _admissible(module, shape: layout.Shape, p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     lim = layout.field(shape, "limits")
     v_max, w_max, th_max = p[lim.offset: lim.offset + 3]
@@ -62,13 +57,13 @@ def test_sech_forms_are_exactly_the_barriers_and_their_derivative():
     assert sp.simplify(sp.diff(v, u) - dv_du) == 0
 
 
-def test_lyapunov_derivative_carries_over_exactly():
+def test_lyapunov_derivative_carries_over_exactly(symbolic_system):
     """sum dL/dz_k z'_k == (grad_x L . x') at x = x(z), as an identity (n = 0, no obstacles: ~10 s).
 
     tanh, cosh, sinh of u and r become algebraic symbols T, C = 1/sqrt(1 - T^2), C T (and R, D for r),
     so the difference is a rational function of them, which SymPy cancels to 0 exactly.
     """
-    system = model.build_system(0, 0, 0)
+    system = symbolic_system(0, 0, 0)
     acc = model.accurate_system(system)
     u, r = acc.state[-2], acc.state[-1]
     T, C, R, D = sp.symbols("T C R D", positive=True)
@@ -84,11 +79,11 @@ def test_lyapunov_derivative_carries_over_exactly():
 
 # ----------------------------------------------------------------------------- kernels vs SymPy
 @pytest.mark.parametrize("shape_mdt", [(0, 1, 1, "exact"), (1, 2, 1, "exact")], ids=lambda s: "n{}_q{}_m{}".format(*s))
-def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_dir):
+def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_dir, symbolic_system):
     n, q, m, mdt = shape_mdt
     shape = layout.Shape(n, q, m)
     module = kernels.load(n, q, m, mdt, directory=kernel_dir, quiet=True)
-    acc = model.accurate_system(model.build_system(n, q, m, mdt))
+    acc = model.accurate_system(symbolic_system(n, q, m, mdt))
     symbolic = sp.lambdify((acc.state, acc.system.params), [acc.lyapunov, *acc.gradient, *acc.rhs],
                            modules=[model.NUMPY_FUNCTIONS, "numpy"], cse=True)
     rng = np.random.default_rng(7 + n)
@@ -118,12 +113,12 @@ def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_d
         assert ev_z[2:4] == pytest.approx(ev_x[2:4], rel=1e-12)  # sigma1, sigma2 are v', omega' in both
 
 
-def test_accurate_kernels_deep_in_the_speed_gap(kernel_dir):
+def test_accurate_kernels_deep_in_the_speed_gap(kernel_dir, symbolic_system):
     """u = 25, r = 15: S1 ~ 1e-20, S2 ~ 7e-13. Reference: SymPy in z at 50 digits (no clamps for n=1, q=m=0)."""
     n, q, m = 1, 0, 0
     shape = layout.Shape(n, q, m)
     module = kernels.load(n, q, m, "exact", directory=kernel_dir, quiet=True)
-    acc = model.accurate_system(model.build_system(n, q, m))
+    acc = model.accurate_system(symbolic_system(n, q, m, "exact"))
     rng = np.random.default_rng(3)
     p = check.random_params(shape, rng)
     x = _admissible(module, shape, p, rng)

@@ -22,9 +22,12 @@ import sympy as sp
 
 from ntrailer_sym import check, kernels, layout, model
 
-# (n, q, m, mdt): every n in 0..3, both ellipse modes for the smallest shape
-SHAPES = [(0, 1, 1, "exact"), (0, 1, 1, "paper"), (1, 2, 1, "exact"), (2, 1, 2, "exact"), (3, 1, 1, "exact"),
-          (1, 0, 2, "exact"), (1, 2, 0, "paper")]  # and shapes with no ellipses or no segments
+# (n, q, m, mdt): every n in 0..3, both ellipse modes for the smallest shape, and shapes with no
+# ellipses or no segments; two obstacles of a kind where q or m is 2 (the obstacle loops are runtime
+# loops, so larger counts run the same code). (0, 1, 1) and (1, 2, 1) are shared with
+# test_coordinates (session fixtures: one SymPy derivation and one compiled module per shape).
+SHAPES = [(0, 1, 1, "exact"), (0, 1, 1, "paper"), (1, 2, 1, "exact"), (2, 1, 1, "exact"), (3, 1, 1, "exact"),
+          (1, 0, 2, "exact"), (1, 2, 0, "paper")]
 STATES = 6
 MIN_BARRIER = 1e-2  # admissible, and not so close to the boundary that L-dot is ill-conditioned
 REL_SYMPY = 1e-9
@@ -64,11 +67,11 @@ def _admissible_state(module: ModuleType, shape: layout.Shape, p: np.ndarray, rn
 
 
 @pytest.fixture(scope="module", params=SHAPES, ids=lambda s: "n{}_q{}_m{}_{}".format(*s))
-def case(request, tmp_path_factory) -> Case:
+def case(request, kernel_dir, symbolic_system) -> Case:
     n, q, m, mdt = request.param
     shape = layout.Shape(n, q, m)
-    module = kernels.load(n, q, m, mdt, directory=tmp_path_factory.mktemp("kernels"), quiet=True)
-    system = model.build_system(n, q, m, mdt)
+    module = kernels.load(n, q, m, mdt, directory=kernel_dir, quiet=True)
+    system = symbolic_system(n, q, m, mdt)
     # one lambdify for all three: the rhs contains the gradient, so CSE shares it (faster)
     symbolic = model.lambdify_system(system, [system.lyapunov, *system.gradient, *model.closed_loop_rhs(system)])
     rng = np.random.default_rng(1000 * n + 100 * q + 10 * m + (mdt == "paper"))

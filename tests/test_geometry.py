@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -391,9 +390,8 @@ def test_report_without_obstacles() -> None:
 
 # ----------------------------------------------------------------------------- generated barriers
 @pytest.fixture(scope="module")
-def mods(tmp_path_factory) -> dict[str, object]:
-    directory: Path = tmp_path_factory.mktemp("kernels")
-    return {mdt: kernels.load(N, Q, M, mdt, directory=directory, quiet=True) for mdt in ("exact", "paper")}
+def mods(kernel_dir) -> dict[str, object]:
+    return {mdt: kernels.load(N, Q, M, mdt, directory=kernel_dir, quiet=True) for mdt in ("exact", "paper")}
 
 
 def test_barrier_index_matches_layout_names() -> None:

@@ -177,8 +177,9 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
 
 
 def test_ctrl_c_at_random_moments_leaves_a_resumable_table(tmp_path, env):
-    seen = _interrupt_rounds(tmp_path, env, rounds=15, runs=240, seed=1)
-    assert seen.get("interrupted", 0) >= 8, seen  # most rounds really were interrupted mid-sweep
+    # 8 rounds of the random moments (test_ctrl_c_stress_long, under -m slow, runs 40)
+    seen = _interrupt_rounds(tmp_path, env, rounds=8, runs=240, seed=1)
+    assert seen.get("interrupted", 0) >= 4, seen  # most rounds really were interrupted mid-sweep
 
 
 @pytest.mark.slow
