@@ -142,6 +142,7 @@ def test_run_missing_file_exit_2(tmp_path):
 
 
 def test_check_passes_and_prints_errors(env, capsys):
-    assert cli.main(["check", "--n", "0", "--q", "1", "--m", "1", "--states", "3"]) == 0
+    # the command's path on the smallest shape (the derivation itself: test_derivation, test_coordinates)
+    assert cli.main(["check", "--n", "0", "--q", "0", "--m", "0", "--states", "3"]) == 0
     out = capsys.readouterr().out
     assert "PASS" in out and "max rel error" in out

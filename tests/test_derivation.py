@@ -26,8 +26,9 @@ from ntrailer_sym import check, kernels, layout, model
 # ellipses or no segments; two obstacles of a kind where q or m is 2 (the obstacle loops are runtime
 # loops, so larger counts run the same code). (0, 1, 1) and (1, 2, 1) are shared with
 # test_coordinates (session fixtures: one SymPy derivation and one compiled module per shape).
-SHAPES = [(0, 1, 1, "exact"), (0, 1, 1, "paper"), (1, 2, 1, "exact"), (2, 1, 1, "exact"), (3, 1, 1, "exact"),
-          (1, 0, 2, "exact"), (1, 2, 0, "paper")]
+# The paper ellipse mode runs by default with (1, 2, 0); with the smallest shape under -m slow.
+SHAPES = [(0, 1, 1, "exact"), pytest.param((0, 1, 1, "paper"), marks=pytest.mark.slow), (1, 2, 1, "exact"),
+          (2, 1, 1, "exact"), (3, 1, 1, "exact"), (1, 0, 2, "exact"), (1, 2, 0, "paper")]
 STATES = 6
 MIN_BARRIER = 1e-2  # admissible, and not so close to the boundary that L-dot is ill-conditioned
 REL_SYMPY = 1e-9
