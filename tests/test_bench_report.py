@@ -3,12 +3,24 @@ every other section (escape benchmark, tune, notes kept by hand) as it is, where
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
+BENCH = Path(__file__).resolve().parent.parent / "bench"
 
-import common  # noqa: E402
+
+def _bench_module(name: str):  # noqa: ANN202
+    """A bench/ script as a module (bench/ is not a package; run_all.py imports ``common`` by name)."""
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, BENCH / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+common = _bench_module("common")
 
 OLD = """# Benchmarks
 
@@ -81,8 +93,7 @@ def test_a_section_script_keeps_the_preamble_and_every_other_section():
 
 
 def test_run_all_claims_every_heading_it_writes():
-    import run_all
-
-    src = (Path(run_all.__file__)).read_text()
+    run_all = _bench_module("run_all")
+    src = (BENCH / "run_all.py").read_text()
     written = [line.split('"')[1] for line in src.splitlines() if '"## ' in line and "L +=" in line]
     assert written and all(run_all._generated(h) for h in written), written
