@@ -8,17 +8,15 @@ movements of both trains.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, replace
-from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
 from . import geometry, layout, multi_geometry, multi_kernels
-from .integrate import FAILURE_KINDS, METHODS, OUTCOMES, IntegrationOptions, check_preallocated_records
+from .integrate import METHODS, OUTCOMES, IntegrationOptions, check_record_bytes, failure_text, run_growing
 from .multi import MultiScenario, rectangles
 
 
@@ -77,34 +75,27 @@ def integrate(module: ModuleType, scenario: MultiScenario, options: IntegrationO
         raise ValueError("scenario does not match the module's trains")
     tab_a, tab_b = METHODS[options.method].arrays()
     record_dt = options.dt * options.record_every
-    check_preallocated_records(options, x0.size + 4)  # bounded memory (the loop sizes records up front)
-    capacity = int(np.floor(options.t_final / record_dt)) + 3
-    rec_t, rec_x, rec_s = np.empty(capacity), np.empty((capacity, x0.size)), np.empty((capacity, 4))
-    counters = np.zeros(8)
+    check_record_bytes(options, x0.size + 4)  # bounded memory: what the record buffer may grow to
     xoff = scenario.state_offsets()
     targets = np.array([t.target for t in scenario.trains], dtype=float)
     radii = np.array([t.target_radius for t in scenario.trains], dtype=float)
     common = (options.v_tol, options.w_tol, options.stall_time)
-    start = time.perf_counter()
+    start = time.perf_counter()  # a zero-length run first: numba's compile or cache load is not run time
     module.integrate(x0, p, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol, options.l_atol,
-                     xoff, targets, radii, *common, 1, rec_t, rec_x, rec_s, counters)
+                     xoff, targets, radii, *common, 1, np.empty(2), np.empty((2, x0.size)), np.empty((2, 4)),
+                     np.zeros(16))
     compile_time = time.perf_counter() - start
-    start = time.perf_counter()
-    module.integrate(x0, p, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
-                     options.l_atol, xoff, targets, radii, *common, options.max_steps, rec_t, rec_x, rec_s, counters)
-    wall = time.perf_counter() - start
-    nrec = int(counters[2])
-    outcome = OUTCOMES[int(counters[3])]
-    failure = ""
-    if outcome == "left-domain":
-        index, kind = int(counters[4]), int(counters[6])
-        failure = (f"{FAILURE_KINDS[kind]} at t={counters[5]:.6g} with dt below {options.dt_min:g}: "
-                   f"{barrier_name(scenario, module, index) if index >= 0 else 'no single barrier'}")
-        if kind == 2:
-            failure += f" (L rose by {counters[7]:.3e})"
-    return MultiTrajectory(rec_t[:nrec].copy(), rec_x[:nrec].copy(), rec_s[:nrec, 0].copy(), rec_s[:nrec, 1].copy(),
-                           rec_s[:nrec, 2].copy(), rec_s[:nrec, 3].copy(), outcome, int(counters[0]),
-                           int(counters[1]), float(counters[5]), failure, wall, compile_time)
+
+    def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
+        module.integrate(x, p, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
+                         options.l_atol, xoff, targets, radii, *common, options.max_steps, rec_t, rec_x, rec_s,
+                         counters)
+
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, 4, options.records_bound)
+    failure = failure_text(counters, options, lambda index: barrier_name(scenario, module, index))
+    return MultiTrajectory(rec_t, rec_x, rec_s[:, 0].copy(), rec_s[:, 1].copy(), rec_s[:, 2].copy(),
+                           rec_s[:, 3].copy(), OUTCOMES[int(counters[3])], int(counters[0]), int(counters[1]),
+                           float(counters[5]), failure, wall, compile_time)
 
 
 def ldot_identity(scenario: MultiScenario, traj: MultiTrajectory) -> np.ndarray:
@@ -164,18 +155,6 @@ def run(scenario: MultiScenario, *, options: IntegrationOptions | None = None,
     module = module or kernels_for(scenario)
     traj = integrate(module, scenario, options)
     return MultiResult(scenario, traj, summarize(scenario, traj))
-
-
-def write_outputs(result: MultiResult, out_dir: Path) -> list[Path]:
-    out_dir.mkdir(parents=True, exist_ok=True)
-    npz, js = out_dir / "trajectory.npz", out_dir / "summary.json"
-    tmp = out_dir / "trajectory.tmp.npz"
-    result.trajectory.save(tmp)
-    tmp.replace(npz)
-    tmp_js = out_dir / "summary.json.tmp"
-    tmp_js.write_text(json.dumps(result.summary, indent=2) + "\n")
-    tmp_js.replace(js)
-    return [npz, js]
 
 
 # ----------------------------------------------------------------------------- verification
@@ -246,49 +225,22 @@ def quick_options(scenario: MultiScenario) -> IntegrationOptions:
 
 
 # ----------------------------------------------------------------------------- bundled scenarios
+def _row(row: dict) -> str:
+    trains = ", ".join(f"{t['train']} {t['status']}" for t in row["trains"])
+    return (f"| {row['scenario']} | {row['outcome']} ({trains}) | {row['time_to_converge'] or '-'} | "
+            f"{row['min_clearance']:.3f} | {row['min_train_train_clearance']:.3f} | "
+            f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
+            f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``python -m ntrailer_sym.multi_run`` (``make trains``): run, verify and draw the bundled
     several-trains scenarios (scenarios/trains/*.toml); one table row each, exit 1 if a check fails."""
-    import argparse
-    import sys
+    from . import bundled, multi, multi_plots
 
-    from . import multi, multi_plots, plots
-    from .kernels import PROJECT_ROOT
-    from .scenario import ScenarioError
-
-    parser = argparse.ArgumentParser(prog="python -m ntrailer_sym.multi_run", description=main.__doc__)
-    parser.add_argument("--out", default="out", help="output folder; OUT/<name>/ per scenario (default out)")
-    parser.add_argument("--scenarios", nargs="+", help="TOML files (default: scenarios/trains/*.toml)")
-    parser.add_argument("--animate", action="store_true", help="also write an animation per scenario")
-    parser.add_argument("--docs", metavar="DIR", help="also write DIR/<name>.png (README figure)")
-    args = parser.parse_args(argv)
-    rows = []
-    for path in args.scenarios or sorted((PROJECT_ROOT / "scenarios" / "trains").glob("*.toml")):
-        try:
-            ms = multi.load_multi(path)
-        except ScenarioError as err:
-            print(f"multi_run: error: {err}", file=sys.stderr)
-            return 2
-        module = kernels_for(ms)
-        run(ms, options=quick_options(ms), module=module)  # compile outside the timing
-        result = run(ms, module=module)
-        row = verify(ms, result.trajectory)
-        target = Path(args.out) / ms.name
-        write_outputs(result, target)
-        (target / "verification.json").write_text(json.dumps(row, indent=2) + "\n")
-        multi_plots.write_figures(ms, result.trajectory, target)
-        if args.animate:
-            multi_plots.write_animation(ms, result.trajectory, target / plots.animation_filename())
-        if args.docs:
-            Path(args.docs).mkdir(parents=True, exist_ok=True)
-            multi_plots.trajectory_figure(ms, result.trajectory).savefig(Path(args.docs) / f"{ms.name}.png", dpi=62)
-        rows.append(row)
-        trains = ", ".join(f"{t['train']} {t['status']}" for t in row["trains"])
-        print(f"| {row['scenario']} | {row['outcome']} ({trains}) | {row['time_to_converge'] or '-'} | "
-              f"{row['min_clearance']:.3f} | {row['min_train_train_clearance']:.3f} | "
-              f"{row['min_clearance_between_records_bound']:.3f} | {row['Ldot_max_rel_deviation']:.1e} | "
-              f"{row['wall_time']:.2f} | {'ok' if row['ok'] else 'CHECK FAILED'} |", flush=True)
-    return 0 if all(r["ok"] for r in rows) else 1
+    kind = bundled.BundledKind("multi_run", "trains", multi.load_multi, kernels_for, run,
+                               lambda r: verify(r.scenario, r.trajectory), multi_plots, _row)
+    return bundled.main(kind, main.__doc__, argv)
 
 
 if __name__ == "__main__":
