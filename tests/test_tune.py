@@ -454,7 +454,8 @@ def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
     script.write_text(SLOW_SCRIPT.format(delay=0.4))
     out = tmp_path / "out"
     url = f"sqlite:///{out / 'study.db'}"
-    proc = subprocess.Popen([sys.executable, str(script), str(TINY_SPEC), str(out), "10", "2"], env=_env(),
+    # asked for far more trials than it can finish before the kill, however slow this machine is
+    proc = subprocess.Popen([sys.executable, str(script), str(TINY_SPEC), str(out), "200", "2"], env=_env(),
                             stderr=subprocess.PIPE)
     deadline = time.monotonic() + 300
     # kill once 3 trials are done and one is surely in flight (each trial sleeps 0.4 s first)
@@ -469,11 +470,12 @@ def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
     study = optuna.load_study(study_name="tiny_ellipse", storage=url)
     running = [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
     assert 1 <= len(running) <= 2  # in flight when killed
-    m = run_tune(TINY_SPEC, out, trials=10, workers=2, progress=False)
+    target = len(before) + 4  # room for the retries of the in-flight trials and new ones
+    m = run_tune(TINY_SPEC, out, trials=target, workers=2, progress=False)
     study = optuna.load_study(study_name="tiny_ellipse", storage=url)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
-    assert m["trials_done"] == len(complete) == 10
+    assert m["trials_done"] == len(complete) == target
     assert not [t for t in study.trials if t.state in (optuna.trial.TrialState.RUNNING,
                                                       optuna.trial.TrialState.WAITING)]
     for number, (params, values) in before.items():  # finished trials kept as they were
