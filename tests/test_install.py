@@ -220,8 +220,10 @@ def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(whe
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
+    # without PYTHONPATH: a checkout on it (with its .egg-info) would make pip think the wheel installed
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     proc = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "--no-index",
-                           "-q", str(wheel)], capture_output=True, text=True, timeout=300)
+                           "-q", str(wheel)], capture_output=True, text=True, timeout=300, env=clean)
     assert proc.returncode == 0, proc.stderr[-3000:]
     site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                                capture_output=True, text=True, check=True).stdout.strip())
