@@ -922,7 +922,18 @@ def write_report(results: dict, path: Path) -> None:
     if stray:  # a heading renamed here must be renamed in GENERATED too, or the old section would stay
         raise ValueError(f"headings missing from GENERATED: {stray}")
     old = path.read_text() if path.exists() else ""
-    path.write_text(common.merge_sections(old, text, _generated, own_preamble=True))
+    path.write_text(common.merge_sections(old, text, owned_by_run(text, partial=meta.get("partial", False)),
+                                          own_preamble=not meta.get("partial", False)))
+
+
+def owned_by_run(text: str, *, partial: bool):  # noqa: ANN201
+    """Which of the file's sections this run's text replaces. A full run owns every GENERATED
+    heading (one it no longer writes is dropped); a partial run (``--only``) replaces just the
+    result sections it wrote, and keeps the preamble, the targets and every section it did not run."""
+    if not partial:
+        return _generated
+    written = {h for h, _ in common.split_sections(text)[1]}
+    return lambda h: _generated(h) and h in written and not h.startswith(("## Targets", "## Errors during the run"))
 
 
 # The sections write_report writes (heading prefixes): a rerun replaces these and the preamble;
@@ -945,7 +956,9 @@ def main() -> int:
     ap.add_argument("--json", type=Path, help="raw results (default bench/last_run.json or bench/last_quick.json)")
     args = ap.parse_args()
     output = args.output or (common.BENCH / "BENCHMARKS.quick.md" if args.quick else common.ROOT / "BENCHMARKS.md")
-    raw = args.json or (common.BENCH / ("last_quick.json" if args.quick else "last_run.json"))
+    # a partial run (--only) keeps the full run's raw results
+    raw = args.json or (common.BENCH / ("last_quick.json" if args.quick else
+                                        "last_partial.json" if args.only else "last_run.json"))
     only = set(args.only or (*SECTIONS, "naive", "analysis"))
     command = "python3 bench/run_all.py" + (" --quick" if args.quick else "") + (
         f" --only {' '.join(args.only)}" if args.only else "")
@@ -966,7 +979,7 @@ def _run(args: argparse.Namespace, only: set, command: str, output: Path, raw: P
     meta = {"command": command, "date": common.now_utc(), "quick": args.quick, "machine": mach,
             "machine_short": f"{mach['cpu']}, {mach['cores']} cores, {mach['memory']}, Python {mach['python']}, "
                              f"numba {mach['numba']}",
-            "load_start": common.loadavg()}
+            "load_start": common.loadavg(), "partial": bool(args.only)}
     results: dict = {"meta": meta, "errors": []}
     t0 = time.perf_counter()
     log(f"{command}: load {meta['load_start']}")

@@ -97,3 +97,19 @@ def test_run_all_claims_every_heading_it_writes():
     src = (BENCH / "run_all.py").read_text()
     written = [line.split('"')[1] for line in src.splitlines() if '"## ' in line and "L +=" in line]
     assert written and all(run_all._generated(h) for h in written), written
+
+
+def test_a_partial_run_replaces_only_the_sections_it_ran():
+    run_all = _bench_module("run_all")
+    old = OLD.replace("## Targets", "## 2. numba\n\nold numba table\n\n## Targets")
+    partial = "# Benchmarks\n\nWritten on day 2 (--only numba).\n\n## 2. numba\n\nnew numba table\n\n## Targets\n\npartial\n"
+    merged = common.merge_sections(old, partial, run_all.owned_by_run(partial, partial=True), own_preamble=False)
+    body = dict(common.split_sections(merged)[1])
+    assert "day 1" in merged and "day 2" not in merged  # the full run's preamble stays
+    assert "old gen table" in body["## 1. Generation"]  # not run: kept
+    assert "new numba table" in body["## 2. numba"] and "old numba table" not in merged
+    assert "old targets" in body["## Targets"] and "partial" not in merged
+    assert "hand-kept escape table" in body["## Escape benchmark"]
+    # a full run still drops an owned section it no longer writes
+    full = common.merge_sections(old, NEW, run_all.owned_by_run(NEW, partial=False), own_preamble=True)
+    assert "old error" not in full and "day 2" in full
