@@ -604,13 +604,19 @@ def _emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str) -> list[str]:
     return out
 
 
+def write_source(name: str, source: str, directory: Path) -> Path:
+    """Write a generated module's source as ``directory/name.py`` unless it is already there
+    unchanged (static, moving-obstacle and several-train modules alike); returns its path."""
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f"{name}.py"
+    if not path.exists() or path.read_text() != source:
+        tmp = path.with_suffix(".py.tmp")
+        tmp.write_text(source)
+        tmp.replace(path)  # atomic: a reader never sees half a module
+    return path
+
+
 def write_module(n: int, q: int, m: int, mdt: str, directory: Path) -> Path:
     """Write the module for a shape into ``directory``; returns its path."""
     gm = generate(n, q, m, mdt)
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{gm.name}.py"
-    if not path.exists() or path.read_text() != gm.source:
-        tmp = path.with_suffix(".py.tmp")
-        tmp.write_text(gm.source)
-        tmp.replace(path)  # atomic: a reader never sees half a module
-    return path
+    return write_source(gm.name, gm.source, directory)

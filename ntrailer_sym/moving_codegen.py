@@ -330,11 +330,5 @@ def _emit_rhs(shape: Shape, blocks: dict[str, Block], comp: Block, offs: dict[st
 
 def write_module(n: int, q: int, m: int, mdt: str, directory: Path) -> Path:
     gm = generate(n, q, m, mdt)
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{gm.name}.py"
-    if not path.exists() or path.read_text() != gm.source:
-        tmp = path.with_suffix(".py.tmp")
-        tmp.write_text(gm.source)
-        tmp.replace(path)
-    return path
+    return codegen.write_source(gm.name, gm.source, directory)
 

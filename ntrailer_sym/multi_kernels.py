@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
-from . import kernels, multi_codegen
+from . import codegen, kernels, multi_codegen
 
 _LOADED: dict[tuple[str, str], ModuleType] = {}
 
@@ -18,13 +18,7 @@ def trains_dir() -> Path:
 
 def write_module(ns: tuple[int, ...], q: int, m: int, mdt: str, directory: Path) -> Path:
     gm = multi_codegen.generate(ns, q, m, mdt)
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"{gm.name}.py"
-    if not path.exists() or path.read_text() != gm.source:
-        tmp = path.with_suffix(".py.tmp")
-        tmp.write_text(gm.source)
-        tmp.replace(path)
-    return path
+    return codegen.write_source(gm.name, gm.source, directory)
 
 
 def load(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact", *, directory: Path | None = None,
