@@ -135,3 +135,60 @@ def test_sampler_state_in_system_attrs_goes_both_ways(url):
     again = _local(url, optuna.samplers.CmaEsSampler(seed=0, n_startup_trials=2))
     again.sync()
     assert [t.system_attrs for t in again.study.trials] == [t.system_attrs for t in stored]
+
+
+@pytest.fixture
+def not_utc(monkeypatch):
+    """Local time is not UTC (Optuna stores UTC and shows local time)."""
+    import time
+
+    monkeypatch.setenv("TZ", "America/New_York")
+    time.tzset()
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+def test_lean_trial_read_matches_optunas_own(url, not_utc):
+    """The copy reads other processes' trials with its own queries (no user attributes):
+    every other field must be what Optuna's get_trial reads, for every kind of value."""
+    other = optuna.create_study(study_name="s", storage=url, directions=["minimize", "maximize"])
+    c = optuna.distributions.CategoricalDistribution(["exact", "bound", None])
+    lf = FloatDistribution(1e-6, 1.0, log=True)
+    other.add_trial(optuna.trial.create_trial(params={"x": 0.5, "k": 2, "c": "bound", "l": 1e-3},
+                                              distributions={"x": X, "k": K, "c": c, "l": lf}, values=[3.0, math.inf],
+                                              user_attrs={"big": list(range(50))}, system_attrs={"s": {"a": [1, 2]}},
+                                              intermediate_values={0: 1.0, 3: math.nan, 5: -math.inf}))
+    other.add_trial(optuna.trial.create_trial(params={"c": None}, distributions={"c": c}, values=[-math.inf, -2.5]))
+    other.add_trial(optuna.trial.create_trial(params={"x": -0.25}, distributions={"x": X}, state=TrialState.FAIL))
+    running = other.ask()
+    running.suggest_float("x", -1.0, 1.0)
+    local = LocalStudy(st.open_storage(url), other, optuna.samplers.RandomSampler(seed=1), ["minimize", "maximize"])
+    truth = {t._trial_id: t for t in st.open_storage(url).get_all_trials(other._study_id)}
+    assert len(truth) == 4
+    mine = {t._trial_id: t for t in local._read_trials(sorted(truth))}
+    assert local._lean  # read the lean way, not through the fallback
+    assert mine.keys() == truth.keys()
+    for tid, t in truth.items():
+        m = mine[tid]
+        assert m.user_attrs == {}
+        for field in ("number", "state", "values", "params", "distributions", "system_attrs", "datetime_start",
+                      "datetime_complete"):
+            assert getattr(m, field) == getattr(t, field), (tid, field)
+        assert m.intermediate_values.keys() == t.intermediate_values.keys()
+        for step, v in t.intermediate_values.items():
+            assert v == m.intermediate_values[step] or (math.isnan(v) and math.isnan(m.intermediate_values[step]))
+
+
+def test_sync_of_more_trials_than_one_query_list_takes(url, monkeypatch):
+    """A resumed process copies the whole study: ids go in several IN lists."""
+    import ntrailer_sym.tune.local as local_module
+
+    monkeypatch.setattr(local_module, "ID_CHUNK", 7)
+    other = optuna.create_study(study_name="s", storage=url)
+    for i in range(23):
+        other.add_trial(optuna.trial.create_trial(params={"x": i / 23}, distributions={"x": X}, value=float(i)))
+    local = _local(url)
+    assert local.sync() == (23, 0, 0) and local._lean
+    assert sorted(t.value for t in local.study.trials) == [float(i) for i in range(23)]
+    assert sorted(t.params["x"] for t in local.study.trials) == [i / 23 for i in range(23)]

@@ -9,7 +9,10 @@ record, in a few transactions of its own:
 - before every ask, ``sync`` reads (trial id, state) of every trial of the RDB study in one
   query and copies into memory the trials it has not seen and those whose state changed (other
   workers' and other machines' trials, retries), so the sampler sees all of them: finished ones
-  for its model, RUNNING ones for TPE's constant liar;
+  for its model, RUNNING ones for TPE's constant liar.  Those trials are read in five queries
+  over Optuna's own tables for all of them at once, without their user attributes (the runs,
+  which no sampler reads): Optuna's ``get_trial`` costs ~1.5 ms of ORM work a trial, and
+  with two workers each sync copies about two trials of the other one;
 - ``ask`` samples on the copy, then creates the trial in the RDB study RUNNING, with its
   parameters, their distributions, the sampler's system attributes and the worker's owner
   attribute, in ONE transaction (``create_new_trial(template_trial=...)``): a trial killed in
@@ -27,11 +30,12 @@ attributes, which are copied both ways).
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
 _FINAL = ("COMPLETE", "PRUNED", "FAIL")
-BULK_LOAD = 8  # more new or changed trials than this: read them all in one query, not one by one
+ID_CHUNK = 500  # trial ids per IN (...) list (SQLite allows 999 bound variables before 3.32)
 
 
 def _state_name(raw: Any) -> str:
@@ -52,6 +56,8 @@ class LocalStudy:
         self.study = optuna.create_study(storage=self.mem, sampler=sampler, directions=directions)
         self.mirror: dict[int, tuple[int, str]] = {}  # RDB trial id -> (in-memory trial id, state copied)
         self._sql = True
+        self._lean = True  # trials read with five queries of our own (``_read_trials``)
+        self._datetime_key: str | None = None
 
     # ------------------------------------------------------------------ reading the RDB study
     def _states(self) -> list[tuple[int, str]]:
@@ -86,14 +92,84 @@ class LocalStudy:
             if known is None or (known[1] != state and known[1] not in _FINAL):
                 stale.append(tid)
         if stale:
-            if len(stale) > BULK_LOAD:
-                wanted = set(stale)
-                trials = [t for t in self.rdb.get_all_trials(self.study_id, deepcopy=False) if t._trial_id in wanted]
-            else:
-                trials = [self.rdb.get_trial(tid) for tid in stale]
-            for t in sorted(trials, key=lambda t: t.number):
+            for t in sorted(self._read_trials(stale), key=lambda t: t.number):
                 self._copy(t)
         return done, running, waiting
+
+    def _read_trials(self, trial_ids: list[int]) -> list[Any]:
+        """The trials ``trial_ids`` as FrozenTrials without their user attributes: five queries
+        on Optuna's tables (SQLAlchemy Core, Optuna's column types and decoders) per
+        ``ID_CHUNK`` trials; Optuna's own reads if the schema is another."""
+        if self._lean:
+            try:
+                out = []
+                for i in range(0, len(trial_ids), ID_CHUNK):
+                    out += self._read_chunk(trial_ids[i:i + ID_CHUNK])
+                return out
+            except Exception:  # noqa: BLE001 - another schema or Optuna version: the slow way
+                self._lean = False
+        if len(trial_ids) > 8:
+            wanted = set(trial_ids)
+            return [t for t in self.rdb.get_all_trials(self.study_id, deepcopy=False) if t._trial_id in wanted]
+        return [self.rdb.get_trial(tid) for tid in trial_ids]
+
+    def _read_chunk(self, ids: list[int]) -> list[Any]:
+        import sqlalchemy as sa
+        from optuna.distributions import json_to_distribution
+        from optuna.storages._rdb import models
+
+        T, P, V = models.TrialModel.__table__, models.TrialParamModel.__table__, models.TrialValueModel.__table__
+        S, I = models.TrialSystemAttributeModel.__table__, models.TrialIntermediateValueModel.__table__
+        with self.rdb.engine.connect() as conn:
+            heads = conn.execute(sa.select(T.c.trial_id, T.c.number, T.c.state, T.c.datetime_start,
+                                           T.c.datetime_complete).where(T.c.trial_id.in_(ids))).all()
+            params = conn.execute(sa.select(P.c.trial_id, P.c.param_name, P.c.param_value, P.c.distribution_json)
+                                  .where(P.c.trial_id.in_(ids)).order_by(P.c.param_id)).all()
+            values = conn.execute(sa.select(V.c.trial_id, V.c.objective, V.c.value, V.c.value_type)
+                                  .where(V.c.trial_id.in_(ids))).all()
+            system = conn.execute(sa.select(S.c.trial_id, S.c.key, S.c.value_json).where(S.c.trial_id.in_(ids))).all()
+            steps = conn.execute(sa.select(I.c.trial_id, I.c.step, I.c.intermediate_value, I.c.intermediate_value_type)
+                                 .where(I.c.trial_id.in_(ids))).all()
+        parts: dict[int, dict] = {tid: {"params": {}, "dists": {}, "values": {}, "system": {}, "steps": {}}
+                                  for tid, *_ in heads}
+        for tid, name, internal, dist_json in params:
+            dist = json_to_distribution(dist_json)
+            parts[tid]["dists"][name] = dist
+            parts[tid]["params"][name] = dist.to_external_repr(internal)
+        for tid, objective, value, kind in values:
+            parts[tid]["values"][objective] = models.TrialValueModel.stored_repr_to_value(value, kind)
+        for tid, key, value_json in system:
+            parts[tid]["system"][key] = json.loads(value_json)
+        for tid, step, value, kind in steps:
+            parts[tid]["steps"][step] = models.TrialIntermediateValueModel.stored_repr_to_intermediate_value(value,
+                                                                                                               kind)
+        out = []
+        for tid, number, state, start, complete in heads:
+            p = parts[tid]
+            values_list = [p["values"][k] for k in sorted(p["values"])] or None
+            out.append(self.optuna.trial.FrozenTrial(
+                number=number, state=state, value=None, values=values_list,
+                datetime_start=self._datetime(start), datetime_complete=self._datetime(complete),
+                params=p["params"], distributions=p["dists"], user_attrs={}, system_attrs=p["system"],
+                intermediate_values=p["steps"], trial_id=tid))
+        return out
+
+    def _datetime(self, stored: Any) -> Any:
+        """A stored datetime column as Optuna's TrialModel presents it (naive local time from
+        the naive UTC column since Optuna 4.x; the column as it is before)."""
+        if stored is None:
+            return None
+        if self._datetime_key is None:
+            import sqlalchemy as sa
+            from optuna.storages._rdb import models
+
+            mapper = sa.inspect(models.TrialModel)
+            self._datetime_key = mapper.get_property_by_column(models.TrialModel.__table__.c.datetime_start).key
+        from optuna.storages._rdb import models
+
+        row = models.TrialModel()
+        setattr(row, self._datetime_key, stored)
+        return row.datetime_start
 
     def _copy(self, t: Any) -> None:
         TrialState = self.optuna.trial.TrialState
