@@ -354,15 +354,18 @@ class _Heartbeat:
 
 # ============================================================================ workers
 def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path, contexts: list[dict],
-                seed: int, report: Callable[[tuple], None]) -> int:
+                seed: int, report: Callable[[tuple], None], storage: Any = None) -> int:
     """Run trials until the study holds ``n_target`` done or in-flight trials.
 
     The sampler works on this process's in-memory copy of the study (``local.LocalStudy``),
     synchronised from the storage before every ask; WAITING trials (enqueued points, retries)
-    are taken with Optuna's own ask on the storage."""
+    are taken with Optuna's own ask on the storage.  ``storage``: run_tune's storage object
+    for ``url`` (in a forked worker: its engine disposed just before the fork, so the worker
+    opens connections of its own), which saves opening another (~15-35 ms a worker)."""
     from .local import LocalStudy
 
-    storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
+    if storage is None:
+        storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
     # the storage's own sampler only fills what an enqueued point leaves open: another stream
     study = _optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed ^ 0x5BD1E995))
     local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
@@ -437,7 +440,7 @@ def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict],
     return ran
 
 
-def _child_main(conn: Any, args: tuple) -> None:
+def _child_main(conn: Any, args: tuple, storage: Any) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's
     if sys.platform.startswith("linux"):
         try:
@@ -447,7 +450,7 @@ def _child_main(conn: Any, args: tuple) -> None:
         except (OSError, AttributeError):  # pragma: no cover
             pass
     try:
-        worker_loop(*args, report=conn.send)
+        worker_loop(*args, report=conn.send, storage=storage)
         code = 0
     except BaseException as err:  # noqa: BLE001
         conn.send(("error", f"{type(err).__name__}: {err}"))
@@ -577,7 +580,6 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     t_compile = time.perf_counter() - t_compile
     bar = Progress(spec, n_target, done0, best_summary(study, spec), progress and done0 < n_target)
     storage.remove_session()
-    storage.engine.dispose()  # forked workers open their own connections
     ran = 0
     t_trials, cpu_trials = time.perf_counter(), time.process_time()
     try:
@@ -598,9 +600,9 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
             seeds = [process_seed(spec, trials_before, rounds * 1000 + w) for w in range(k)]
             rounds += 1
             if k == 1:
-                ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update)
+                ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update, storage)
             else:
-                ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds)
+                ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds, storage)
     finally:
         bar.close()
     t_trials = time.perf_counter() - t_trials
@@ -619,8 +621,13 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
 
 
 def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: list[dict], bar: Progress,
-                seeds: list[int]) -> int:
+                seeds: list[int], storage: Any) -> int:
     """Fork one worker per seed; read their events until every one has exited.
+
+    The workers take ``storage`` with them: its session is removed and its engine's pool
+    emptied right before the fork (SQLAlchemy's way for forked processes), so no database
+    connection is shared and each worker opens its own; this process uses ``storage`` again
+    only after every worker has exited.
 
     Each worker reports on its own pipe, whose only writing end it holds: the parent wakes
     on an event or on the end of the pipe (the worker exited, however it died), never on a
@@ -633,12 +640,14 @@ def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: l
 
     ctx = mp.get_context("fork")
     procs, readers = [], []
+    storage.remove_session()
+    storage.engine.dispose()  # no pooled connection crosses the fork
     gc.freeze()
     try:
         for w in range(len(seeds)):
             reader, writer = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child_main, args=(writer, (spec, url, n_target, w, lock, contexts, seeds[w])),
-                               daemon=False)
+            proc = ctx.Process(target=_child_main, daemon=False,
+                               args=(writer, (spec, url, n_target, w, lock, contexts, seeds[w]), storage))
             proc.start()
             writer.close()  # the worker's end only: its exit ends the pipe
             procs.append(proc)
