@@ -192,3 +192,38 @@ def test_sync_of_more_trials_than_one_query_list_takes(url, monkeypatch):
     assert local.sync() == (23, 0, 0) and local._lean
     assert sorted(t.value for t in local.study.trials) == [float(i) for i in range(23)]
     assert sorted(t.params["x"] for t in local.study.trials) == [i / 23 for i in range(23)]
+
+
+def test_reclaim_fails_and_retries_only_this_machines_dead_trials(url):
+    """Owners are read with one query of our own: a RUNNING trial whose process on this
+    machine is gone is failed and re-enqueued with its parameters; trials of a live process,
+    of another machine (left to the heartbeat) or with no owner are left running."""
+    import os
+    import subprocess
+    import sys
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    storage = st.open_storage(url)
+    study = optuna.create_study(study_name="s", storage=storage)
+    owners = {"dead": f"{st._HOST}:{dead.pid}", "alive": f"{st._HOST}:{os.getpid()}", "elsewhere": "other-host:1",
+              "none": None}
+    trials = {}
+    for name, owner in owners.items():
+        t = study.ask()
+        t.suggest_float("x", -1.0, 1.0)
+        if owner is not None:
+            t.set_user_attr("worker", owner)
+        trials[name] = t
+    finished = study.ask()
+    finished.set_user_attr("worker", owners["dead"])
+    study.tell(finished, 1.0)
+    assert st.reclaim_dead_trials(study, storage) == 1
+    seen = {t.number: t for t in _fresh(url).trials}
+    assert seen[trials["dead"].number].state == TrialState.FAIL
+    for name in ("alive", "elsewhere", "none"):
+        assert seen[trials[name].number].state == TrialState.RUNNING, name
+    assert seen[finished.number].state == TrialState.COMPLETE
+    (retry,) = [t for t in seen.values() if t.state == TrialState.WAITING]
+    assert retry.params == trials["dead"].params
+    assert st.reclaim_dead_trials(study, storage) == 0  # failed once, not again

@@ -222,17 +222,16 @@ _HOST = socket.gethostname()
 
 def reclaim_dead_trials(study: Any, storage: Any) -> int:
     """Fail (and re-enqueue, via the storage's retry callback) RUNNING trials whose process
-    is gone: by pid for this machine, by heartbeat age for others.  Returns how many.
-    Reads only the RUNNING trials (one SQL query for their ids on an RDB storage)."""
+    is gone: by pid for this machine, by heartbeat age for others (Optuna's
+    ``fail_stale_trials``).  Returns how many it failed by pid.  Reads only the RUNNING
+    trials' ids and owners (one SQL query on an RDB storage)."""
     optuna = _optuna()
     from optuna.trial import TrialState
 
     count = 0
-    for trial_id in _running_trial_ids(study, storage):
-        t = storage.get_trial(trial_id)
-        owner = t.user_attrs.get("worker", "")
+    for trial_id, owner in _running_trial_owners(study, storage):
         host, _, pid = owner.rpartition(":")
-        if t.state != TrialState.RUNNING or host != _HOST or not pid.isdigit() or _alive(int(pid)):
+        if host != _HOST or not pid.isdigit() or _alive(int(pid)):
             continue
         try:
             if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
@@ -243,17 +242,17 @@ def reclaim_dead_trials(study: Any, storage: Any) -> int:
                 if callback is not None:
                     callback(study, storage.get_trial(trial_id))
         except optuna.exceptions.UpdateFinishedTrialError:
-            pass
-    before = state_counts(study, storage).get(TrialState.FAIL.name, 0)
+            pass  # finished meanwhile (a trial is only ever failed while RUNNING)
     optuna.storages.fail_stale_trials(study)
-    return count + state_counts(study, storage).get(TrialState.FAIL.name, 0) - before
+    return count
 
 
 def _engine(storage: Any) -> Any:
     return getattr(storage, "engine", None) or getattr(getattr(storage, "_backend", None), "engine", None)
 
 
-def _running_trial_ids(study: Any, storage: Any) -> list[int]:
+def _running_trial_owners(study: Any, storage: Any) -> list[tuple[int, str]]:
+    """(trial id, owner attribute or "") of the study's RUNNING trials."""
     from optuna.trial import TrialState
 
     engine = _engine(storage)
@@ -262,12 +261,19 @@ def _running_trial_ids(study: Any, storage: Any) -> list[int]:
             from sqlalchemy import text
 
             with engine.connect() as conn:
-                return [int(tid) for (tid,) in conn.execute(
-                    text("SELECT trial_id FROM trials WHERE study_id = :s AND state = :r"),
-                    {"s": study._study_id, "r": TrialState.RUNNING.name}).all()]
+                rows = conn.execute(text(
+                    "SELECT t.trial_id, a.value_json FROM trials t LEFT JOIN trial_user_attributes a "
+                    "ON a.trial_id = t.trial_id AND a.key = 'worker' WHERE t.study_id = :s AND t.state = :r"),
+                    {"s": study._study_id, "r": TrialState.RUNNING.name}).all()
+            owners = []
+            for tid, raw in rows:
+                owner = json.loads(raw) if raw else ""
+                owners.append((int(tid), owner if isinstance(owner, str) else ""))
+            return owners
         except Exception:  # noqa: BLE001 - another schema: the slow way
             pass
-    return [t._trial_id for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
+    return [(t._trial_id, str(t.user_attrs.get("worker", "")))
+            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
 
 
 def state_counts(study: Any, storage: Any = None) -> dict[str, int]:
