@@ -12,8 +12,10 @@ Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the
    time of each of those steps alone;
 2. speed-up: the same 40-trial study of Scenario 1 as it is (converges at 172 s: 17,211
    steps) over integration.l_atol, which leaves every run the same, so every trial costs the
-   same; 1 and 2 workers interleaved, median of 3; the trial loop's wall time (kernels
-   compiled before it).
+   same; 1 and 2 workers interleaved, median of 5; the trial loop's wall time (kernels
+   compiled before it); the same trials' runs alone in one and two processes; each
+   measurement starts on a quiet machine (other processes < 0.1 core over a second, waited
+   for up to 30 s) and records what other processes used meanwhile (/proc/stat).
 
 Usage: python3 bench/tune_bench.py [--quick] [--no-write]
 """
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import statistics
@@ -229,31 +232,99 @@ def bare_runs(spec_path: Path, trials: int, processes: int) -> tuple[float, floa
     return wall, sum(getattr(c1, k) - getattr(c0, k) for k in ("user", "system", "children_user", "children_system"))
 
 
+def own_cpu() -> float:
+    """CPU seconds of this process and of its children that have been waited for."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def machine_cpu() -> tuple[float, float] | None:
+    """(busy, steal) CPU seconds of the whole machine since boot (/proc/stat; None off Linux):
+    busy = user + nice + system + irq + softirq over all cores; steal = time the hypervisor
+    gave this machine's virtual cores to others."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:9]]
+    except OSError:
+        return None
+    tick = os.sysconf("SC_CLK_TCK")
+    user, nice, system, _idle, _iowait, irq, softirq, steal = v
+    return (user + nice + system + irq + softirq) / tick, steal / tick
+
+
+REPEATS = 5  # of each 1- and 2-worker measurement (interleaved)
+QUIET = 0.1  # cores: the machine counts as quiet when other processes use less than this
+QUIET_WAIT = 30.0  # s: at most this long waited for a quiet machine before a measurement
+
+
+def wait_quiet() -> float:
+    """Wait until other processes used < QUIET cores over one second (at most QUIET_WAIT s);
+    the time waited.  The machine is shared: a measurement should not start in the middle
+    of another job's burst (each one then says what the others used, see Outside)."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < QUIET_WAIT:
+        m0, c0, w0 = machine_cpu(), own_cpu(), time.perf_counter()
+        if m0 is None:
+            return 0.0
+        time.sleep(1.0)
+        m1, c1, w1 = machine_cpu(), own_cpu(), time.perf_counter()
+        if (m1[0] - m0[0] - (c1 - c0)) / (w1 - w0) < QUIET:
+            break
+    return time.perf_counter() - t0
+
+
+class Outside:
+    """What the rest of the machine did during a measurement: CPU used by other processes
+    (machine busy time - this process tree's), in cores on average, and steal time."""
+
+    def __enter__(self) -> Outside:
+        self.m0, self.c0, self.w0 = machine_cpu(), own_cpu(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        m1, c1, wall = machine_cpu(), own_cpu(), time.perf_counter() - self.w0
+        if self.m0 is None or m1 is None:
+            self.others = self.steal = math.nan
+            return
+        self.others = max(0.0, m1[0] - self.m0[0] - (c1 - self.c0)) / wall
+        self.steal = (m1[1] - self.m0[1]) / wall
+
+
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     times: dict[int, list[float]] = {1: [], 2: []}
     cpu: dict[int, list[float]] = {1: [], 2: []}
     bare: dict[int, list[float]] = {1: [], 2: []}
     bare_cpu: dict[int, list[float]] = {1: [], 2: []}
+    others: list[float] = []
+    steal: list[float] = []
+    waited = 0.0
     for k in range(repeats):
         for workers in (1, 2):
             spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 400.0, trials, "tpe",
                              SAME_COST)
-            wall, cpu_s = bare_runs(spec, trials, workers)
+            waited += wait_quiet()
+            with Outside() as out:
+                wall, cpu_s = bare_runs(spec, trials, workers)
+            others.append(out.others)
+            steal.append(out.steal)
             bare[workers].append(wall)
             bare_cpu[workers].append(cpu_s)
-            c0 = os.times()
-            m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
-            c1 = os.times()
+            waited += wait_quiet()
+            c0 = own_cpu()
+            with Outside() as out:
+                m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
+            others.append(out.others)
+            steal.append(out.steal)
             times[workers].append(m["trial_time_this_call"])
-            cpu[workers].append((c1.user - c0.user) + (c1.system - c0.system)
-                                + (c1.children_user - c0.children_user) + (c1.children_system - c0.children_system))
+            cpu[workers].append(own_cpu() - c0)
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
     b1, b2 = statistics.median(bare[1]), statistics.median(bare[2])
     available = [machine_parallelism() for _ in range(3)]
     return {"available": statistics.median(available), "trials": trials, "repeats": repeats, "t1": t1, "t2": t2,
             "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()},
             "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2,
-            "bare_cpu": {w: statistics.median(v) for w, v in bare_cpu.items()}}
+            "bare_cpu": {w: statistics.median(v) for w, v in bare_cpu.items()},
+            "others": others, "steal": steal, "waited": waited}
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
@@ -282,11 +353,19 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
         lines.append(f"- {sampler}: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in steps.items())
                      + f"; total {sum(steps.values()) * 1e3:.1f} ms.")
     verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
+    others, steal = sp["others"], sp["steal"]
     lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 as it is "
                   "(converged at 172.1 s) over `integration.l_atol` in [1e-12, 1e-11], which leaves the trajectory "
                   "unchanged, so every trial costs the same; 1 and 2 workers interleaved, median of "
                   f"{sp['repeats']}; wall time of the trial loop (kernels compiled before it; the 2 workers are "
-                  "forked processes sharing the SQLite study).", "",
+                  "forked processes sharing the SQLite study). The machine is shared: each measurement (these and "
+                  f"the bare runs below) started once other processes had used less than {QUIET} core over one "
+                  f"second (waiting at most {QUIET_WAIT:.0f} s; {sp['waited']:.0f} s waited in all); during the "
+                  f"measurements other processes used {min(others):.2f}-{max(others):.2f} cores (median "
+                  f"{statistics.median(others):.2f}; in the order run, bare 1 / study 1 / bare 2 / study 2 per "
+                  f"repeat: {', '.join(f'{o:.2f}' for o in others)}) and the hypervisor stole "
+                  f"{min(steal):.2f}-{max(steal):.2f} cores (from /proc/stat: the machine's busy time less this "
+                  "process tree's).", "",
               "| workers | trial loop (median) | all repeats | CPU time of the call | speed-up | target |",
               "| ---: | ---: | --- | ---: | ---: | --- |",
               f"| 1 | {sp['t1']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][1])} | {sp['cpu'][1]:.2f} s "
@@ -300,7 +379,8 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
               f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s; CPU time {sp['bare_cpu'][1]:.2f} s / "
               f"{sp['bare_cpu'][2]:.2f} s), the bound for the 2-worker study; two "
               f"pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two free cores; "
-              "median of 3). With other jobs on the machine (see the load average) both bound the 2-worker figure.",
+              "median of 3). With other jobs on the machine both bound the 2-worker figure. Relative to the bare "
+              f"runs, the 2-worker study's speed-up is {sp['speedup'] / sp['bare_speedup']:.2f} of theirs.",
               ""]
     return "\n".join(lines)
 
@@ -316,7 +396,7 @@ def main() -> int:
         over = overhead(tmp, 60 if args.quick else 200)
         parts_trials = 40 if args.quick else 100
         parts = {sampler: breakdown(tmp, parts_trials, sampler) for sampler in ("tpe", "random")}
-        sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else 3)
+        sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else REPEATS)
     load1 = os.getloadavg()
     text = section(over, sp, parts, parts_trials, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
     print(text)
