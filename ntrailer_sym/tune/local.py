@@ -120,6 +120,9 @@ class LocalStudy:
 
         T, P, V = models.TrialModel.__table__, models.TrialParamModel.__table__, models.TrialValueModel.__table__
         S, I = models.TrialSystemAttributeModel.__table__, models.TrialIntermediateValueModel.__table__
+        # trials first: a trial read finished has its values and parameters already (they are
+        # written before or with its final state); one read RUNNING that finishes meanwhile is
+        # copied again by the next sync
         with self.rdb.engine.connect() as conn:
             heads = conn.execute(sa.select(T.c.trial_id, T.c.number, T.c.state, T.c.datetime_start,
                                            T.c.datetime_complete).where(T.c.trial_id.in_(ids))).all()
@@ -159,15 +162,14 @@ class LocalStudy:
         the naive UTC column since Optuna 4.x; the column as it is before)."""
         if stored is None:
             return None
-        if self._datetime_key is None:
+        from optuna.storages._rdb import models
+
+        if self._datetime_key is None:  # the mapped attribute of the column (renamed in Optuna 4.x)
             import sqlalchemy as sa
-            from optuna.storages._rdb import models
 
             mapper = sa.inspect(models.TrialModel)
             self._datetime_key = mapper.get_property_by_column(models.TrialModel.__table__.c.datetime_start).key
-        from optuna.storages._rdb import models
-
-        row = models.TrialModel()
+        row = models.TrialModel()  # transient, never added to a session: only its conversion is used
         setattr(row, self._datetime_key, stored)
         return row.datetime_start
 
