@@ -15,7 +15,9 @@ Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the
    same; 1 and 2 workers interleaved, median of 5; the trial loop's wall time (kernels
    compiled before it); the same trials' runs alone in one and two processes; each
    measurement starts on a quiet machine (other processes < 0.1 core over a second, waited
-   for up to 30 s) and records what other processes used meanwhile (/proc/stat).
+   for up to 2 min), is made again if other processes used > 0.2 core meanwhile (at most 5
+   tries, 15 min of waiting and retries in all), and records what other processes used and
+   the steal time (/proc/stat).
 
 Usage: python3 bench/tune_bench.py [--quick] [--no-write]
 """
@@ -27,6 +29,7 @@ import json
 import math
 import os
 import platform
+import shutil
 import statistics
 import sys
 import tempfile
@@ -254,7 +257,10 @@ def machine_cpu() -> tuple[float, float] | None:
 
 REPEATS = 5  # of each 1- and 2-worker measurement (interleaved)
 QUIET = 0.1  # cores: the machine counts as quiet when other processes use less than this
-QUIET_WAIT = 30.0  # s: at most this long waited for a quiet machine before a measurement
+QUIET_WAIT = 120.0  # s: at most this long waited for a quiet machine before a measurement
+DISTURBED = 0.2  # cores: a measurement during which other processes used more is made again
+ATTEMPTS = 5  # at most this many tries of one measurement
+WAIT_BUDGET = 900.0  # s: waiting and retrying stop once this much time has gone into them
 
 
 def wait_quiet() -> float:
@@ -262,7 +268,7 @@ def wait_quiet() -> float:
     the time waited.  The machine is shared: a measurement should not start in the middle
     of another job's burst (each one then says what the others used, see Outside)."""
     t0 = time.perf_counter()
-    while time.perf_counter() - t0 < QUIET_WAIT:
+    while time.perf_counter() - t0 < min(QUIET_WAIT, max(0.0, WAIT_BUDGET - SPENT["wait"])):
         m0, c0, w0 = machine_cpu(), own_cpu(), time.perf_counter()
         if m0 is None:
             return 0.0
@@ -270,7 +276,29 @@ def wait_quiet() -> float:
         m1, c1, w1 = machine_cpu(), own_cpu(), time.perf_counter()
         if (m1[0] - m0[0] - (c1 - c0)) / (w1 - w0) < QUIET:
             break
+    SPENT["wait"] += time.perf_counter() - t0
     return time.perf_counter() - t0
+
+
+SPENT = {"wait": 0.0}  # s spent waiting for quiet and on measurements made again
+
+
+def measured(fn, record: dict):  # noqa: ANN001, ANN201
+    """``fn()`` on a quiet machine: waited for (wait_quiet), and made again (at most ATTEMPTS
+    times, within WAIT_BUDGET) if other processes used more than DISTURBED cores meanwhile.
+    Appends what the others used and the steal time of the attempt kept to ``record``."""
+    for attempt in range(ATTEMPTS):
+        wait_quiet()
+        t = time.perf_counter()
+        with Outside() as out:
+            result = fn()
+        if out.others <= DISTURBED or attempt == ATTEMPTS - 1 or SPENT["wait"] >= WAIT_BUDGET:
+            break
+        SPENT["wait"] += time.perf_counter() - t
+        record["redone"] += 1
+    record["others"].append(out.others)
+    record["steal"].append(out.steal)
+    return result
 
 
 class Outside:
@@ -295,28 +323,25 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
     cpu: dict[int, list[float]] = {1: [], 2: []}
     bare: dict[int, list[float]] = {1: [], 2: []}
     bare_cpu: dict[int, list[float]] = {1: [], 2: []}
-    others: list[float] = []
-    steal: list[float] = []
-    waited = 0.0
+    record: dict = {"others": [], "steal": [], "redone": 0}
     for k in range(repeats):
         for workers in (1, 2):
             spec = spec_file(tmp / f"speed{k}_{workers}.toml", f"speed{k}_{workers}", 400.0, trials, "tpe",
                              SAME_COST)
-            waited += wait_quiet()
-            with Outside() as out:
-                wall, cpu_s = bare_runs(spec, trials, workers)
-            others.append(out.others)
-            steal.append(out.steal)
+            wall, cpu_s = measured(lambda: bare_runs(spec, trials, workers), record)  # noqa: B023
             bare[workers].append(wall)
             bare_cpu[workers].append(cpu_s)
-            waited += wait_quiet()
-            c0 = own_cpu()
-            with Outside() as out:
-                m = run_tune(spec, tmp / f"speed{k}_{workers}", workers=workers, progress=False)
-            others.append(out.others)
-            steal.append(out.steal)
+
+            def study() -> tuple[dict, float]:
+                out = tmp / f"speed{k}_{workers}"  # noqa: B023
+                shutil.rmtree(out, ignore_errors=True)  # a study made again starts empty
+                c0 = own_cpu()
+                m = run_tune(spec, out, workers=workers, progress=False)  # noqa: B023
+                return m, own_cpu() - c0
+
+            m, cpu_s = measured(study, record)
             times[workers].append(m["trial_time_this_call"])
-            cpu[workers].append(own_cpu() - c0)
+            cpu[workers].append(cpu_s)
     t1, t2 = statistics.median(times[1]), statistics.median(times[2])
     b1, b2 = statistics.median(bare[1]), statistics.median(bare[2])
     available = [machine_parallelism() for _ in range(3)]
@@ -324,7 +349,8 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()},
             "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2,
             "bare_cpu": {w: statistics.median(v) for w, v in bare_cpu.items()},
-            "others": others, "steal": steal, "waited": waited}
+            "others": record["others"], "steal": record["steal"], "redone": record["redone"],
+            "waited": SPENT["wait"]}
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
@@ -360,7 +386,9 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
                   f"{sp['repeats']}; wall time of the trial loop (kernels compiled before it; the 2 workers are "
                   "forked processes sharing the SQLite study). The machine is shared: each measurement (these and "
                   f"the bare runs below) started once other processes had used less than {QUIET} core over one "
-                  f"second (waiting at most {QUIET_WAIT:.0f} s; {sp['waited']:.0f} s waited in all); during the "
+                  f"second (waiting at most {QUIET_WAIT:.0f} s), and one during which they used more than "
+                  f"{DISTURBED} core was made again (at most {ATTEMPTS} tries; {sp['redone']} made again, "
+                  f"{sp['waited']:.0f} s spent waiting and on tries not kept); during the kept "
                   f"measurements other processes used {min(others):.2f}-{max(others):.2f} cores (median "
                   f"{statistics.median(others):.2f}; in the order run, bare 1 / study 1 / bare 2 / study 2 per "
                   f"repeat: {', '.join(f'{o:.2f}' for o in others)}) and the hypervisor stole "
