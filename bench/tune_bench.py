@@ -207,7 +207,7 @@ BARE: dict = {}
 def bare_runs(spec_path: Path, trials: int, processes: int) -> tuple[float, float]:
     """Wall time of the study's runs alone (one trial's runs ``trials`` times: no Optuna, no
     storage), in one process or split over forked processes: what the machine gives these
-    runs in parallel, the bound for the 2-worker study."""
+    runs in parallel, the reference for the 2-worker study."""
     import multiprocessing as mp
 
     from ntrailer_sym import kernels
@@ -405,10 +405,11 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
               f"in one process and {sp['bare2']:.2f} s split over two forked processes: "
               f"**{sp['bare_speedup']:.2f}x** (all repeats: {', '.join(f'{t:.2f}' for t in sp['bare'][1])} / "
               f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s; CPU time {sp['bare_cpu'][1]:.2f} s / "
-              f"{sp['bare_cpu'][2]:.2f} s), the bound for the 2-worker study; two "
-              f"pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two free cores; "
-              "median of 3). With other jobs on the machine both bound the 2-worker figure. Relative to the bare "
-              f"runs, the 2-worker study's speed-up is {sp['speedup'] / sp['bare_speedup']:.2f} of theirs.",
+              f"{sp['bare_cpu'][2]:.2f} s), the reference for the 2-worker study (a fixed split, half the runs "
+              "each, where the study hands trials out as workers free up, so on unequal cores it can do a little "
+              f"better); two pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two "
+              "free cores; median of 3). Relative to the bare runs, the 2-worker study's speed-up is "
+              f"{sp['speedup'] / sp['bare_speedup']:.2f} of theirs.",
               ""]
     return "\n".join(lines)
 
