@@ -34,7 +34,10 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    anything ahead), then a fresh plan from there (event kind ``through``): the trailers,
    which cut inside a turn, pass the wall end before the train turns. Measured: most stalls
    on walls with gaps and corridors held a trailer's long side against a wall end. A
-   carry-through leg is an ordinary leg (all barriers, L non-increasing) like any other.
+   carry-through leg is an ordinary leg (all barriers, L non-increasing) like any other;
+7. where all that did not reach the target, the lookahead search (``lookahead.search``) tries
+   changed legs from earlier checkpoints in simulation and keeps the run that gets the train
+   farthest (events of kind ``search``; its legs may weaken the obstacle weights, ``with_target``).
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -69,12 +72,14 @@ class EscapeOptions:
     lookahead: float = 50.0  # an intermediate leg aims this far beyond its corner (keeps the speed up)
     stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
     max_replans: int = 4  # replans after stalls before the run ends as stalled
+    search_rollouts: int = 150  # lookahead rollouts after the run fails (``lookahead``; 0: none)
 
 
 # bounds that keep route planning and the replan loop finite (README, "Bad input and limits")
 MAX_DISTANCE = 1e6  # margin, switch_radius, lookahead: the workspace bound of scenario.MAX_LENGTH
 MAX_STALL_TIME = 1e7  # s, integrate.MAX_T_FINAL
 MAX_REPLANS = 100
+MAX_ROLLOUTS = 10000
 
 # Leg length bound (README, "Leg length bound"): no leg's sub-target is farther from the tractor
 # than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
@@ -93,7 +98,8 @@ def leg_bound(scenario: Scenario) -> float:
     return max(LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max, floor)
 
 ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
-               "max_replans": int}
+               "max_replans": int, "search_rollouts": int}
+INT_LIMITS = {"max_replans": MAX_REPLANS, "search_rollouts": MAX_ROLLOUTS}
 
 
 def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOptions:
@@ -113,9 +119,9 @@ def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOp
             if not isinstance(value, bool):
                 raise fail(where, f"must be true or false, got {value!r}")
         elif kind is int:
-            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_REPLANS:
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= INT_LIMITS[key]:
                 shown = value if not isinstance(value, int) or abs(value) < 10**12 else "a huge integer"
-                raise fail(where, f"must be an integer from 0 to {MAX_REPLANS}, got {shown!r}")
+                raise fail(where, f"must be an integer from 0 to {INT_LIMITS[key]}, got {shown!r}")
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise fail(where, f"must be a finite number, got {value!r}")
@@ -169,6 +175,7 @@ class EscapeReport:
     no_route: str = ""  # the reason, for outcome no-route
     note: str = ""
     stalls: tuple[Stall, ...] = ()  # every leg that ended stalled, where and against what
+    search: dict | None = None  # the lookahead search, if the legs alone did not reach the target
 
     def as_dict(self) -> dict:
         return {"route": [list(p) for p in self.route],
@@ -176,14 +183,23 @@ class EscapeReport:
                 "margin": self.margin, "planning_time": self.planning_time,
                 "first_planning_time": self.first_planning_time,
                 "legs": self.legs, "replans": self.replans, "no_route": self.no_route, "note": self.note,
-                "stalls": [st.as_dict() for st in self.stalls]}
+                "stalls": [st.as_dict() for st in self.stalls], "search": self.search}
 
 
-def with_target(scenario: Scenario, params: np.ndarray, target: Point2) -> np.ndarray:
-    """A copy of ``params`` steering to ``target`` (the only field a leg changes)."""
+OBSTACLE_WEIGHTS = ("xi", "xi_star", "varsigma", "varsigma_star")  # what a leg's ``weight`` scales
+
+
+def with_target(scenario: Scenario, params: np.ndarray, target: Point2, weight: float = 1.0) -> np.ndarray:
+    """A copy of ``params`` steering to ``target``, with the obstacle weights (xi, xi*,
+    varsigma, varsigma*) times ``weight`` (the lookahead search's legs may weaken them: any
+    positive weight keeps every barrier, a weaker one lets the train into narrower passages)."""
     out = params.copy()
     f = layout.field(scenario.shape, "target")
     out[f.offset: f.offset + 2] = target
+    if weight != 1.0:
+        for name in OBSTACLE_WEIGHTS:
+            g = layout.field(scenario.shape, name)
+            out[g.offset: g.offset + g.size] *= weight
     return out
 
 
@@ -194,14 +210,88 @@ def _margins(base: float, attempt: int) -> list[float]:
     return [first, *(first * f for f in (0.5, 0.25) if first * f > 0.05), 0.0] if first > 0 else [0.0]
 
 
-def _plan(scenario: Scenario, base: float, attempt: int, start: Point2) -> Route | None:
+def _plan(scenario: Scenario, base: float, attempt: int, start: Point2, run: float | None = None) -> Route | None:
     from . import route  # shapely and networkx load only when a route is planned
 
     for margin in _margins(base, attempt):
-        found = route.plan(scenario, margin, start=start)
+        found = route.plan(scenario, margin, start=start, run=run)
         if found is not None:
             return found
     return None
+
+
+@dataclass
+class Drive:
+    """The legs driven so far, while driving (joined into one Trajectory at the end): the
+    search (``lookahead``) restarts copies of it from the start of an earlier leg."""
+
+    x: np.ndarray  # the state at the end of the last leg
+    pieces: list[Trajectory] = field(default_factory=list)
+    starts: list[tuple[float, int, int, int, int]] = field(default_factory=list)  # per leg: (t, records,
+    # accepted, rejected steps, events) before it
+    starts_x: list[np.ndarray] = field(default_factory=list)  # per leg: its first state
+    events: list[Event] = field(default_factory=list)
+    routes: list[tuple[float, Point2, tuple[Point2, ...]]] = field(default_factory=list)
+    stalls: list[Stall] = field(default_factory=list)
+    t: float = 0.0
+    records: int = 0
+    accepted: int = 0
+    rejected: int = 0
+    outcome: str = "timeout"
+    failure: str = ""
+    first_target: Point2 | None = None
+    first_weight: float = 1.0
+    replans: int = 0
+    careful: bool = False  # after a stall: legs aimed at the route's corners themselves
+    planning: float = 0.0  # wall seconds of route planning
+    kind: str = ""  # the kind of the next leg's event
+
+    def prefix(self, leg: int) -> Drive:
+        """A copy as it stood at the start of leg ``leg`` (the legs before it kept; ``leg`` =
+        the number of legs: a copy of the whole run)."""
+        if leg >= len(self.pieces):
+            return Drive(self.x.copy(), list(self.pieces), list(self.starts), list(self.starts_x), list(self.events),
+                         list(self.routes), list(self.stalls), self.t, self.records, self.accepted, self.rejected,
+                         self.outcome, self.failure, self.first_target, self.first_weight, self.replans,
+                         self.careful, self.planning)
+        t, records, acc, rej, n_events = self.starts[leg]
+        stalls = [st for st in self.stalls if st.t <= t]
+        return Drive(self.starts_x[leg].copy(), self.pieces[:leg], self.starts[:leg], self.starts_x[:leg],
+                     self.events[:n_events], [r for r in self.routes if r[0] <= t], stalls, t, records, acc, rej,
+                     self.pieces[leg - 1].outcome if leg else "timeout", self.pieces[leg - 1].failure if leg else "",
+                     self.first_target if leg else None, self.first_weight if leg else 1.0, len(stalls),
+                     bool(stalls), self.planning)
+
+    def leg(self, module: ModuleType, scenario: Scenario, params: np.ndarray, options: IntegrationOptions,
+            target: Point2, radius: float, final: bool, weight: float = 1.0) -> Trajectory | None:
+        """Drive one leg towards ``target`` (None: no time or steps left, outcome timeout)."""
+        remaining = options.t_final - self.t
+        budget = options.max_steps - self.accepted - self.rejected
+        if self.pieces and (remaining <= options.dt * 1e-6 or budget <= 0):
+            self.outcome = "timeout"
+            return None
+        self.starts.append((self.t, self.records, self.accepted, self.rejected, len(self.events)))
+        if self.first_target is None:
+            self.first_target, self.first_weight = target, weight
+        else:
+            self.events.append(Event(self.t, self.records, target, self.kind, weight))
+        leg = integrate(module, self.x, with_target(scenario, params, target, weight), target=target,
+                        target_radius=radius, options=replace(options, t_final=remaining, max_steps=budget),
+                        arrive_without_stopping=not final)
+        self.starts_x.append(self.x.copy())
+        self.pieces.append(replace(leg, t=leg.t + self.t))
+        self.records += len(leg.t)
+        self.t += leg.t_end
+        self.accepted += leg.steps_accepted
+        self.rejected += leg.steps_rejected
+        self.x = leg.x[-1].copy()
+        self.outcome, self.failure = leg.outcome, leg.failure
+        return leg
+
+    def trajectory(self) -> Trajectory:
+        traj = _join(self.pieces, self.events, self.outcome, self.failure, [self.accepted, self.rejected],
+                     self.t, self.first_target)
+        return replace(traj, routes=tuple(self.routes), first_weight=self.first_weight)
 
 
 def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
@@ -219,28 +309,43 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         return _no_route(scenario, module, x0, params, blocked.reason), EscapeReport(
             (), (), None, planning, planning, 0, 0, no_route=blocked.reason)
     plan = _plan(scenario, esc.margin, 0, scenario.start_position)
-    planning = first_planning = time.perf_counter() - clock
+    first_planning = time.perf_counter() - clock
     note = "" if plan is not None else "no route found by the planner at any margin: one direct leg"
     bound = leg_bound(scenario)
-    piece = _piece(bound, esc.switch_radius)
     origin0 = tuple(scenario.start_position)
     waypoints: deque[Point2] = deque(route.subdivide(origin0, plan.waypoints if plan else (tuple(scenario.target),),
-                                                     piece))
+                                                     _piece(bound, esc.switch_radius)))
     first_route = tuple(waypoints)
-    routes = [(0.0, tuple(scenario.start_position), first_route)]
+    drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
+    follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)
+    search = None
+    if drive.outcome != "converged" and esc.search_rollouts > 0:
+        from . import lookahead
 
-    pieces: list[Trajectory] = []
-    events: list[Event] = []
-    offset_t, records, replans = 0.0, 0, 0
-    steps = [0, 0]
-    x = x0
-    outcome, failure = "timeout", ""
+        drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
+        search = {"rollouts": found.rollouts, "kept": found.kept, "compute_time": found.compute_time,
+                  "reached": found.reached}
+    report = EscapeReport(first_route, tuple(drive.routes), plan.margin if plan else None, drive.planning,
+                          first_planning, len(drive.pieces), drive.replans, note=note, stalls=tuple(drive.stalls),
+                          search=search)
+    return drive.trajectory(), report
+
+
+def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndarray, options: IntegrationOptions,
+           esc: EscapeOptions, waypoints: deque[Point2], *, max_replans: int,
+           through: tuple[Point2, float] | None = None, run: float | None = None, weight: float = 1.0) -> Drive:
+    """Drive leg by leg along ``waypoints`` (carry-through legs, replans after stalls, at most
+    ``max_replans`` more) until the target is reached, the run fails, or time runs out;
+    ``run``: the passage runs of every plan (``route.plan``); ``weight``: every leg's obstacle
+    weights over the scenario's (``with_target``)."""
+    from . import route
+
+    bound = leg_bound(scenario)
+    piece = _piece(bound, esc.switch_radius)
     leg_options = replace(options, stall_time=esc.stall_time)
-    first_target: Point2 | None = None
-    kind = ""
-    stalls: list[Stall] = []
-    through: tuple[Point2, float] | None = None  # the next leg carries the train straight past a corner
+    replans_left = max_replans
     while True:
+        x = drive.x
         _skip_reached(waypoints, x, esc.switch_radius)
         clamped = _distance(x, waypoints[0]) > bound  # the tractor strayed: a bounded leg towards it
         final = len(waypoints) == 1 and not clamped and through is None
@@ -249,32 +354,16 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
             clamped = True  # no corner is popped when it ends
         elif final:
             target, radius = waypoints[0], scenario.target_radius
-        elif replans or clamped:  # after a stall: careful legs, aimed at the corners themselves
+        elif drive.careful or clamped:  # after a stall: careful legs, aimed at the corners themselves
             target, radius = _towards(x, waypoints[0], bound, esc.switch_radius)
         else:
             target, radius = _aim(scenario, x, waypoints[0], esc, bound)
-        if first_target is None:
-            first_target = target
-        else:
-            events.append(Event(offset_t, records, target, kind))
-        remaining = options.t_final - offset_t
-        budget = options.max_steps - steps[0] - steps[1]
-        if remaining <= options.dt * 1e-6 or budget <= 0:
-            outcome = "timeout"
+        leg = drive.leg(module, scenario, params, leg_options, target, radius, final, weight)
+        if leg is None:
             break
-        leg = integrate(module, x, with_target(scenario, params, target), target=target,
-                        target_radius=radius,
-                        options=replace(leg_options, t_final=remaining, max_steps=budget),
-                        arrive_without_stopping=not final)
-        pieces.append(replace(leg, t=leg.t + offset_t))
-        records += len(leg.t)
-        offset_t += leg.t_end
-        steps[0] += leg.steps_accepted
-        steps[1] += leg.steps_rejected
-        x = leg.x[-1].copy()
-        outcome, failure = leg.outcome, leg.failure
+        x = drive.x
         if leg.outcome == "stalled":
-            stalls.append(_stall(scenario, module, params, x, offset_t, target))
+            drive.stalls.append(_stall(scenario, module, params, x, drive.t, target))
         if leg.outcome == "converged":
             if final:
                 break
@@ -282,36 +371,35 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
                 through = None
                 clock = time.perf_counter()
                 here = (float(x[0]), float(x[1]))
-                again = _plan(scenario, esc.margin, 0, here)
-                planning += time.perf_counter() - clock
+                again = _plan(scenario, esc.margin, 0, here, run)
+                drive.planning += time.perf_counter() - clock
                 corners = again.waypoints if again else (tuple(scenario.target),)
                 waypoints = deque(route.subdivide(here, corners, piece))
-                routes.append((offset_t, here, tuple(waypoints)))
-                kind = "through"
+                drive.routes.append((drive.t, here, tuple(waypoints)))
+                drive.kind = "through"
                 continue
             if not clamped:
                 corner = waypoints.popleft()
                 if waypoints:
                     through = _carry_through(scenario, x, corner, waypoints[0], esc, bound)
-            kind = "reached"
+            drive.kind = "reached"
             continue
-        if leg.outcome != "stalled" or replans >= esc.max_replans:
+        if leg.outcome != "stalled" or replans_left <= 0:
             break
         through = None
-        replans += 1
+        drive.replans += 1
+        drive.careful = True
+        replans_left -= 1
         clock = time.perf_counter()
-        ahead = _straighten(scenario, x, esc.switch_radius * 3.0, replans)
+        ahead = _straighten(scenario, x, esc.switch_radius * 3.0, drive.replans)
         origin = ahead or (float(x[0]), float(x[1]))
-        again = _plan(scenario, esc.margin, replans, origin)
-        planning += time.perf_counter() - clock
+        again = _plan(scenario, esc.margin, drive.replans, origin, run)
+        drive.planning += time.perf_counter() - clock
         corners = ((ahead,) if ahead else ()) + (again.waypoints if again else (tuple(scenario.target),))
         waypoints = deque(route.subdivide((float(x[0]), float(x[1])), corners, piece))
-        routes.append((offset_t, (float(x[0]), float(x[1])), tuple(waypoints)))
-        kind = "replanned"
-    traj = replace(_join(pieces, events, outcome, failure, steps, offset_t, first_target), routes=tuple(routes))
-    report = EscapeReport(first_route, tuple(routes), plan.margin if plan else None, planning, first_planning,
-                          len(pieces), replans, note=note, stalls=tuple(stalls))
-    return traj, report
+        drive.routes.append((drive.t, (float(x[0]), float(x[1])), tuple(waypoints)))
+        drive.kind = "replanned"
+    return drive
 
 
 def _piece(bound: float, switch_radius: float) -> float:

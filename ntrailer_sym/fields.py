@@ -239,7 +239,7 @@ def occupied_fraction(sc: Scenario) -> float:
 # ----------------------------------------------------------------------------- evaluation
 ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "outcome", "reached", "collision",
               "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "first_planning_time",
-              "legs", "replans", "note")
+              "legs", "replans", "rollouts", "note")
 
 
 def evaluate(spec: SceneSpec) -> list[dict]:
@@ -277,7 +277,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
             "path_length": round(s["path_length"], 2), "compute_time": round(compute, 4),
             "planning_time": round(esc.get("planning_time", 0.0), 5),
             "first_planning_time": round(esc.get("first_planning_time", 0.0), 5), "legs": esc.get("legs", 1),
-            "replans": esc.get("replans", 0), "note": esc.get("no_route", "") or s["failure"][:80],
+            "replans": esc.get("replans", 0), "rollouts": (esc.get("search") or {}).get("rollouts", 0), "note": esc.get("no_route", "") or s["failure"][:80],
         })
     return rows
 
@@ -361,6 +361,8 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "time_ratio_median": _median(ratios), "time_ratio_max": max(ratios) if ratios else None,
             "median_path_length": _median([m["path_length"] for m in valid if m["reached"]]),
             "median_compute_time": _median([m["compute_time"] for m in valid]),
+            "max_compute_time": max((m["compute_time"] for m in valid), default=None),
+            "searched": sum(1 for m in valid if m.get("rollouts")) if strategy == "escape" else None,
             "median_first_plan_ms": _median([1e3 * m["first_planning_time"] for m in valid])
             if strategy == "escape" else None,
             "max_first_plan_ms": max((1e3 * m["first_planning_time"] for m in valid), default=None)
@@ -382,7 +384,7 @@ TABLE_COLUMNS = (("family", ""), ("n", ""), ("strategy", ""), ("scenes", ""), ("
                  ("left_domain", ""), ("timeout", ""), ("no_route", ""), ("errors", ""), ("collisions", ""),
                  ("success_rate_feasible", ".1%"), ("median_time_to_target", ".1f"), ("time_ratio_median", ".3f"),
                  ("time_ratio_max", ".3f"), ("median_path_length", ".1f"), ("median_compute_time", ".2f"),
-                 ("median_first_plan_ms", ".1f"), ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
+                 ("max_compute_time", ".2f"), ("searched", ""), ("median_first_plan_ms", ".1f"), ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
 
 
 def markdown(summary: list[dict]) -> str:

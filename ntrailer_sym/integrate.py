@@ -167,8 +167,9 @@ class Event:
     t: float
     record: int
     target: tuple[float, float]
-    kind: str  # "reached" (within the switch radius), "replanned" (after a stall) or "through" (a fresh
-    # plan after a carry-through leg)
+    kind: str  # "reached" (within the switch radius), "replanned" (after a stall), "through" (a fresh
+    # plan after a carry-through leg) or "search" (a leg the lookahead search chose, ``lookahead``)
+    weight: float = 1.0  # the leg's obstacle weights (xi, xi*, varsigma, varsigma*) over the scenario's
 
 
 @dataclass(frozen=True)
@@ -194,6 +195,7 @@ class Trajectory:
     compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
     events: tuple[Event, ...] = ()  # escape: sub-target switches (each starts a new leg)
     first_target: tuple[float, float] | None = None  # escape: the first leg's sub-target
+    first_weight: float = 1.0  # escape: the first leg's obstacle weights over the scenario's (Event.weight)
     routes: tuple[tuple[float, tuple[float, float], tuple[tuple[float, float], ...]], ...] = ()  # escape: every
     # plan as (time, from, corners), the last corner being the target
 
@@ -212,6 +214,8 @@ class Trajectory:
             event_record=np.array([e.record for e in self.events], dtype=int),
             event_target=np.array([e.target for e in self.events], dtype=float).reshape(-1, 2),
             event_kind=np.array([e.kind for e in self.events], dtype=str),
+            event_weight=np.array([e.weight for e in self.events], dtype=float),
+            first_weight=np.array(self.first_weight),
             first_target=np.array(self.first_target if self.first_target else (), dtype=float),
             route_t=np.array([r[0] for r in self.routes], dtype=float),
             route_points=np.array([p for r in self.routes for p in (r[1], *r[2])], dtype=float).reshape(-1, 2),
@@ -223,10 +227,13 @@ class Trajectory:
         with np.load(path, allow_pickle=False) as z:
             n, q, m = (int(v) for v in z["shape"])
             events: tuple[Event, ...] = ()
-            first, routes = None, ()
+            first, routes, first_weight = None, (), 1.0
             if "event_t" in z.files:
-                events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k)) for t, r, xy, k in
-                               zip(z["event_t"], z["event_record"], z["event_target"], z["event_kind"]))
+                weights = z["event_weight"] if "event_weight" in z.files else np.ones(len(z["event_t"]))
+                events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k), float(w))
+                               for t, r, xy, k, w in zip(z["event_t"], z["event_record"], z["event_target"],
+                                                         z["event_kind"], weights))
+                first_weight = float(z["first_weight"]) if "first_weight" in z.files else 1.0
                 first = tuple(float(v) for v in z["first_target"]) or None
                 ends = np.cumsum(z["route_sizes"])
                 pts = [tuple(map(float, p)) for p in z["route_points"]]
@@ -236,7 +243,7 @@ class Trajectory:
                        z["lyapunov"], z["lyapunov_dot"], z["sigma1"], z["sigma2"], z["min_barrier"],
                        z["step"], str(z["outcome"]), int(z["counts"][0]), int(z["counts"][1]),
                        float(z["t_end"]), str(z["failure"]), events=events, first_target=first,
-                       routes=routes)
+                       first_weight=first_weight, routes=routes)
 
 
 @dataclass(frozen=True)

@@ -244,9 +244,13 @@ def _endpoint_inflation(scenario: Scenario, point: Point2, inflation: float) -> 
     return np.minimum(inflation, 0.95 * obstacle_distances(scenario, point))
 
 
-def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> Route | None:
+def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None, run: float | None = None) -> Route | None:
     """Shortest route from ``start`` (default: the scenario's) to the target with every
     obstacle inflated by B + ``margin``; None if the visibility graph has no path.
+
+    ``run``: the straight run before and after each passage (default ``PASSAGE_RUN``
+    turn_reach + the width, shortened to the middle of the room beyond); a given run is only
+    shortened where the clearance gets too small (the lookahead search tries longer ones).
 
     A clear direct segment gives the route (target,): that leg is pure LbCS."""
     t0 = time.perf_counter()
@@ -262,7 +266,7 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None) -> R
     m_tree = shapely.STRtree(obstacle_polygons(scenario, r))
     s_tree = m_tree if np.all(rs >= r) else shapely.STRtree(obstacle_polygons(scenario, rs))
     t_tree = m_tree if np.all(rt >= r) else shapely.STRtree(obstacle_polygons(scenario, rt))
-    pts = _clearance_path(scenario, r, s, t, m_tree, s_tree, t_tree)
+    pts = _clearance_path(scenario, r, s, t, m_tree, s_tree, t_tree, run)
     if pts is not None:
         # points every ROUTE_STEP along it: each leg then aims at a point close ahead on the route,
         # so the tractor converges onto the route (onto a passage's axis) instead of cutting across
@@ -498,7 +502,7 @@ def _cached_grid(scenario: Scenario, cap: float) -> tuple[np.ndarray, np.ndarray
 
 
 def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, m_tree: shapely.STRtree,
-                    s_tree: shapely.STRtree, t_tree: shapely.STRtree) -> list[np.ndarray] | None:
+                    s_tree: shapely.STRtree, t_tree: shapely.STRtree, run: float | None = None) -> list[np.ndarray] | None:
     """A route that keeps ``wanted_clearance`` where there is room, else as much as it can (at
     least r): a shortest path on the clearance grid with cost per unit length 1 + w p(c),
     p = ((c* - c) / (c* - r))^2 below the wanted clearance c*, so it runs down the middle of
@@ -573,12 +577,13 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     cells = np.array(chain[1:-1])
     pts = np.concatenate([s[None], centres[cells], t[None]])
     clearance = np.concatenate([[np.inf], dist.ravel()[cells], [np.inf]])
-    pts = _straight_passages(scenario, pts, clearance, r, (xs, ys, dist), m_tree)
+    pts = _straight_passages(scenario, pts, clearance, r, (xs, ys, dist), m_tree, run)
     return _simplify(list(pts), SIMPLIFY * h, m_tree, s_tree, t_tree)
 
 
 def _straight_passages(scenario: Scenario, pts: np.ndarray, clearance: np.ndarray, r: float,
-                       grid: tuple[np.ndarray, np.ndarray, np.ndarray], m_tree: shapely.STRtree) -> np.ndarray:
+                       grid: tuple[np.ndarray, np.ndarray, np.ndarray], m_tree: shapely.STRtree,
+                       run: float | None = None) -> np.ndarray:
     """Lead the route straight into and out of every passage (a stretch of the path with
     clearance below r + ``PASSAGE`` turn_reach: too narrow for the trailers to cut inside a turn
     there): an approach point before its entry and an exit point after its exit on the passage's
@@ -601,7 +606,7 @@ def _straight_passages(scenario: Scenario, pts: np.ndarray, clearance: np.ndarra
             runs[-1][1] = int(b)
         else:
             runs.append([int(a), int(b)])
-    run_len = PASSAGE_RUN * reach + 2.0 * scenario.robot.half_width
+    run_len = PASSAGE_RUN * reach + 2.0 * scenario.robot.half_width if run is None else run
     steps = np.arange(1, max(2, int(run_len / h) + 1)) * h
 
     def look(p: np.ndarray) -> np.ndarray:  # clearance at points (nearest cell)
@@ -614,7 +619,9 @@ def _straight_passages(scenario: Scenario, pts: np.ndarray, clearance: np.ndarra
         the middle of the room ahead) or gets too small."""
         ray = p + steps[:, None] * u
         c = look(ray)
-        stop = (c <= 1.05 * r) | (np.concatenate([[False], c[1:] < np.maximum.accumulate(c)[:-1] - 0.25 * h]))
+        stop = c <= 1.05 * r
+        if run is None:
+            stop |= np.concatenate([[False], c[1:] < np.maximum.accumulate(c)[:-1] - 0.25 * h])
         last = int(np.argmax(stop)) - 1 if stop.any() else len(ray) - 1
         return ray[last] if last >= 0 else None
 

@@ -97,7 +97,8 @@ def summarize(scenario: Scenario, traj: Trajectory, escape: dict | None = None) 
         "compile_time": traj.compile_time,
         "strategy": "escape" if escape is not None else "pure LbCS",
         "escape": escape,
-        "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind} for e in traj.events],
+        "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind, "weight": e.weight}
+                   for e in traj.events],
     }
 
 

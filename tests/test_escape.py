@@ -60,14 +60,15 @@ def assert_leg_facts(sc, module, esc) -> None:
     L, it never rises beyond round-off, L-dot = -d1 v^2 - d2 w^2, and every barrier is > 0."""
     traj = esc.trajectory
     targets = [traj.first_target] + [e.target for e in traj.events]
+    weights = [traj.first_weight] + [e.weight for e in traj.events]
     starts = [*traj.leg_starts(), len(traj.t)]
     opts = sc.integration
     d1, d2 = sc.control.delta1, sc.control.delta2
     base = sc.params()
-    for leg, target in enumerate(targets):
+    for leg, (target, weight) in enumerate(zip(targets, weights)):
         lo, hi = starts[leg], starts[leg + 1]
         assert hi - lo >= 2
-        p = escape.with_target(sc, base, target)
+        p = escape.with_target(sc, base, target, weight)
         picks = np.unique(np.linspace(lo, hi - 1, 25).astype(int))
         for k in picks:
             L, ldot, *_ = module.evaluate(traj.x[k], p)
@@ -183,6 +184,8 @@ def test_no_route_is_reported_up_front(tmp_path, capsys):
 @pytest.mark.parametrize("table, field", [
     ({"enabled": "yes"}, "escape.enabled"), ({"margin": -1.0}, "escape.margin"),
     ({"switch_radius": 0.0}, "escape.switch_radius"), ({"max_replans": 1.5}, "escape.max_replans"),
+    ({"search_rollouts": -1}, "escape.search_rollouts"), ({"search_rollouts": 10001}, "escape.search_rollouts"),
+    ({"search_rollouts": True}, "escape.search_rollouts"), ({"search_rollouts": 10**30}, "escape.search_rollouts"),
     ({"colour": 1}, "escape.colour"), ("on", "escape"),
 ])
 def test_bad_escape_table_is_one_line_naming_the_field(table, field):
@@ -213,6 +216,7 @@ def test_table1_as_printed_reaches_the_target_with_escape():
     bound = escape.leg_bound(sc)
     traj = esc.trajectory
     targets = [traj.first_target] + [e.target for e in traj.events]
+    weights = [traj.first_weight] + [e.weight for e in traj.events]
     for start, target in zip(traj.leg_starts(), targets):
         assert np.hypot(*(traj.x[start, :2] - np.asarray(target))) <= bound * (1 + 1e-12)
     # the speed stays away from v_max, so S1 stays away from 0
@@ -261,7 +265,7 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
 
     sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=5))
     module = runner.kernels_for(sc)
-    res = runner.run(replace(sc, escape=replace(sc.escape, max_replans=0)), module=module)
+    res = runner.run(replace(sc, escape=replace(sc.escape, max_replans=0, search_rollouts=0)), module=module)
     s, traj = res.summary, res.trajectory
     assert s["outcome"] == "stalled" and s["escape"]["replans"] == 0
     (stall,) = s["escape"]["stalls"]
@@ -273,7 +277,7 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
     assert stall["barrier"] == layout.barrier_name(sc.shape, int(b.argmin()))
     assert math.hypot(*(traj.x[-1, :2] - np.asarray(last_target))) > sc.escape.switch_radius
     # every replan follows a recorded stall
-    again = runner.run(replace(sc, escape=replace(sc.escape, max_replans=1)), module=module).summary
+    again = runner.run(replace(sc, escape=replace(sc.escape, max_replans=1, search_rollouts=0)), module=module).summary
     assert len(again["escape"]["stalls"]) == again["escape"]["replans"] + (again["outcome"] == "stalled")
     json.dumps(again)  # summary.json stays serialisable
 
@@ -314,6 +318,7 @@ def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_s
     ahead = target - x[:2]
     assert np.dot(ahead, axis) / (np.linalg.norm(ahead) * np.linalg.norm(axis)) > 0.999
     assert np.linalg.norm(ahead) <= sum(rb.lengths) + sc.escape.switch_radius + 1e-9
-    # without carry-through legs the same train stalls at the gap
+    # without carry-through legs (and without the lookahead search) the same train stalls at the gap
     monkeypatch.setattr(escape, "THROUGH_TURN_DEG", 181.0)
-    assert runner.run(sc, module=module).summary["outcome"] == "stalled"
+    legs_only = replace(sc, escape=replace(sc.escape, search_rollouts=0))
+    assert runner.run(legs_only, module=module).summary["outcome"] == "stalled"

@@ -1,0 +1,142 @@
+"""The lookahead search after a failed escape run (lookahead.py): it reaches the target where
+the legs alone stall, the run it keeps has every leg's Lyapunov and guard facts and true
+clearance by independent geometry, its budget holds, and its progress measure (geodesic
+distance on the free grid) agrees with distances worked out by hand."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ntrailer_sym import escape, geometry, lookahead, runner
+from ntrailer_sym.scenario import parse
+
+from test_escape import DOC, assert_leg_facts, gap_doc  # noqa: I001 - the same scenes and leg checks
+
+
+@pytest.fixture(scope="module")
+def gap_without_carry_through():
+    """The one-gap map of test_escape with carry-through legs switched off: the route's sharp
+    turn in the gap then stalls the train (asserted below), a failure for the search to repair."""
+    sc = parse(gap_doc(), "gap.toml")
+    module = runner.kernels_for(sc)
+    saved = escape.THROUGH_TURN_DEG
+    escape.THROUGH_TURN_DEG = 181.0
+    try:
+        legs_only = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0)), module=module)
+        searched = runner.run(sc, module=module)
+        small = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=3)), module=module)
+    finally:
+        escape.THROUGH_TURN_DEG = saved
+    return sc, module, legs_only, searched, small
+
+
+def test_search_reaches_the_target_where_the_legs_alone_stall(gap_without_carry_through):
+    sc, _, legs_only, searched, _ = gap_without_carry_through
+    assert legs_only.summary["outcome"] == "stalled"
+    assert legs_only.summary["escape"]["search"] is None
+    s = searched.summary
+    assert s["outcome"] == "converged", s
+    assert s["final_distance"] <= sc.target_radius
+    found = s["escape"]["search"]
+    assert found["reached"] and 1 <= found["rollouts"] <= sc.escape.search_rollouts
+    assert "search" in [e.kind for e in searched.trajectory.events]
+    assert tuple(searched.trajectory.events[-1].target) == tuple(sc.target)
+
+
+def test_kept_run_keeps_every_leg_fact_and_is_collision_free(gap_without_carry_through):
+    sc, module, _, searched, _ = gap_without_carry_through
+    assert_leg_facts(sc, module, searched)
+    traj = searched.trajectory
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    # one continuous run: time increases, each leg starts where and when the one before ended
+    assert np.all(np.diff(traj.t) >= 0.0)
+    for e in traj.events:
+        assert traj.t[e.record] == pytest.approx(e.t) and traj.t[e.record - 1] == pytest.approx(e.t)
+        np.testing.assert_allclose(traj.x[e.record], traj.x[e.record - 1], rtol=4e-16, atol=1e-13)
+
+
+def test_search_budget_is_a_bound(gap_without_carry_through):
+    _, _, legs_only, _, small = gap_without_carry_through
+    found = small.summary["escape"]["search"]
+    assert 1 <= found["rollouts"] <= 3
+    if not found["reached"]:  # nothing better found: the legs' own run is kept as it was
+        assert small.summary["outcome"] in ("stalled", "timeout")
+        assert small.summary["time"] >= 0.0
+
+
+# ----------------------------------------------------------------------------- progress measure
+def _open_scene(lines: list[dict]):
+    doc = dict(DOC)
+    doc["start"] = {"position": [-30.0, 0.0], "angles_deg": [0.0] * 5}
+    doc["target"] = {"position": [50.0, 0.0], "radius": 1.0}
+    doc["ellipses"] = [{"centre": [-55.0 + 3.0 * k, -55.0], "semi_axes": [0.5, 0.5]} for k in range(8)]
+    doc["lines"] = lines
+    return parse(doc, "field.toml")
+
+
+@pytest.fixture(scope="module")
+def open_field():
+    far = [{"from": [-58.0 + 2.0 * k, 58.0], "to": [-57.5 + 2.0 * k, 58.0]} for k in range(4)]
+    sc = _open_scene(far)
+    return sc, lookahead.progress_field(sc)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-40.0, 40.0), st.floats(-40.0, 40.0))
+def test_field_in_open_space_is_the_straight_distance_within_the_grid_error(open_field, x, y):
+    """With nothing between a point and the target the 8-connected grid distance lies between
+    the straight distance and the octile bound (1.0824 x), up to a cell at each end."""
+    sc, field = open_field
+    h = float(field.xs[1] - field.xs[0])
+    d = math.hypot(x - sc.target[0], y - sc.target[1])
+    got = float(field.at(np.array([x]), np.array([y]))[0])
+    assert d - 2.0 * h <= got <= 1.0824 * d + 2.0 * h
+
+
+def test_field_goes_round_a_wall_by_its_end():
+    """A wall x = 0 from y = -60 to y = 20: from (-20, 0) the shortest way to (50, 0) for a body
+    centre passes the wall's end (0, 20) at the half width: |p - e| + |e - t| by hand."""
+    sc = _open_scene([{"from": [0.0, -59.5], "to": [0.0, 20.0]}])
+    field = lookahead.progress_field(sc)
+    h = float(field.xs[1] - field.xs[0])
+    end = np.array([0.0, 20.0 + sc.robot.half_width])
+    p, t = np.array([-20.0, 0.0]), np.array(sc.target)
+    by_hand = np.linalg.norm(p - end) + np.linalg.norm(end - t)
+    got = float(field.at(np.array([p[0]]), np.array([p[1]]))[0])
+    assert by_hand - 2.0 * h <= got <= 1.0824 * by_hand + 2.0 * h
+    # and much more than the straight line through the wall
+    assert got > np.linalg.norm(p - t) + 10.0
+
+
+def test_train_cost_sums_the_bodies():
+    sc = _open_scene([])
+    field = lookahead.progress_field(sc)
+    x = sc.initial_state()
+    cx, cy, _ = geometry.body_centres(x, sc.robot.lengths)
+    assert field.train_cost(sc, x) == pytest.approx(float(np.sum(field.at(cx, cy))))
+    # the train points at the target: every body farther back is farther away
+    assert np.all(np.diff(field.at(cx, cy)) > 0)
+
+
+def test_leg_weight_scales_exactly_the_obstacle_weights():
+    """escape.with_target(weight=w) is the parameter vector of the same scenario written with
+    xi, xi*, varsigma, varsigma* times w (read by the loader, not by escape.py)."""
+    doc = dict(DOC)
+    sc = parse(doc, "a.toml")
+    w = 0.1
+    scaled = dict(doc)
+    scaled["control"] = {**doc["control"], **{k: doc["control"][k] * w if not isinstance(doc["control"][k], list)
+                                                else [v * w for v in doc["control"][k]]
+                                               for k in ("xi", "xi_star", "varsigma", "varsigma_star")}}
+    want = parse(scaled, "b.toml").params()
+    got = escape.with_target(sc, sc.params(), tuple(sc.target), w)
+    np.testing.assert_allclose(got, want, rtol=1e-15, atol=0.0)
+    assert not np.allclose(got, sc.params())  # the scenario has obstacle weights to scale
