@@ -72,7 +72,7 @@ class EscapeOptions:
     lookahead: float = 50.0  # an intermediate leg aims this far beyond its corner (keeps the speed up)
     stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
     max_replans: int = 4  # replans after stalls before the run ends as stalled
-    search_rollouts: int = 150  # lookahead rollouts after the run fails (``lookahead``; 0: none)
+    search_rollouts: int = 400  # lookahead rollouts after the legs alone fail (``lookahead``; 0: none)
 
 
 # bounds that keep route planning and the replan loop finite (README, "Bad input and limits")
@@ -267,9 +267,12 @@ class Drive:
         """Drive one leg towards ``target`` (None: no time or steps left, outcome timeout)."""
         remaining = options.t_final - self.t
         budget = options.max_steps - self.accepted - self.rejected
-        if self.pieces and (remaining <= options.dt * 1e-6 or budget <= 0):
+        if self.pieces and (remaining <= 0.5 * options.dt or budget <= 0):
             self.outcome = "timeout"
             return None
+        # the summed leg times drift from the step grid by round-off: a remainder a hair below
+        # dt is one more step (the integrator refuses t_final < dt)
+        remaining = max(remaining, options.dt)
         self.starts.append((self.t, self.records, self.accepted, self.rejected, len(self.events)))
         if self.first_target is None:
             self.first_target, self.first_weight = target, weight

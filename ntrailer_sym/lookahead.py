@@ -1,22 +1,31 @@
-"""Lookahead search after the escape strategy stalls: try detours from earlier legs in
-simulation, keep the one that gets the whole train farthest, repeat.
+"""Lookahead search after the escape strategy fails: try changed legs from earlier
+checkpoints in simulation, keep the run that gets the whole train farthest, repeat.
 
 The escape strategy (``escape.follow``) tracks a route whose shape knows the train only
-through its width and its off-tracking; where forward legs along it cannot bring the
-trailers through (a long train in a gap or a corridor mouth it reaches at an angle), it
-stalls. The model is deterministic, so the run can look ahead: from the start of one of
-the last legs before the stall (a checkpoint), drive a *detour* leg to a point around the
-tractor and then the escape strategy from there (a rollout, without replans, up to a time
-horizon); a rollout that reaches the target ends the search; otherwise the rollout whose
-train ends closest to the target, counted as the sum over all bodies of their geodesic
-distance to the target on the free grid (``ProgressField``), replaces the run from its
-checkpoint on if that is closer than the run's own end, and the search goes on from there.
+through its width and its off-tracking, with the scenario's obstacle weights; where its
+forward legs cannot bring the trailers through (a long train in a gap or a corridor mouth
+reached at an angle, a corridor whose sides' repulsion holds the tractor at the mouth) it
+stalls. The model is deterministic, so the run can look ahead:
+
+- *checkpoints*: the starts of legs about 0.5, 1 and 2 train lengths back along the
+  tractor's path from where the run ended (the first search starts from the run cut at its
+  first stall), then 3, 4.5 and 6 if those give nothing better;
+- from each, *rollouts* (``Variant``): the strategy again with one or two things changed,
+  without replans, up to a time horizon: obstacle weights times 0.1 or 0.01, passage runs of
+  1-2 train lengths, tighter tracking, a detour leg first to a point on a ring around the
+  tractor (with the scenario's weights or 0.1 of them);
+- a rollout that reaches the target ends the search. Otherwise the one whose train ends
+  closest to the target (the sum over all bodies of their geodesic distance to it on the
+  free grid, ``ProgressField``) replaces the run from its checkpoint on, if that is closer
+  than the run's end, and the search goes on from there. A detour that brings the train half
+  a train length closer (per body) is taken at once.
 
 Every rollout is an ordinary sequence of LbCS legs (every barrier, L non-increasing within
-each leg), so the run that is kept is as collision-free as any escape run; rollouts that
-are not kept are discarded simulations (their count and compute time are reported). The
-search only starts where the escape strategy failed, so runs that reach the target without
-it are unchanged. It is bounded by ``[escape] search_rollouts`` rollouts (0: off).
+each leg; a weaker obstacle weight is still a positive one), so the run that is kept is as
+collision-free as any escape run; rollouts that are not kept are discarded simulations
+(their count and compute time are reported). The search only starts where the escape
+strategy failed, so runs that reach the target without it are unchanged. It is bounded by
+``[escape] search_rollouts`` rollouts (0: off).
 """
 
 from __future__ import annotations
@@ -49,12 +58,12 @@ CHECKPOINT_BACK = ((0.5, 1.0, 2.0), (3.0, 4.5, 6.0))  # checkpoints this many tr
 CHECKPOINT_UNIT = 15.0  # ... but a length of at least this (room for a short train to line up)
 HORIZON_FACTOR = 2.0  # a rollout runs at most this many times the free-speed time of its checkpoint's
 HORIZON_MIN = 60.0  # geodesic distance (distance / v_max), and at least this many seconds
-RUN_FACTORS = (1.0, 1.5, 2.0)  # passage runs tried first, in train lengths (+ the width): a train lined up
+RUN_FACTORS = (1.0, 1.5, 2.0)  # passage runs tried, in train lengths (+ the width): a train lined up
 # over its length before a gap or corridor enters it without a trailer cutting the corner
 TRACKINGS = ("ahead", "close", "corners")
 CLOSE_SWITCH = 2.0  # "close" tracking: switch radius and lookahead (workspace units)
 CLOSE_AHEAD = 8.0
-WEAKER = (0.1, 0.01)  # obstacle weights tried first, over the scenario's: weaker repulsion lets the
+WEAKER = (0.1, 0.01)  # obstacle weights tried, over the scenario's: weaker repulsion lets the
 # train into a passage whose sides would otherwise hold it at the mouth (every barrier is kept)
 ENOUGH = 0.5  # a rollout ending this many train lengths closer (every body, on average) is taken at once
 MAX_ROUNDS = 12
@@ -122,7 +131,7 @@ def progress_field(scenario: Scenario) -> ProgressField:
 
 @dataclass(frozen=True)
 class SearchReport:
-    rollouts: int  # detour rollouts simulated
+    rollouts: int  # rollouts simulated
     kept: int  # rounds whose best rollout replaced the run
     compute_time: float  # wall seconds of the search (rollouts and the field)
     reached: bool

@@ -322,3 +322,21 @@ def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_s
     monkeypatch.setattr(escape, "THROUGH_TURN_DEG", 181.0)
     legs_only = replace(sc, escape=replace(sc.escape, search_rollouts=0))
     assert runner.run(legs_only, module=module).summary["outcome"] == "stalled"
+
+
+def test_a_leg_with_less_than_one_step_left_runs_that_step_instead_of_failing(trap_runs):
+    """Summed leg times drift off the step grid by round-off: a leg whose remaining time is a
+    hair below dt runs one step (the integrator refuses t_final < dt); half a step or less
+    left ends the run as timeout."""
+    sc, module, *_ = trap_runs
+    opts = sc.integration
+    x0 = sc.initial_state()
+    drive = escape.Drive(x0)
+    first = drive.leg(module, sc, sc.params(), replace(opts, t_final=10.0), tuple(sc.target), sc.target_radius, True)
+    assert first is not None and drive.t == pytest.approx(10.0)
+    late = replace(opts, t_final=drive.t + opts.dt * (1.0 - 1e-9))
+    leg = drive.leg(module, sc, sc.params(), late, tuple(sc.target), sc.target_radius, True)
+    assert leg is not None and leg.steps_accepted >= 1
+    done = replace(opts, t_final=drive.t + 0.4 * opts.dt)
+    assert drive.leg(module, sc, sc.params(), done, tuple(sc.target), sc.target_radius, True) is None
+    assert drive.outcome == "timeout" and len(drive.pieces) == 2

@@ -363,7 +363,7 @@ def test_a_run_that_kills_its_worker_is_isolated(tmp_path, monkeypatch):
                                                                                  progress=False).parent)}
     assert len(rows) == 8
     assert rows[5.0]["outcome"] == "error" and "worker process died" in rows[5.0]["message"]
-    assert all(r["outcome"] != "error" for d, r in rows.items() if d != 5.0)
+    assert all(r["outcome"] != "error" for d, r in rows.items() if d != 5.0), [r["message"] for r in rows.values()]
 
 
 def test_summary_counts_and_plots(swept, capsys):
