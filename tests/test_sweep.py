@@ -60,6 +60,22 @@ def parse(body: str) -> sweep.SweepSpec:
 
 
 # ----------------------------------------------------------------------------- spec parsing
+def test_escape_keys_are_field_paths_even_without_an_escape_table():
+    """[escape] is optional in a scenario (every key has a default): its keys can be overridden
+    or swept on a base file without it, and reach the loaded scenario; unknown keys still fail."""
+    from ntrailer_sym.sweep import paths
+
+    doc = tomllib.loads((Path(__file__).parents[1] / "scenarios" / "scenario1.toml").read_text())
+    assert "escape" not in doc
+    path = sweep.parse_path("escape.search_rollouts")
+    assert paths.check_path(doc, path) is None
+    paths.assign(doc, path, 0)
+    assert scenario.parse(doc, "s1.toml").escape.search_rollouts == 0
+    for bad in ("escape.search_rolouts", "escape.search_rollouts.x"):
+        with pytest.raises(ValueError, match="no such field"):
+            paths.check_path(tomllib.loads('name = "x"'), sweep.parse_path(bad))
+
+
 def test_field_paths():
     assert sweep.parse_path("ellipses[2].semi_axes[0]") == ("ellipses", 2, "semi_axes", 0)
     assert sweep.parse_path("control.xi") == ("control", "xi")

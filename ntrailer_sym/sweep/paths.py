@@ -14,6 +14,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from .. import scenario
+from ..escape import ESCAPE_KEYS
 from ..scenario import ScenarioError
 
 Path_ = tuple[str | int, ...]
@@ -79,6 +80,8 @@ def check_path(doc: dict, path: Path_) -> Any:
                     return None
                 if last and depth == 0 and key in getattr(scenario, "_TOP", ()):
                     return None
+                if depth == 0 and key == "escape" and len(path) == 2 and path[1] in ESCAPE_KEYS:
+                    return None  # the optional [escape] table: every key has a default
                 raise ValueError(f"no such field in the base scenario ({key!r} missing in {where})")
             node = node[key]
     return node
@@ -87,6 +90,8 @@ def check_path(doc: dict, path: Path_) -> Any:
 def assign(doc: dict, path: Path_, value: Any) -> None:
     """Set ``path`` in ``doc`` to ``value``; ScenarioError naming the path if it does not exist."""
     node: Any = doc
+    if len(path) == 2 and path[0] == "escape" and path[1] in ESCAPE_KEYS and "escape" not in doc:
+        doc["escape"] = {}  # the optional [escape] table, absent from the base scenario
     for depth, key in enumerate(path[:-1]):
         try:
             node = node[key]
