@@ -321,6 +321,15 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     first_route = tuple(waypoints)
     drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
     follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)
+    if drive.stalls and drive.first_target != tuple(scenario.target):
+        # the route misled the train once at least: the paper's own run (one leg to the target) is
+        # one more candidate, kept if it reaches the target sooner (it may: pure LbCS goes round
+        # many obstacles by itself, and a stall and replan cost time)
+        direct = Drive(x0, planning=drive.planning)
+        direct.leg(module, scenario, params, options, tuple(scenario.target), scenario.target_radius, True)
+        if direct.outcome == "converged" and (drive.outcome != "converged" or direct.t < drive.t):
+            drive = direct
+            note = "the route's legs stalled; the paper's direct run reached the target sooner"
     search = None
     if drive.outcome != "converged" and esc.search_rollouts > 0:
         from . import lookahead

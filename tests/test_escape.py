@@ -340,3 +340,21 @@ def test_a_leg_with_less_than_one_step_left_runs_that_step_instead_of_failing(tr
     done = replace(opts, t_final=drive.t + 0.4 * opts.dt)
     assert drive.leg(module, sc, sc.params(), done, tuple(sc.target), sc.target_radius, True) is None
     assert drive.outcome == "timeout" and len(drive.pieces) == 2
+
+
+def test_after_a_stall_the_papers_direct_run_is_kept_when_it_arrives_sooner():
+    """Scenario 1 with its ellipses at random places, seed 66: the route's legs stall once and
+    arrive after a replan, while pure LbCS goes round the obstacles by itself in about half the
+    time. The escape run then is the paper's run itself (one leg, the same trajectory)."""
+    from ntrailer_sym import fields
+
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=66))
+    module = runner.kernels_for(sc)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    legs = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0)), module=module)
+    s = legs.summary
+    assert pure.summary["outcome"] == "converged"
+    assert s["outcome"] == "converged" and s["escape"]["legs"] == 1 and "direct run" in s["escape"]["note"]
+    np.testing.assert_array_equal(legs.trajectory.x, pure.trajectory.x)
+    assert s["time_to_converge"] == pure.summary["time_to_converge"]
+    assert s["escape"]["route"] and s["escape"]["route"][0] != list(sc.target)  # a route was planned first
