@@ -140,3 +140,47 @@ def test_leg_weight_scales_exactly_the_obstacle_weights():
     got = escape.with_target(sc, sc.params(), tuple(sc.target), w)
     np.testing.assert_allclose(got, want, rtol=1e-15, atol=0.0)
     assert not np.allclose(got, sc.params())  # the scenario has obstacle weights to scale
+
+
+def corridor_doc(width: float = 6.0) -> dict:
+    """Scenario 1's train and shape before a wall x = 0 pierced by a straight corridor of
+    ``width`` (10 long) on the start-target line: the sides' repulsion holds the tractor at the
+    mouth, with the route's legs and with pure LbCS alike."""
+    import copy
+
+    doc = copy.deepcopy(DOC)
+    doc["start"] = {"position": [-35.0, 0.0], "angles_deg": [0.0] * 5}
+    doc["target"] = {"position": [40.0, 0.0], "radius": 1.0}
+    h = width / 2
+    doc["ellipses"] = [{"centre": [-52.0 + 4.0 * k, -54.0], "semi_axes": [1.0, 1.0]} for k in range(8)]
+    doc["lines"] = [{"from": [0.0, -59.5], "to": [0.0, -h]}, {"from": [0.0, h], "to": [0.0, 59.5]},
+                    {"from": [0.0, -h], "to": [10.0, -h]}, {"from": [0.0, h], "to": [10.0, h]}]
+    doc["integration"]["t_final"] = 400.0
+    return doc
+
+
+def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recorded_per_leg():
+    sc = parse(corridor_doc(), "corridor.toml")
+    module = runner.kernels_for(sc)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    legs_only = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0)), module=module)
+    searched = runner.run(sc, module=module)
+    assert pure.summary["outcome"] == "stalled" and legs_only.summary["outcome"] == "stalled"
+    assert searched.summary["outcome"] == "converged", searched.summary
+    traj = searched.trajectory
+    weights = [traj.first_weight] + [e.weight for e in traj.events]
+    assert min(weights) < 1.0  # the run kept has legs with weakened obstacle weights ...
+    # ... and each leg's recorded L is that of its own weights (a wrong weight fails this)
+    assert_leg_facts(sc, module, searched)
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    # the weights survive trajectory.npz
+    import tempfile
+    from pathlib import Path
+
+    from ntrailer_sym import integrate
+    with tempfile.TemporaryDirectory() as tmp:
+        traj.save(Path(tmp) / "t.npz")
+        again = integrate.Trajectory.load(Path(tmp) / "t.npz")
+    assert again.first_weight == traj.first_weight and [e.weight for e in again.events] == weights[1:]
