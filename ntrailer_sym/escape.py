@@ -227,10 +227,7 @@ class Drive:
 
     x: np.ndarray  # the state at the end of the last leg
     pieces: list[Trajectory] = field(default_factory=list)
-    starts: list[tuple[float, int, int, int, int]] = field(default_factory=list)  # per leg: (t, records,
-    # accepted, rejected steps, events) before it
-    starts_x: list[np.ndarray] = field(default_factory=list)  # per leg: its first state
-    events: list[Event] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)  # one per leg after the first
     routes: list[tuple[float, Point2, tuple[Point2, ...]]] = field(default_factory=list)
     stalls: list[Stall] = field(default_factory=list)
     t: float = 0.0
@@ -245,22 +242,38 @@ class Drive:
     careful: bool = False  # after a stall: legs aimed at the route's corners themselves
     planning: float = 0.0  # wall seconds of route planning
     kind: str = ""  # the kind of the next leg's event
+    x0: np.ndarray | None = None  # the state the first leg starts from (default: x)
+
+    def __post_init__(self) -> None:
+        if self.x0 is None:
+            self.x0 = self.x.copy()
+
+    def leg_starts(self) -> list[tuple[float, np.ndarray]]:
+        """(time, state) at the start of every leg: each leg starts where the one before ended
+        (the time summed as ``leg`` sums it, so equal to the last digit)."""
+        out, t = [], 0.0
+        for k, piece in enumerate(self.pieces):
+            out.append((t, self.x0 if k == 0 else self.pieces[k - 1].x[-1]))
+            t += piece.t_end
+        return out
 
     def prefix(self, leg: int) -> Drive:
         """A copy as it stood at the start of leg ``leg`` (the legs before it kept; ``leg`` =
         the number of legs: a copy of the whole run)."""
         if leg >= len(self.pieces):
-            return Drive(self.x.copy(), list(self.pieces), list(self.starts), list(self.starts_x), list(self.events),
-                         list(self.routes), list(self.stalls), self.t, self.records, self.accepted, self.rejected,
-                         self.outcome, self.failure, self.first_target, self.first_weight, self.replans,
-                         self.careful, self.planning)
-        t, records, acc, rej, n_events = self.starts[leg]
+            return replace(self, x=self.x.copy(), pieces=list(self.pieces), events=list(self.events),
+                           routes=list(self.routes), stalls=list(self.stalls))
+        t, x = self.leg_starts()[leg]
+        before = self.pieces[:leg]
         stalls = [st for st in self.stalls if st.t <= t]
-        return Drive(self.starts_x[leg].copy(), self.pieces[:leg], self.starts[:leg], self.starts_x[:leg],
-                     self.events[:n_events], [r for r in self.routes if r[0] <= t], stalls, t, records, acc, rej,
-                     self.pieces[leg - 1].outcome if leg else "timeout", self.pieces[leg - 1].failure if leg else "",
-                     self.first_target if leg else None, self.first_weight if leg else 1.0, len(stalls),
-                     bool(stalls), self.planning)
+        return replace(self, x=x.copy(), pieces=before, events=self.events[:max(leg - 1, 0)],
+                       routes=[r for r in self.routes if r[0] <= t], stalls=stalls, t=t,
+                       records=sum(len(p.t) for p in before), accepted=sum(p.steps_accepted for p in before),
+                       rejected=sum(p.steps_rejected for p in before),
+                       outcome=before[-1].outcome if before else "timeout",
+                       failure=before[-1].failure if before else "",
+                       first_target=self.first_target if leg else None, first_weight=self.first_weight if leg else 1.0,
+                       replans=len(stalls), careful=bool(stalls))
 
     def leg(self, module: ModuleType, scenario: Scenario, params: np.ndarray, options: IntegrationOptions,
             target: Point2, radius: float, final: bool, weight: float = 1.0) -> Trajectory | None:
@@ -273,7 +286,6 @@ class Drive:
         # the summed leg times drift from the step grid by round-off: a remainder a hair below
         # dt is one more step (the integrator refuses t_final < dt)
         remaining = max(remaining, options.dt)
-        self.starts.append((self.t, self.records, self.accepted, self.rejected, len(self.events)))
         if self.first_target is None:
             self.first_target, self.first_weight = target, weight
         else:
@@ -281,7 +293,6 @@ class Drive:
         leg = integrate(module, self.x, with_target(scenario, params, target, weight), target=target,
                         target_radius=radius, options=replace(options, t_final=remaining, max_steps=budget),
                         arrive_without_stopping=not final)
-        self.starts_x.append(self.x.copy())
         self.pieces.append(replace(leg, t=leg.t + self.t))
         self.records += len(leg.t)
         self.t += leg.t_end

@@ -102,20 +102,12 @@ def progress_field(scenario: Scenario) -> ProgressField:
     ny, nx_ = dist.shape
     n_cells = ny * nx_
     idx = np.arange(n_cells).reshape(ny, nx_)
-    flat = free.ravel()
-    column = idx.ravel() % nx_
     rows, cols, cost = [], [], []
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        off = dy * nx_ + dx
-        a = np.arange(n_cells - off)
-        ok = flat[a] & flat[a + off]
-        if dx == 1:
-            ok &= column[a] < nx_ - 1
-        elif dx == -1:
-            ok &= column[a] > 0
-        rows.append(a[ok])
-        cols.append(a[ok] + off)
-        cost.append(np.full(int(ok.sum()), h * math.hypot(dx, dy)))
+    for off, step, ok in route.grid_steps(free):
+        a = np.flatnonzero(ok)
+        rows.append(a)
+        cols.append(a + off)
+        cost.append(np.full(len(a), h * step))
     graph = csr_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))), shape=(n_cells, n_cells))
     tx, ty = scenario.target
     # the target's cell, or the free cell nearest to it
@@ -151,11 +143,11 @@ def _failed_legs(drive: Drive) -> int:
     return next((k + 1 for k, e in enumerate(ends) if e >= t - 1e-9), len(drive.pieces))
 
 
-def _checkpoints(scenario: Scenario, drive: Drive, first: int, backs: tuple[float, ...]) -> list[int]:
-    """Legs (index >= ``first``) whose start lies about ``backs`` train lengths (at least
-    CHECKPOINT_UNIT) back along the tractor's path from where the run ended: the latest first."""
-    starts = np.array([[float(x[0]), float(x[1])] for x in drive.starts_x])
-    if len(starts) <= first:
+def _checkpoints(scenario: Scenario, drive: Drive, backs: tuple[float, ...]) -> list[int]:
+    """Legs whose start lies about ``backs`` train lengths (at least CHECKPOINT_UNIT) back
+    along the tractor's path from where the run ended: the latest first."""
+    starts = np.array([[float(x[0]), float(x[1])] for _, x in drive.leg_starts()])
+    if not len(starts):
         return []
     end = np.array([float(drive.x[0]), float(drive.x[1])])
     path = np.concatenate([starts, end[None]])
@@ -163,8 +155,7 @@ def _checkpoints(scenario: Scenario, drive: Drive, first: int, backs: tuple[floa
     unit = max(_train_length(scenario), CHECKPOINT_UNIT)
     chosen: list[int] = []
     for k in backs:
-        cand = np.arange(first, len(starts))
-        leg = int(cand[np.argmin(np.abs(back[cand] - k * unit))])
+        leg = int(np.argmin(np.abs(back - k * unit)))
         if leg not in chosen:
             chosen.append(leg)
     return chosen
@@ -275,8 +266,9 @@ def search(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
     tried: set = set()  # (checkpoint time, variant): the same try from the same state gives the same run
     for _ in range(MAX_ROUNDS):
         round_best: tuple[float, Drive, int, Variant] | None = None
-        for leg in _checkpoints(scenario, best, 0, CHECKPOINT_BACK[widen]):
-            x, t0 = best.starts_x[leg], best.starts[leg][0]
+        starts = best.leg_starts()
+        for leg in _checkpoints(scenario, best, CHECKPOINT_BACK[widen]):
+            t0, x = starts[leg]
             horizon = t0 + max(HORIZON_MIN, HORIZON_FACTOR * field.train_cost(scenario, x) / len(x[2:-2]) / v_max)
             for variant in _variants(scenario, x, bound, esc):
                 if used >= rollouts:

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -501,6 +502,24 @@ def _cached_grid(scenario: Scenario, cap: float) -> tuple[np.ndarray, np.ndarray
     return grid
 
 
+def grid_steps(free: np.ndarray) -> Iterator[tuple[int, float, np.ndarray]]:
+    """The steps between 8-connected neighbours of a (ny, nx) grid, each pair once: for each of
+    the four directions its offset in the flattened grid, its length in cells, and ``ok[i]``:
+    cells i and i + offset are both ``free`` and neighbours (no wrap round a row)."""
+    ny, nx_ = free.shape
+    n_cells = ny * nx_
+    flat = free.ravel()
+    column = np.arange(n_cells) % nx_
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        off = dy * nx_ + dx
+        ok = flat[: n_cells - off] & flat[off:]
+        if dx == 1:
+            ok &= column[: n_cells - off] < nx_ - 1
+        elif dx == -1:
+            ok &= column[: n_cells - off] > 0
+        yield off, math.hypot(dx, dy), ok
+
+
 def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, m_tree: shapely.STRtree,
                     s_tree: shapely.STRtree, t_tree: shapely.STRtree, run: float | None = None) -> list[np.ndarray] | None:
     """A route that keeps ``wanted_clearance`` where there is room, else as much as it can (at
@@ -542,18 +561,11 @@ def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, 
     n_all = n_cells + 2
     # grid steps as the diagonals of one banded matrix (cell i -> i + offset, both cells free, no
     # wrap around a row): weight h |step| (1 + mean penalty of the two cells)
-    column = idx.ravel() % nx_
     bands, offsets = [], []
-    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        off = dy * nx_ + dx
-        ok = flat_free[: n_cells - off] & flat_free[off:]
-        if dx == 1:
-            ok &= column[: n_cells - off] < nx_ - 1
-        elif dx == -1:
-            ok &= column[: n_cells - off] > 0
+    for off, step, ok in grid_steps(free):
         band = np.zeros(n_all)
-        band[off: n_cells] = np.where(ok, h * math.hypot(dx, dy) * (1.0 + 0.5 * (flat_pen[: n_cells - off]
-                                                                              + flat_pen[off:])), 0.0)
+        band[off: n_cells] = np.where(ok, h * step * (1.0 + 0.5 * (flat_pen[: n_cells - off]
+                                                                  + flat_pen[off:])), 0.0)
         bands.append(band)
         offsets.append(off)
     graph = dia_matrix((np.array(bands), np.array(offsets)), shape=(n_all, n_all)).tocsr()

@@ -36,6 +36,7 @@ from typing import Any
 
 _FINAL = ("COMPLETE", "PRUNED", "FAIL")
 ID_CHUNK = 500  # trial ids per IN (...) list (SQLite allows 999 bound variables before 3.32)
+BULK_LOAD = 8  # Optuna's own reads: more trials than this are read all in one query, not one by one
 
 
 def _state_name(raw: Any) -> str:
@@ -108,7 +109,7 @@ class LocalStudy:
                 return out
             except Exception:  # noqa: BLE001 - another schema or Optuna version: the slow way
                 self._lean = False
-        if len(trial_ids) > 8:
+        if len(trial_ids) > BULK_LOAD:
             wanted = set(trial_ids)
             return [t for t in self.rdb.get_all_trials(self.study_id, deepcopy=False) if t._trial_id in wanted]
         return [self.rdb.get_trial(tid) for tid in trial_ids]
