@@ -521,7 +521,8 @@ def grid_steps(free: np.ndarray) -> Iterator[tuple[int, float, np.ndarray]]:
 
 
 def _clearance_path(scenario: Scenario, r: float, s: np.ndarray, t: np.ndarray, m_tree: shapely.STRtree,
-                    s_tree: shapely.STRtree, t_tree: shapely.STRtree, run: float | None = None) -> list[np.ndarray] | None:
+                    s_tree: shapely.STRtree, t_tree: shapely.STRtree,
+                    run: float | None = None) -> list[np.ndarray] | None:
     """A route that keeps ``wanted_clearance`` where there is room, else as much as it can (at
     least r): a shortest path on the clearance grid with cost per unit length 1 + w p(c),
     p = ((c* - c) / (c* - r))^2 below the wanted clearance c*, so it runs down the middle of

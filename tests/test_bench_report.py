@@ -102,7 +102,8 @@ def test_run_all_claims_every_heading_it_writes():
 def test_a_partial_run_replaces_only_the_sections_it_ran():
     run_all = _bench_module("run_all")
     old = OLD.replace("## Targets", "## 2. numba\n\nold numba table\n\n## Targets")
-    partial = "# Benchmarks\n\nWritten on day 2 (--only numba).\n\n## 2. numba\n\nnew numba table\n\n## Targets\n\npartial\n"
+    partial = ("# Benchmarks\n\nWritten on day 2 (--only numba).\n\n## 2. numba\n\nnew numba table\n\n"
+               "## Targets\n\npartial\n")
     merged = common.merge_sections(old, partial, run_all.owned_by_run(partial, partial=True), own_preamble=False)
     body = dict(common.split_sections(merged)[1])
     assert "day 1" in merged and "day 2" not in merged  # the full run's preamble stays
