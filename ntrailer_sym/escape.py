@@ -37,7 +37,12 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    carry-through leg is an ordinary leg (all barriers, L non-increasing) like any other;
 7. where all that did not reach the target, the lookahead search (``lookahead.search``) tries
    changed legs from earlier checkpoints in simulation and keeps the run that gets the train
-   farthest (events of kind ``search``; its legs may weaken the obstacle weights, ``with_target``).
+   farthest (events of kind ``search``; its legs may weaken the obstacle weights, ``with_target``);
+8. where that too did not reach it and ``search_legs`` > 0 (off by default: measured, it rescues
+   few scenes for a minute or more of compute each), a tree search over short legs
+   (``lookahead.tree``, weighted A* rooted at the kept run's leg starts; at most ``search_legs``
+   legs) looks for a sequence of them the strategy or the final leg can finish from (events of
+   kind ``search``).
 """
 
 from __future__ import annotations
@@ -73,6 +78,7 @@ class EscapeOptions:
     stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
     max_replans: int = 4  # replans after stalls before the run ends as stalled
     search_rollouts: int = 400  # lookahead rollouts after the legs alone fail (``lookahead``; 0: none)
+    search_legs: int = 0  # short legs of the tree search after the rollouts fail (``lookahead.tree``; 0: off)
 
 
 # bounds that keep route planning and the replan loop finite (README, "Bad input and limits")
@@ -80,6 +86,7 @@ MAX_DISTANCE = 1e6  # margin, switch_radius, lookahead: the workspace bound of s
 MAX_STALL_TIME = 1e7  # s, integrate.MAX_T_FINAL
 MAX_REPLANS = 100
 MAX_ROLLOUTS = 10000
+MAX_TREE_LEGS = 100000
 
 # Leg length bound (README, "Leg length bound"): no leg's sub-target is farther from the tractor
 # than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
@@ -98,8 +105,8 @@ def leg_bound(scenario: Scenario) -> float:
     return max(LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max, floor)
 
 ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
-               "max_replans": int, "search_rollouts": int}
-INT_LIMITS = {"max_replans": MAX_REPLANS, "search_rollouts": MAX_ROLLOUTS}
+               "max_replans": int, "search_rollouts": int, "search_legs": int}
+INT_LIMITS = {"max_replans": MAX_REPLANS, "search_rollouts": MAX_ROLLOUTS, "search_legs": MAX_TREE_LEGS}
 
 
 def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOptions:
@@ -347,7 +354,15 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
 
         drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
         search = {"rollouts": found.rollouts, "kept": found.kept, "compute_time": found.compute_time,
-                  "reached": found.reached}
+                  "reached": found.reached, "tree": None}
+    if drive.outcome != "converged" and esc.search_legs > 0:
+        from . import lookahead
+
+        drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
+        search = {"rollouts": 0, "kept": 0, "compute_time": 0.0, "reached": False, **(search or {}),
+                  "tree": {"legs": grown.legs, "nodes": grown.nodes, "compute_time": grown.compute_time,
+                           "reached": grown.reached}}
+        search["reached"] = search["reached"] or grown.reached
     report = EscapeReport(first_route, tuple(drive.routes), plan.margin if plan else None, drive.planning,
                           first_planning, len(drive.pieces), drive.replans, note=note, stalls=tuple(drive.stalls),
                           search=search)

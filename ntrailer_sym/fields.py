@@ -239,7 +239,7 @@ def occupied_fraction(sc: Scenario) -> float:
 # ----------------------------------------------------------------------------- evaluation
 ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "outcome", "reached", "collision",
               "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "first_planning_time",
-              "legs", "replans", "rollouts", "note")
+              "legs", "replans", "rollouts", "tree_legs", "note")
 
 
 def evaluate(spec: SceneSpec) -> list[dict]:
@@ -269,6 +269,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
         clear = geometry.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
                                                   *sc.workspace)
         esc = s.get("escape") or {}
+        search = esc.get("search") or {}
         rows.append({
             "scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed,
             "density": round(density, 4), "strategy": strategy, "outcome": s["outcome"],
@@ -277,7 +278,9 @@ def evaluate(spec: SceneSpec) -> list[dict]:
             "path_length": round(s["path_length"], 2), "compute_time": round(compute, 4),
             "planning_time": round(esc.get("planning_time", 0.0), 5),
             "first_planning_time": round(esc.get("first_planning_time", 0.0), 5), "legs": esc.get("legs", 1),
-            "replans": esc.get("replans", 0), "rollouts": (esc.get("search") or {}).get("rollouts", 0), "note": esc.get("no_route", "") or s["failure"][:80],
+            "replans": esc.get("replans", 0), "rollouts": search.get("rollouts", 0),
+            "tree_legs": (search.get("tree") or {}).get("legs", 0),
+            "note": esc.get("no_route", "") or s["failure"][:80],
         })
     return rows
 
@@ -362,7 +365,8 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "median_path_length": _median([m["path_length"] for m in valid if m["reached"]]),
             "median_compute_time": _median([m["compute_time"] for m in valid]),
             "max_compute_time": max((m["compute_time"] for m in valid), default=None),
-            "searched": sum(1 for m in valid if m.get("rollouts")) if strategy == "escape" else None,
+            "searched": (sum(1 for m in valid if m.get("rollouts") or m.get("tree_legs"))
+                         if strategy == "escape" else None),
             "median_first_plan_ms": _median([1e3 * m["first_planning_time"] for m in valid])
             if strategy == "escape" else None,
             "max_first_plan_ms": max((1e3 * m["first_planning_time"] for m in valid), default=None)
@@ -384,7 +388,8 @@ TABLE_COLUMNS = (("family", ""), ("n", ""), ("strategy", ""), ("scenes", ""), ("
                  ("left_domain", ""), ("timeout", ""), ("no_route", ""), ("errors", ""), ("collisions", ""),
                  ("success_rate_feasible", ".1%"), ("median_time_to_target", ".1f"), ("time_ratio_median", ".3f"),
                  ("time_ratio_max", ".3f"), ("median_path_length", ".1f"), ("median_compute_time", ".2f"),
-                 ("max_compute_time", ".2f"), ("searched", ""), ("median_first_plan_ms", ".1f"), ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
+                 ("max_compute_time", ".2f"), ("searched", ""), ("median_first_plan_ms", ".1f"),
+                 ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
 
 
 def markdown(summary: list[dict]) -> str:

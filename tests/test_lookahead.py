@@ -12,11 +12,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from test_escape import DOC, assert_leg_facts, gap_doc  # noqa: I001 - the same scenes and leg checks
 
 from ntrailer_sym import escape, geometry, lookahead, runner
 from ntrailer_sym.scenario import parse
-
-from test_escape import DOC, assert_leg_facts, gap_doc  # noqa: I001 - the same scenes and leg checks
 
 
 @pytest.fixture(scope="module")
@@ -28,9 +27,10 @@ def gap_without_carry_through():
     saved = escape.THROUGH_TURN_DEG
     escape.THROUGH_TURN_DEG = 181.0
     try:
-        legs_only = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0)), module=module)
+        no_search = replace(sc.escape, search_rollouts=0, search_legs=0)
+        legs_only = runner.run(replace(sc, escape=no_search), module=module)
         searched = runner.run(sc, module=module)
-        small = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=3)), module=module)
+        small = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=3, search_legs=0)), module=module)
     finally:
         escape.THROUGH_TURN_DEG = saved
     return sc, module, legs_only, searched, small
@@ -163,7 +163,8 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
     sc = parse(corridor_doc(), "corridor.toml")
     module = runner.kernels_for(sc)
     pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
-    legs_only = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0)), module=module)
+    no_search = replace(sc.escape, search_rollouts=0, search_legs=0)
+    legs_only = runner.run(replace(sc, escape=no_search), module=module)
     searched = runner.run(sc, module=module)
     assert pure.summary["outcome"] == "stalled" and legs_only.summary["outcome"] == "stalled"
     assert searched.summary["outcome"] == "converged", searched.summary
@@ -184,3 +185,70 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
         traj.save(Path(tmp) / "t.npz")
         again = integrate.Trajectory.load(Path(tmp) / "t.npz")
     assert again.first_weight == traj.first_weight and [e.weight for e in again.events] == weights[1:]
+
+
+# ----------------------------------------------------------------------------- tree of short legs
+@pytest.fixture(scope="module")
+def gap_tree_runs():
+    """The one-gap map without carry-through legs (its legs stall, see above), searched by the
+    tree of short legs alone (no rollouts), with a full and with a tiny budget."""
+    sc = parse(gap_doc(), "gap.toml")
+    module = runner.kernels_for(sc)
+    saved = escape.THROUGH_TURN_DEG
+    escape.THROUGH_TURN_DEG = 181.0
+    try:
+        grown = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=2000)), module=module)
+        tiny = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=3)), module=module)
+    finally:
+        escape.THROUGH_TURN_DEG = saved
+    return sc, module, grown, tiny
+
+
+def test_tree_of_short_legs_reaches_the_target_where_the_legs_alone_stall(gap_tree_runs):
+    sc, module, grown, _ = gap_tree_runs
+    s = grown.summary
+    assert s["outcome"] == "converged" and s["final_distance"] <= sc.target_radius, s
+    tree = s["escape"]["search"]["tree"]
+    assert tree["reached"] and s["escape"]["search"]["reached"] and 1 <= tree["legs"] <= 2000
+    assert s["escape"]["search"]["rollouts"] == 0
+    traj = grown.trajectory
+    assert "search" in [e.kind for e in traj.events]
+    assert tuple(traj.events[-1].target) == tuple(sc.target)  # the last leg is the paper's, to the real target
+    assert {e.weight for e in traj.events} <= set(lookahead.STEP_WEIGHTS)
+    # every leg (its own target and weight) keeps L non-increasing and the L-dot identity,
+    # and the independent geometry finds no collision
+    assert_leg_facts(sc, module, grown)
+    rb = sc.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    for e in traj.events:  # one continuous run
+        np.testing.assert_allclose(traj.x[e.record], traj.x[e.record - 1], rtol=4e-16, atol=1e-13)
+
+
+def test_tree_budget_is_a_bound_and_a_failed_tree_keeps_the_legs_run(gap_tree_runs):
+    _, _, _, tiny = gap_tree_runs
+    tree = tiny.summary["escape"]["search"]["tree"]
+    assert 1 <= tree["legs"] <= 3 and not tree["reached"]
+    assert tiny.summary["outcome"] == "stalled"
+
+
+def test_a_leg_ends_in_the_same_state_whatever_it_records():
+    """The tree simulates its short legs without recording and replays the chosen ones with
+    the scenario's recording: that is exact only if recording does not change the steps."""
+    sc = parse(gap_doc(), "gap.toml")
+    module = runner.kernels_for(sc)
+    from ntrailer_sym.integrate import integrate
+
+    x0 = sc.initial_state()
+    for target, radius, free in (((5.0, 20.0), 40.0, True), (tuple(sc.target), sc.target_radius, False)):
+        params = escape.with_target(sc, sc.params(), target, 0.1 if free else 1.0)
+        ends = []
+        for every in (1, 7, 10**9):
+            leg = integrate(module, x0, params, target=target, target_radius=radius,
+                            options=replace(sc.integration, t_final=30.0, record_every=every),
+                            arrive_without_stopping=free)
+            ends.append((leg.x[-1], leg.t_end, leg.outcome, leg.steps_accepted))
+        assert len(ends[0][0]) == len(x0)
+        for x, t_end, outcome, steps in ends[1:]:
+            np.testing.assert_array_equal(x, ends[0][0])
+            assert (t_end, outcome, steps) == ends[0][1:]
