@@ -190,15 +190,17 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
 # ----------------------------------------------------------------------------- tree of short legs
 @pytest.fixture(scope="module")
 def gap_tree_runs():
-    """The one-gap map without carry-through legs (its legs stall, see above), searched by the
-    tree of short legs alone (no rollouts), with a full and with a tiny budget."""
+    """The one-gap map without carry-through legs (its legs stall, see above; here without
+    replans, which only costs time), searched by the tree of short legs alone (no rollouts),
+    with a full and with a tiny budget."""
     sc = parse(gap_doc(), "gap.toml")
     module = runner.kernels_for(sc)
     saved = escape.THROUGH_TURN_DEG
     escape.THROUGH_TURN_DEG = 181.0
     try:
-        grown = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=2000)), module=module)
-        tiny = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=3)), module=module)
+        tree_only = replace(sc.escape, search_rollouts=0, max_replans=0)
+        grown = runner.run(replace(sc, escape=replace(tree_only, search_legs=2000)), module=module)
+        tiny = runner.run(replace(sc, escape=replace(tree_only, search_legs=3)), module=module)
     finally:
         escape.THROUGH_TURN_DEG = saved
     return sc, module, grown, tiny
@@ -240,15 +242,15 @@ def test_a_leg_ends_in_the_same_state_whatever_it_records():
     from ntrailer_sym.integrate import integrate
 
     x0 = sc.initial_state()
-    for target, radius, free in (((5.0, 20.0), 40.0, True), (tuple(sc.target), sc.target_radius, False)):
+    for target, radius, free in (((5.0, 20.0), 34.0, True), (tuple(sc.target), sc.target_radius, False)):
         params = escape.with_target(sc, sc.params(), target, 0.1 if free else 1.0)
         ends = []
         for every in (1, 7, 10**9):
             leg = integrate(module, x0, params, target=target, target_radius=radius,
-                            options=replace(sc.integration, t_final=30.0, record_every=every),
+                            options=replace(sc.integration, t_final=12.0, record_every=every),
                             arrive_without_stopping=free)
             ends.append((leg.x[-1], leg.t_end, leg.outcome, leg.steps_accepted))
-        assert len(ends[0][0]) == len(x0)
+        assert len(ends[0][0]) == len(x0) and ends[0][3] >= 300  # a leg of some length, not a step or two
         for x, t_end, outcome, steps in ends[1:]:
             np.testing.assert_array_equal(x, ends[0][0])
             assert (t_end, outcome, steps) == ends[0][1:]
