@@ -51,7 +51,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
@@ -348,21 +348,17 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if direct.outcome == "converged" and (drive.outcome != "converged" or direct.t < drive.t):
             drive = direct
             note = "the route's legs stalled; the paper's direct run reached the target sooner"
-    search = None
+    from . import lookahead
+
+    found = grown = None
     if drive.outcome != "converged" and esc.search_rollouts > 0:
-        from . import lookahead
-
         drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
-        search = {"rollouts": found.rollouts, "kept": found.kept, "compute_time": found.compute_time,
-                  "reached": found.reached, "tree": None}
     if drive.outcome != "converged" and esc.search_legs > 0:
-        from . import lookahead
-
         drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
-        search = {"rollouts": 0, "kept": 0, "compute_time": 0.0, "reached": False, **(search or {}),
-                  "tree": {"legs": grown.legs, "nodes": grown.nodes, "compute_time": grown.compute_time,
-                           "reached": grown.reached}}
-        search["reached"] = search["reached"] or grown.reached
+    search = None
+    if found or grown:  # summary.json: the rollouts' report, with the tree's inside it
+        search = {**asdict(found or lookahead.SearchReport(0, 0, 0.0, False)), "tree": grown and asdict(grown)}
+        search["reached"] = drive.outcome == "converged"
     report = EscapeReport(first_route, tuple(drive.routes), plan.margin if plan else None, drive.planning,
                           first_planning, len(drive.pieces), drive.replans, note=note, stalls=tuple(drive.stalls),
                           search=search)

@@ -12,28 +12,31 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_escape import DOC, assert_leg_facts, gap_doc  # noqa: I001 - the same scenes and leg checks
+from test_escape import DOC, assert_leg_facts, gap_doc  # the same scenes and leg checks
 
 from ntrailer_sym import escape, geometry, lookahead, runner
 from ntrailer_sym.scenario import parse
 
 
-@pytest.fixture(scope="module")
-def gap_without_carry_through():
+def gap_runs_without_carry_through(*changes: dict) -> tuple:
     """The one-gap map of test_escape with carry-through legs switched off: the route's sharp
-    turn in the gap then stalls the train (asserted below), a failure for the search to repair."""
+    turn in the gap then stalls the train (asserted below), a failure for the searches to
+    repair. One run per ``changes`` (fields of its [escape] options)."""
     sc = parse(gap_doc(), "gap.toml")
     module = runner.kernels_for(sc)
     saved = escape.THROUGH_TURN_DEG
     escape.THROUGH_TURN_DEG = 181.0
     try:
-        no_search = replace(sc.escape, search_rollouts=0, search_legs=0)
-        legs_only = runner.run(replace(sc, escape=no_search), module=module)
-        searched = runner.run(sc, module=module)
-        small = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=3, search_legs=0)), module=module)
+        runs = [runner.run(replace(sc, escape=replace(sc.escape, **change)), module=module) for change in changes]
     finally:
         escape.THROUGH_TURN_DEG = saved
-    return sc, module, legs_only, searched, small
+    return sc, module, *runs
+
+
+@pytest.fixture(scope="module")
+def gap_without_carry_through():
+    return gap_runs_without_carry_through({"search_rollouts": 0, "search_legs": 0}, {},
+                                          {"search_rollouts": 3, "search_legs": 0})
 
 
 def test_search_reaches_the_target_where_the_legs_alone_stall(gap_without_carry_through):
@@ -190,20 +193,11 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
 # ----------------------------------------------------------------------------- tree of short legs
 @pytest.fixture(scope="module")
 def gap_tree_runs():
-    """The one-gap map without carry-through legs (its legs stall, see above; here without
-    replans, which only costs time), searched by the tree of short legs alone (no rollouts),
-    with a full and with a tiny budget."""
-    sc = parse(gap_doc(), "gap.toml")
-    module = runner.kernels_for(sc)
-    saved = escape.THROUGH_TURN_DEG
-    escape.THROUGH_TURN_DEG = 181.0
-    try:
-        tree_only = replace(sc.escape, search_rollouts=0, max_replans=0)
-        grown = runner.run(replace(sc, escape=replace(tree_only, search_legs=2000)), module=module)
-        tiny = runner.run(replace(sc, escape=replace(tree_only, search_legs=3)), module=module)
-    finally:
-        escape.THROUGH_TURN_DEG = saved
-    return sc, module, grown, tiny
+    """The one-gap map without carry-through legs (its legs stall; here without replans,
+    which only cost time), searched by the tree of short legs alone (no rollouts), with a
+    full and with a tiny budget."""
+    tree_only = {"search_rollouts": 0, "max_replans": 0}
+    return gap_runs_without_carry_through({**tree_only, "search_legs": 2000}, {**tree_only, "search_legs": 3})
 
 
 def test_tree_of_short_legs_reaches_the_target_where_the_legs_alone_stall(gap_tree_runs):
