@@ -78,6 +78,7 @@ class EscapeOptions:
     stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
     max_replans: int = 4  # replans after stalls before the run ends as stalled
     search_rollouts: int = 400  # lookahead rollouts after the legs alone fail (``lookahead``; 0: none)
+    path_expansions: int = 30000  # nodes per train-aware plan after the rollouts fail (``trainpath``; 0: off)
     search_legs: int = 0  # short legs of the tree search after the rollouts fail (``lookahead.tree``; 0: off)
 
 
@@ -87,6 +88,7 @@ MAX_STALL_TIME = 1e7  # s, integrate.MAX_T_FINAL
 MAX_REPLANS = 100
 MAX_ROLLOUTS = 10000
 MAX_TREE_LEGS = 100000
+MAX_PATH_EXPANSIONS = 200000  # memory: about 7 poses of n + 3 floats kept per expansion
 
 # Leg length bound (README, "Leg length bound"): no leg's sub-target is farther from the tractor
 # than LEG_SPEED_FRACTION delta1 v_max, so the controller's free speed (~ distance / delta1)
@@ -105,8 +107,9 @@ def leg_bound(scenario: Scenario) -> float:
     return max(LEG_SPEED_FRACTION * scenario.control.delta1 * scenario.limits.v_max, floor)
 
 ESCAPE_KEYS = {"enabled": bool, "margin": float, "switch_radius": float, "lookahead": float, "stall_time": float,
-               "max_replans": int, "search_rollouts": int, "search_legs": int}
-INT_LIMITS = {"max_replans": MAX_REPLANS, "search_rollouts": MAX_ROLLOUTS, "search_legs": MAX_TREE_LEGS}
+               "max_replans": int, "search_rollouts": int, "path_expansions": int, "search_legs": int}
+INT_LIMITS = {"max_replans": MAX_REPLANS, "search_rollouts": MAX_ROLLOUTS, "path_expansions": MAX_PATH_EXPANSIONS,
+              "search_legs": MAX_TREE_LEGS}
 
 
 def parse_options(table: Any, fail: Callable[[str, str], Exception]) -> EscapeOptions:
@@ -348,16 +351,23 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if direct.outcome == "converged" and (drive.outcome != "converged" or direct.t < drive.t):
             drive = direct
             note = "the route's legs stalled; the paper's direct run reached the target sooner"
-    from . import lookahead
+    from . import lookahead, trainpath
 
-    found = grown = None
+    found = grown = traced = None
     if drive.outcome != "converged" and esc.search_rollouts > 0:
         drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
+    if drive.outcome != "converged" and esc.path_expansions > 0:
+        rescued, traced = trainpath.rescue(scenario, module, params, options, esc, esc.path_expansions)
+        if rescued is not None:
+            rescued.planning += drive.planning
+            drive = rescued
+            note = "the route's legs stalled; a train-aware path (trainpath) was followed from the start"
     if drive.outcome != "converged" and esc.search_legs > 0:
         drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
     search = None
-    if found or grown:  # summary.json: the rollouts' report, with the tree's inside it
-        search = {**asdict(found or lookahead.SearchReport(0, 0, 0.0, False)), "tree": grown and asdict(grown)}
+    if found or grown or traced:  # summary.json: the rollouts' report, with the path's and the tree's inside it
+        search = {**asdict(found or lookahead.SearchReport(0, 0, 0.0, False)), "path": traced and asdict(traced),
+                  "tree": grown and asdict(grown)}
         search["reached"] = drive.outcome == "converged"
     report = EscapeReport(first_route, tuple(drive.routes), plan.margin if plan else None, drive.planning,
                           first_planning, len(drive.pieces), drive.replans, note=note, stalls=tuple(drive.stalls),
@@ -367,7 +377,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
 
 def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndarray, options: IntegrationOptions,
            esc: EscapeOptions, waypoints: deque[Point2], *, max_replans: int,
-           through: tuple[Point2, float] | None = None, run: float | None = None, weight: float = 1.0) -> Drive:
+           through: tuple[Point2, float] | None = None, run: float | None = None, weight: float = 1.0,
+           carry: bool = True) -> Drive:
     """Drive leg by leg along ``waypoints`` (carry-through legs, replans after stalls, at most
     ``max_replans`` more) until the target is reached, the run fails, or time runs out;
     ``run``: the passage runs of every plan (``route.plan``); ``weight``: every leg's obstacle
@@ -414,7 +425,7 @@ def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
                 continue
             if not clamped:
                 corner = waypoints.popleft()
-                if waypoints:
+                if waypoints and carry:
                     through = _carry_through(scenario, x, corner, waypoints[0], esc, bound)
             drive.kind = "reached"
             continue

@@ -186,6 +186,8 @@ def test_no_route_is_reported_up_front(tmp_path, capsys):
     ({"switch_radius": 0.0}, "escape.switch_radius"), ({"max_replans": 1.5}, "escape.max_replans"),
     ({"search_rollouts": -1}, "escape.search_rollouts"), ({"search_rollouts": 10001}, "escape.search_rollouts"),
     ({"search_rollouts": True}, "escape.search_rollouts"), ({"search_rollouts": 10**30}, "escape.search_rollouts"),
+    ({"path_expansions": -1}, "escape.path_expansions"), ({"path_expansions": 200001}, "escape.path_expansions"),
+    ({"path_expansions": 1.5}, "escape.path_expansions"),
     ({"search_legs": -1}, "escape.search_legs"), ({"search_legs": 100001}, "escape.search_legs"),
     ({"search_legs": 2.5}, "escape.search_legs"), ({"search_legs": "many"}, "escape.search_legs"),
     ({"colour": 1}, "escape.colour"), ("on", "escape"),
@@ -268,7 +270,7 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
 
     sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=5))
     module = runner.kernels_for(sc)
-    no_search = replace(sc.escape, search_rollouts=0, search_legs=0)
+    no_search = replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0)
     res = runner.run(replace(sc, escape=replace(no_search, max_replans=0)), module=module)
     s, traj = res.summary, res.trajectory
     assert s["outcome"] == "stalled" and s["escape"]["replans"] == 0
@@ -324,7 +326,7 @@ def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_s
     assert np.linalg.norm(ahead) <= sum(rb.lengths) + sc.escape.switch_radius + 1e-9
     # without carry-through legs (and without the lookahead search) the same train stalls at the gap
     monkeypatch.setattr(escape, "THROUGH_TURN_DEG", 181.0)
-    legs_only = replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=0))
+    legs_only = replace(sc, escape=replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0))
     assert runner.run(legs_only, module=module).summary["outcome"] == "stalled"
 
 
@@ -355,7 +357,8 @@ def test_after_a_stall_the_papers_direct_run_is_kept_when_it_arrives_sooner():
     sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=66))
     module = runner.kernels_for(sc)
     pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
-    legs = runner.run(replace(sc, escape=replace(sc.escape, search_rollouts=0, search_legs=0)), module=module)
+    legs_only = replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0)
+    legs = runner.run(replace(sc, escape=legs_only), module=module)
     s = legs.summary
     assert pure.summary["outcome"] == "converged"
     assert s["outcome"] == "converged" and s["escape"]["legs"] == 1 and "direct run" in s["escape"]["note"]

@@ -35,8 +35,8 @@ def gap_runs_without_carry_through(*changes: dict) -> tuple:
 
 @pytest.fixture(scope="module")
 def gap_without_carry_through():
-    return gap_runs_without_carry_through({"search_rollouts": 0, "search_legs": 0}, {},
-                                          {"search_rollouts": 3, "search_legs": 0})
+    return gap_runs_without_carry_through({"search_rollouts": 0, "path_expansions": 0, "search_legs": 0}, {},
+                                          {"search_rollouts": 3, "path_expansions": 0, "search_legs": 0})
 
 
 def test_search_reaches_the_target_where_the_legs_alone_stall(gap_without_carry_through):
@@ -166,7 +166,7 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
     sc = parse(corridor_doc(), "corridor.toml")
     module = runner.kernels_for(sc)
     pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
-    no_search = replace(sc.escape, search_rollouts=0, search_legs=0)
+    no_search = replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0)
     legs_only = runner.run(replace(sc, escape=no_search), module=module)
     searched = runner.run(sc, module=module)
     assert pure.summary["outcome"] == "stalled" and legs_only.summary["outcome"] == "stalled"
@@ -196,7 +196,7 @@ def gap_tree_runs():
     """The one-gap map without carry-through legs (its legs stall; here without replans,
     which only cost time), searched by the tree of short legs alone (no rollouts), with a
     full and with a tiny budget."""
-    tree_only = {"search_rollouts": 0, "max_replans": 0}
+    tree_only = {"search_rollouts": 0, "path_expansions": 0, "max_replans": 0}
     return gap_runs_without_carry_through({**tree_only, "search_legs": 2000}, {**tree_only, "search_legs": 3})
 
 
