@@ -38,7 +38,10 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
 7. where all that did not reach the target, the lookahead search (``lookahead.search``) tries
    changed legs from earlier checkpoints in simulation and keeps the run that gets the train
    farthest (events of kind ``search``; its legs may weaken the obstacle weights, ``with_target``);
-8. where that too did not reach it and ``search_legs`` > 0 (off by default: measured, it rescues
+8. where that did not reach it and ``path_expansions`` > 0 (the default), a train-aware path
+   (``trainpath.rescue``: hybrid A* with every trailer simulated and every body kept clear)
+   followed from the start by ordinary legs, replanned from the train's pose where it stalls;
+9. where that too did not reach it and ``search_legs`` > 0 (off by default: measured, it rescues
    few scenes for a minute or more of compute each), a tree search over short legs
    (``lookahead.tree``, weighted A* rooted at the kept run's leg starts; at most ``search_legs``
    legs) looks for a sequence of them the strategy or the final leg can finish from (events of

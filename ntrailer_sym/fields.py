@@ -239,7 +239,7 @@ def occupied_fraction(sc: Scenario) -> float:
 # ----------------------------------------------------------------------------- evaluation
 ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "outcome", "reached", "collision",
               "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "first_planning_time",
-              "legs", "replans", "rollouts", "tree_legs", "note")
+              "legs", "replans", "rollouts", "path_expansions", "tree_legs", "note")
 
 
 def evaluate(spec: SceneSpec) -> list[dict]:
@@ -279,6 +279,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
             "planning_time": round(esc.get("planning_time", 0.0), 5),
             "first_planning_time": round(esc.get("first_planning_time", 0.0), 5), "legs": esc.get("legs", 1),
             "replans": esc.get("replans", 0), "rollouts": search.get("rollouts", 0),
+            "path_expansions": (search.get("path") or {}).get("expansions", 0),
             "tree_legs": (search.get("tree") or {}).get("legs", 0),
             "note": esc.get("no_route", "") or s["failure"][:80],
         })
@@ -365,7 +366,7 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "median_path_length": _median([m["path_length"] for m in valid if m["reached"]]),
             "median_compute_time": _median([m["compute_time"] for m in valid]),
             "max_compute_time": max((m["compute_time"] for m in valid), default=None),
-            "searched": (sum(1 for m in valid if m.get("rollouts") or m.get("tree_legs"))
+            "searched": (sum(1 for m in valid if m.get("rollouts") or m.get("path_expansions") or m.get("tree_legs"))
                          if strategy == "escape" else None),
             "median_first_plan_ms": _median([1e3 * m["first_planning_time"] for m in valid])
             if strategy == "escape" else None,

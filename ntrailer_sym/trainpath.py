@@ -277,7 +277,6 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
             runs += 1
             track = replace(esc, switch_radius=switch, lookahead=TRACK_LOOKAHEAD)
             drive = escape.Drive(x0.copy(), routes=[(0.0, start, (*path.points[1:], target))])
-            drive.kind = "path"
             escape.follow(drive, scenario, module, params, options, track, deque((*path.points[1:], target)),
                           max_replans=0, carry=False, weight=weight)
             for _ in range(RETRACKS):

@@ -9,7 +9,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from ntrailer_sym import geometry, route
@@ -202,10 +202,13 @@ def _crossing(pts: np.ndarray, x: float) -> tuple[int, float]:
 @settings(max_examples=12, deadline=None)
 @given(gap_y=st.floats(-35.0, 35.0), gap=st.floats(7.0, 14.0), start_y=st.floats(-45.0, 45.0),
        target_y=st.floats(-45.0, 45.0))
+@example(gap_y=8.875, gap=8.5, start_y=-16.0, target_y=-35.0)
 def test_clearance_route_crosses_a_gap_square_through_its_middle(gap_y, gap, start_y, target_y):
     """A wall across the workspace with one gap: the plan goes through the gap's middle (within
-    a grid spacing) and runs straight along the gap's axis (horizontal) for several units on both
-    sides, wherever start and target are; it keeps the inflation (independent distance check)."""
+    1.5 grid spacings: the grid path's cells lie within half a spacing of it, the simplified
+    route within route.SIMPLIFY spacings of the grid path) and runs straight along the gap's axis
+    (horizontal) for several units on both sides, wherever start and target are; it keeps the
+    inflation (independent distance check)."""
     sc = scene(lines=wall_with_gap(gap, x=10.0, y=gap_y), start=(-30.0, start_y), target=(50.0, target_y))
     margin = 0.5
     plan = route.plan(sc, margin)
@@ -216,7 +219,8 @@ def test_clearance_route_crosses_a_gap_square_through_its_middle(gap_y, gap, sta
     k, y_cross = _crossing(pts, 10.0)
     eta = sc.workspace
     spacing = math.sqrt(4.0 * eta[0] * eta[1] / route.GRID_CELLS)
-    assert abs(y_cross - gap_y) <= spacing
+    # (hypothesis once found 1.12 spacings: gap_y=8.875, gap=8.5, start_y=-16, target_y=-35)
+    assert abs(y_cross - gap_y) <= (0.5 + route.SIMPLIFY) * spacing
     # straight through: the crossing segment's direction is within 10 degrees of the axis and the
     # route stays on the axis line (+- a grid spacing) from 3 units before the wall to 3 after
     a, b = pts[k], pts[k + 1]

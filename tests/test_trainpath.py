@@ -127,3 +127,12 @@ def test_path_stage_reaches_the_target_where_the_legs_stall(gap_path_runs):
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+
+
+def test_the_stage_budget_bounds_every_plan_together(gap_path_runs):
+    """rescue() with a budget of 5 nodes a plan: no plan can reach the goal, every plan's
+    nodes count, and all of them together stay within TOTAL_PLANS x 5."""
+    sc, module, *_ = gap_path_runs
+    drive, report = trainpath.rescue(sc, module, sc.params(), sc.integration, sc.escape, 5)
+    assert drive is None and not report.reached and report.paths == 0 and report.tracks == 0
+    assert 0 < report.expansions <= trainpath.TOTAL_PLANS * 5
