@@ -81,7 +81,7 @@ class EscapeOptions:
     stall_time: float = 5.0  # a leg stopped this long away from its sub-target has stalled (s)
     max_replans: int = 4  # replans after stalls before the run ends as stalled
     search_rollouts: int = 400  # lookahead rollouts after the legs alone fail (``lookahead``; 0: none)
-    path_expansions: int = 30000  # nodes per train-aware plan after the rollouts fail (``trainpath``; 0: off)
+    path_expansions: int = 60000  # nodes per train-aware plan after the rollouts fail (``trainpath``; 0: off)
     search_legs: int = 0  # short legs of the tree search after the rollouts fail (``lookahead.tree``; 0: off)
 
 

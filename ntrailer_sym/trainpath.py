@@ -227,7 +227,7 @@ TRACKS = ((0.75, 0.1), (1.5, 0.1), (0.75, 1.0), (0.75, 0.01))  # (switch radius,
 TRACK_LOOKAHEAD = 40.0  # each leg aims this far beyond its path point (keeps the speed up)
 RETRACKS = 2  # a run that stalls is cut BACK_LEGS legs back and follows a path planned from there
 BACK_LEGS = 8  # (about 24 units of the tractor's path), at most this many times
-TOTAL_PLANS = 4  # all the stage's plans expand at most this many times ``expansions`` nodes
+TOTAL_PLANS = 3  # all the stage's plans expand at most this many times ``expansions`` nodes
 
 
 @dataclass(frozen=True)
@@ -265,12 +265,16 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
     def budget() -> int:
         return min(expansions, total - used)
 
+    failed_margin = math.inf  # the smallest margin whose plan found nothing: a larger one is not tried
     for margin, goal, tail in PLANS:
         if budget() <= 0:
             break
+        if margin > failed_margin:
+            continue
         path, report = plan(scenario, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=budget())
         used += report.expansions
         if path is None:
+            failed_margin = min(failed_margin, margin)
             continue
         found += 1
         for switch, weight in TRACKS:
