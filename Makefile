@@ -44,8 +44,8 @@ gen: $(ENV_READY)  ## generate kernels into generated/: make gen N=12 [Q=6 M=5 M
 gen-all: $(ENV_READY)  ## regenerate every committed module in generated/
 	$(PYTHON) -m ntrailer_sym.regenerate
 
-test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -m pytest -q
-	$(PYTHON) -m pytest -q
+test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -m pytest -q -n 2
+	$(PYTHON) -m pytest -q -n 2
 
 test-slow: $(ENV_READY)  ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
