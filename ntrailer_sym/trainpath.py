@@ -101,7 +101,8 @@ class _Clearance:
         from . import route
 
         self.xs, self.ys, self.dist = route.clearance_grid(scenario, cap, spacing=GRID_SPACING)
-        self.h = float(self.xs[1] - self.xs[0])
+        self.usable = min(len(self.xs), len(self.ys)) >= 2  # a workspace under a cell or two: no plan
+        self.h = float(self.xs[1] - self.xs[0]) if self.usable else GRID_SPACING
 
     def __call__(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         fx = np.clip((px - self.xs[0]) / self.h, 0.0, len(self.xs) - 1.000001)
@@ -141,6 +142,8 @@ def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: 
     offsets, radius = _discs(scenario)
     need = radius[:, None] + margin  # (bodies, 1)
     clearance = _Clearance(scenario, float(need.max()) + 1.0)
+    if not clearance.usable:
+        return None, TrainSearchReport(0, 0, time.perf_counter() - clock, False)
     bend = BEND_FRACTION * scenario.limits.theta_max
     kmax = math.tan(scenario.limits.phi_max) / lengths[0]
     kappas = np.array([k for k in CURVATURES if abs(k) <= kmax])
