@@ -345,15 +345,17 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     first_route = tuple(waypoints)
     drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
     follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)
-    if drive.stalls and drive.first_target != tuple(scenario.target):
-        # the route misled the train once at least: the paper's own run (one leg to the target) is
-        # one more candidate, kept if it reaches the target sooner (it may: pure LbCS goes round
-        # many obstacles by itself, and a stall and replan cost time)
+    detour = _length((origin0, *first_route)) > DETOUR_CHECK * math.dist(origin0, scenario.target)
+    if (drive.stalls or detour) and drive.first_target != tuple(scenario.target):
+        # the route misled the train once at least, or it goes a long way round (the planner keeps
+        # a long train's off-tracking clear, pure LbCS may slip between obstacles): the paper's own
+        # run (one leg to the target) is one more candidate, kept if it reaches the target sooner
         direct = Drive(x0, planning=drive.planning)
         direct.leg(module, scenario, params, options, tuple(scenario.target), scenario.target_radius, True)
         if direct.outcome == "converged" and (drive.outcome != "converged" or direct.t < drive.t):
+            why = "the route's legs stalled" if drive.stalls else "the route is a long way round"
             drive = direct
-            note = "the route's legs stalled; the paper's direct run reached the target sooner"
+            note = f"{why}; the paper's direct run reached the target sooner"
     from . import lookahead, trainpath
 
     found = grown = traced = None
@@ -448,6 +450,13 @@ def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
         drive.routes.append((drive.t, (float(x[0]), float(x[1])), tuple(waypoints)))
         drive.kind = "replanned"
     return drive
+
+
+DETOUR_CHECK = 1.2  # a first route longer than this x the straight distance: the direct run is tried too
+
+
+def _length(points: tuple[Point2, ...]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
 
 
 def _piece(bound: float, switch_radius: float) -> float:

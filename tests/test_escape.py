@@ -365,3 +365,28 @@ def test_after_a_stall_the_papers_direct_run_is_kept_when_it_arrives_sooner():
     np.testing.assert_array_equal(legs.trajectory.x, pure.trajectory.x)
     assert s["time_to_converge"] == pure.summary["time_to_converge"]
     assert s["escape"]["route"] and s["escape"]["route"][0] != list(sc.target)  # a route was planned first
+
+
+def test_a_long_way_round_also_tries_the_papers_direct_run(monkeypatch):
+    """Scenario 1 with its ellipses at random places, seed 215: the route's legs arrive without
+    a stall, 1.16x slower than pure LbCS, on a route less than DETOUR_CHECK times the straight
+    distance, so the escape run is the legs' own. Where the first route counts as a long way
+    round (DETOUR_CHECK lowered below its length ratio) the paper's direct run is tried too and
+    kept, being sooner: the same trajectory as pure LbCS, and the note says why."""
+    from ntrailer_sym import fields
+
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=215))
+    module = runner.kernels_for(sc)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    own = runner.run(sc, module=module).summary
+    assert pure.summary["outcome"] == "converged" and own["outcome"] == "converged"
+    assert not own["escape"]["stalls"] and own["escape"]["legs"] > 1
+    assert own["time_to_converge"] > pure.summary["time_to_converge"]
+    route = [tuple(sc.start_position), *map(tuple, own["escape"]["route"])]
+    ratio = escape._length(tuple(route)) / math.dist(sc.start_position, sc.target)
+    assert 1.0 < ratio <= escape.DETOUR_CHECK
+    monkeypatch.setattr(escape, "DETOUR_CHECK", 0.5 * (1.0 + ratio))
+    again = runner.run(sc, module=module)
+    s = again.summary
+    assert s["escape"]["legs"] == 1 and "long way round" in s["escape"]["note"]
+    np.testing.assert_array_equal(again.trajectory.x, pure.trajectory.x)
