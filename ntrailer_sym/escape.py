@@ -27,7 +27,9 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
 5. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
    from where the train stands, with a larger margin (then smaller ones if that has no
    route), at most ``max_replans`` times; each stall is recorded (``Stall``: where, towards
-   which sub-target, the barrier nearest zero);
+   which sub-target, the barrier nearest zero); after a stall, or where the first route is
+   longer than DETOUR_CHECK x the straight distance, the paper's direct run is simulated too and
+   kept if it reaches the target sooner;
 6. where the route leaves a corner next to an obstacle at more than ``THROUGH_TURN_DEG`` from
    the train's axis, the leg that reaches the corner is followed by a *carry-through* leg
    straight on along that axis for the train's length (stopping ``THROUGH_ROOM`` short of
