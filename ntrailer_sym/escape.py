@@ -368,7 +368,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         if rescued is not None:
             rescued.planning += drive.planning
             drive = rescued
-            note = "the route's legs stalled; a train-aware path (trainpath) was followed from the start"
+            note = ("the route's legs did not reach the target; a train-aware path (trainpath) was followed "
+                    "from the start")
     if drive.outcome != "converged" and esc.search_legs > 0:
         drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
     search = None

@@ -438,7 +438,7 @@ def _dist(a: np.ndarray, b: np.ndarray) -> float:
 # ----------------------------------------------------------------------------- clearance routes
 GRID_CELLS = 20000  # cells of the clearance grid (its spacing is about sqrt(workspace area / this))
 GRID_MIN_SPACING = 0.5
-GRID_MAX_SIDE = 2000  # cells along a side at most, whatever spacing is asked for
+GRID_MAX_SIDE = 2000  # cells along a side at most for an explicit spacing
 CLEARANCE_WEIGHT = 2.0  # cost per unit length is 1 + this at the hard clearance, 1 at the wanted clearance
 PASSAGE = 0.5  # clearance below r + this turn_reach makes a passage
 PASSAGE_RUN = 2.0  # straight run before and after a passage, in turn_reach (+ the width)
@@ -458,13 +458,15 @@ def clearance_grid(scenario: Scenario, cap: float, *, spacing: float | None = No
     """Cell centres xs (nx,), ys (ny,) and the distance (ny, nx) from each centre to the nearest
     obstacle or wall, capped at ``cap`` (exact point-segment and point-ellipse distances, the
     latter only where they can be below ``cap`` and the others). ``spacing``: the cells' size
-    (default: about GRID_CELLS cells, at least GRID_MIN_SPACING), at least the workspace over
-    GRID_MAX_SIDE per side (bounded memory)."""
+    (default: about GRID_CELLS cells, at least GRID_MIN_SPACING); one asked for is widened to
+    keep at most GRID_MAX_SIDE cells a side (bounded memory)."""
     from . import geometry
 
     eta1, eta2 = scenario.workspace
-    h = max(GRID_MIN_SPACING, math.sqrt(4.0 * eta1 * eta2 / GRID_CELLS)) if spacing is None else spacing
-    h = max(h, 2.0 * max(eta1, eta2) / GRID_MAX_SIDE)
+    if spacing is None:
+        h = max(GRID_MIN_SPACING, math.sqrt(4.0 * eta1 * eta2 / GRID_CELLS))
+    else:
+        h = max(spacing, 2.0 * max(eta1, eta2) / GRID_MAX_SIDE)
     xs = np.arange(-eta1 + 0.5 * h, eta1, h)
     ys = np.arange(-eta2 + 0.5 * h, eta2, h)
     gx, gy = np.meshgrid(xs, ys)

@@ -52,13 +52,15 @@ BATCH = 16  # nodes expanded together (one vectorised step for all their arcs)
 
 @dataclass(frozen=True)
 class TrainPath:
-    """Tractor centre positions every ``ARC`` units of the hitch point's path (the first the
-    start), and the search's size and time."""
+    """The poses (k, n + 3) of x0, y0, theta_0..theta_n every ``ARC`` units of the tractor's
+    hitch point's path (the first: the start)."""
 
-    points: tuple[Point2, ...]
-    poses: np.ndarray  # (k, n + 3): x0, y0, theta_0..theta_n at each point
-    expansions: int
-    compute_time: float
+    poses: np.ndarray
+
+    @property
+    def points(self) -> tuple[Point2, ...]:
+        """The tractor's centre at each pose."""
+        return tuple((float(x), float(y)) for x, y in self.poses[:, :2])
 
 
 @dataclass(frozen=True)
@@ -131,17 +133,24 @@ def _disc_centres(q: np.ndarray, lengths: np.ndarray, offsets: np.ndarray) -> tu
 
 
 def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: float, goal: float,
-         tail: float = math.inf, max_expansions: int) -> tuple[TrainPath | None, TrainSearchReport]:
+         tail: float = math.inf, max_expansions: int,
+         grids: dict[float, _Clearance] | None = None) -> tuple[TrainPath | None, TrainSearchReport]:
     """Weighted A* from ``pose`` (x0, y0, theta_0..theta_n) until the tractor is within
     ``goal`` (geodesic distance) of the target and the last body within the train's length +
     ``tail`` (the train strung out behind the tractor, not still wrapped round an obstacle);
-    every body keeps ``margin`` beyond its discs; at most ``max_expansions`` nodes expanded."""
+    every body keeps ``margin`` beyond its discs; at most ``max_expansions`` nodes expanded.
+    ``grids``: clearance grids by cap, kept across the plans of one scenario (each costs up to
+    a few tenths of a second on ellipse maps)."""
     clock = time.perf_counter()
     lengths = np.asarray(scenario.robot.lengths, dtype=float)
     n = len(lengths) - 1
     offsets, radius = _discs(scenario)
     need = radius[:, None] + margin  # (bodies, 1)
-    clearance = _Clearance(scenario, float(need.max()) + 1.0)
+    cap = float(need.max()) + 1.0
+    grids = {} if grids is None else grids
+    if cap not in grids:
+        grids[cap] = _Clearance(scenario, cap)
+    clearance = grids[cap]
     if not clearance.usable:
         return None, TrainSearchReport(0, 0, time.perf_counter() - clock, False)
     bend = BEND_FRACTION * scenario.limits.theta_max
@@ -217,9 +226,7 @@ def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: 
         chain.append(poses[k])
         k = parent[k]
     chain.reverse()
-    arr = np.array(chain)
-    points = tuple((float(p[0]), float(p[1])) for p in arr)
-    return TrainPath(points, arr, expansions, report.compute_time), report
+    return TrainPath(np.array(chain)), report
 
 
 
@@ -261,12 +268,20 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
     field = lookahead.progress_field(scenario)
     x0 = scenario.initial_state()
     used = found = runs = 0
-    start = tuple(scenario.start_position)
     target = tuple(scenario.target)
     total = TOTAL_PLANS * expansions
 
     def budget() -> int:
         return min(expansions, total - used)
+
+    grids: dict[float, _Clearance] = {}
+
+    def follow_path(drive: Drive, path: TrainPath, track: EscapeOptions, weight: float) -> None:
+        here = (float(drive.x[0]), float(drive.x[1]))
+        waypoints = (*path.points[1:], target)
+        drive.routes.append((drive.t, here, waypoints))
+        escape.follow(drive, scenario, module, params, options, track, deque(waypoints), max_replans=0,
+                      carry=False, weight=weight)
 
     failed_margin = math.inf  # the smallest margin whose plan found nothing: a larger one is not tried
     for margin, goal, tail in PLANS:
@@ -274,7 +289,8 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
             break
         if margin > failed_margin:
             continue
-        path, report = plan(scenario, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=budget())
+        path, report = plan(scenario, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=budget(),
+                            grids=grids)
         used += report.expansions
         if path is None:
             failed_margin = min(failed_margin, margin)
@@ -283,9 +299,8 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
         for switch, weight in TRACKS:
             runs += 1
             track = replace(esc, switch_radius=switch, lookahead=TRACK_LOOKAHEAD)
-            drive = escape.Drive(x0.copy(), routes=[(0.0, start, (*path.points[1:], target))])
-            escape.follow(drive, scenario, module, params, options, track, deque((*path.points[1:], target)),
-                          max_replans=0, carry=False, weight=weight)
+            drive = escape.Drive(x0.copy())
+            follow_path(drive, path, track, weight)
             for _ in range(RETRACKS):
                 if drive.outcome != "stalled" or len(drive.pieces) <= BACK_LEGS or budget() <= 0:
                     break
@@ -293,16 +308,13 @@ def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: 
                 # a fresh path from there, planned from the train's actual pose
                 back = drive.prefix(len(drive.pieces) - BACK_LEGS)
                 again, report = plan(scenario, back.x[:-2], field, margin=margin, goal=goal, tail=tail,
-                                     max_expansions=budget())
+                                     max_expansions=budget(), grids=grids)
                 used += report.expansions
                 if again is None:
                     break  # the stalled run stays the result
                 drive = back
-                here = (float(drive.x[0]), float(drive.x[1]))
-                drive.routes.append((drive.t, here, (*again.points[1:], target)))
                 drive.kind = "replanned"
-                escape.follow(drive, scenario, module, params, options, track, deque((*again.points[1:], target)),
-                              max_replans=0, carry=False, weight=weight)
+                follow_path(drive, again, track, weight)
             if drive.outcome == "converged" and math.dist(drive.x[:2], target) <= scenario.target_radius:
                 return drive, PathReport(used, found, runs, time.perf_counter() - clock, True)
     return None, PathReport(used, found, runs, time.perf_counter() - clock, False)
