@@ -17,7 +17,10 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    ``no-route`` with a one-line reason;
 2. ``route.plan`` with obstacles inflated by the half width plus ``margin``; a clear direct
    segment to a target within the leg bound (4.) gives one leg to the real target, i.e.
-   exactly the paper's pure LbCS;
+   exactly the paper's pure LbCS; any other route is used only where the paper's own run (one
+   leg to the target, simulated first) does not reach the target: where pure LbCS succeeds the
+   escape run is that run, so it never takes longer (the planner keeps a long train's
+   off-tracking clear and may go the long way round where pure LbCS slips between obstacles);
 3. intermediate legs end as soon as the tractor is within ``switch_radius`` of their
    sub-target, without stopping (``arrive_without_stopping`` of the RK loop);
 4. every leg's sub-target is within ``leg_bound`` = kappa delta1 v_max of the tractor (route
@@ -27,9 +30,7 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
 5. a leg that stalls (stopped ``stall_time`` s away from its sub-target) triggers a replan
    from where the train stands, with a larger margin (then smaller ones if that has no
    route), at most ``max_replans`` times; each stall is recorded (``Stall``: where, towards
-   which sub-target, the barrier nearest zero); after a stall, or where the first route is
-   longer than DETOUR_CHECK x the straight distance, the paper's direct run is simulated too and
-   kept if it reaches the target sooner;
+   which sub-target, the barrier nearest zero);
 6. where the route leaves a corner next to an obstacle at more than ``THROUGH_TURN_DEG`` from
    the train's axis, the leg that reaches the corner is followed by a *carry-through* leg
    straight on along that axis for the train's length (stopping ``THROUGH_ROOM`` short of
@@ -345,19 +346,19 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     waypoints: deque[Point2] = deque(route.subdivide(origin0, plan.waypoints if plan else (tuple(scenario.target),),
                                                      _piece(bound, esc.switch_radius)))
     first_route = tuple(waypoints)
-    drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
-    follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)
-    detour = _length((origin0, *first_route)) > DETOUR_CHECK * math.dist(origin0, scenario.target)
-    if (drive.stalls or detour) and drive.first_target != tuple(scenario.target):
-        # the route misled the train once at least, or it goes a long way round (the planner keeps
-        # a long train's off-tracking clear, pure LbCS may slip between obstacles): the paper's own
-        # run (one leg to the target) is one more candidate, kept if it reaches the target sooner
-        direct = Drive(x0, planning=drive.planning)
+    direct = None
+    if first_route != (tuple(scenario.target),):
+        # the route has legs: the paper's own run (one leg to the target) goes first and is the
+        # run wherever it reaches the target, so escape never costs time where pure LbCS works
+        # (the planner keeps a long train's off-tracking clear and may go the long way round)
+        direct = Drive(x0, planning=first_planning)
         direct.leg(module, scenario, params, options, tuple(scenario.target), scenario.target_radius, True)
-        if direct.outcome == "converged" and (drive.outcome != "converged" or direct.t < drive.t):
-            why = "the route's legs stalled" if drive.stalls else "the route is a long way round"
-            drive = direct
-            note = f"{why}; the paper's direct run reached the target sooner"
+    if direct is not None and direct.outcome == "converged":
+        drive = direct
+        note = "the paper's direct run reached the target: no route leg was needed"
+    else:
+        drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
+        follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)
     from . import lookahead, trainpath
 
     found = grown = traced = None
@@ -454,12 +455,6 @@ def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
         drive.kind = "replanned"
     return drive
 
-
-DETOUR_CHECK = 1.2  # a first route longer than this x the straight distance: the direct run is tried too
-
-
-def _length(points: tuple[Point2, ...]) -> float:
-    return sum(math.dist(a, b) for a, b in zip(points, points[1:]))
 
 
 def _piece(bound: float, switch_radius: float) -> float:

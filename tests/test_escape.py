@@ -10,6 +10,7 @@ import copy
 import json
 import math
 import tomllib
+from collections import deque
 from dataclasses import replace
 
 import numpy as np
@@ -348,45 +349,27 @@ def test_a_leg_with_less_than_one_step_left_runs_that_step_instead_of_failing(tr
     assert drive.outcome == "timeout" and len(drive.pieces) == 2
 
 
-def test_after_a_stall_the_papers_direct_run_is_kept_when_it_arrives_sooner():
-    """Scenario 1 with its ellipses at random places, seed 66: the route's legs stall once and
-    arrive after a replan, while pure LbCS goes round the obstacles by itself in about half the
-    time. The escape run then is the paper's run itself (one leg, the same trajectory)."""
+@pytest.mark.parametrize("seed", [66, 215])
+def test_where_pure_lbcs_reaches_the_target_the_escape_run_is_the_papers_run(seed):
+    """Scenario 1 with its ellipses at random places: the planner's route has legs (seed 66: they
+    stall once and arrive after a replan, about twice pure LbCS's time; seed 215: they arrive
+    1.16x later), while pure LbCS goes round the obstacles by itself. The escape run then is the
+    paper's run itself, compared here with the pure run (``enabled = false``): one leg, the same
+    trajectory and time to target, and the planned route is still reported."""
     from ntrailer_sym import fields
 
-    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=66))
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=seed))
     module = runner.kernels_for(sc)
     pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
-    legs_only = replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0)
-    legs = runner.run(replace(sc, escape=legs_only), module=module)
-    s = legs.summary
+    run = runner.run(sc, module=module)
+    s = run.summary
     assert pure.summary["outcome"] == "converged"
     assert s["outcome"] == "converged" and s["escape"]["legs"] == 1 and "direct run" in s["escape"]["note"]
-    np.testing.assert_array_equal(legs.trajectory.x, pure.trajectory.x)
+    np.testing.assert_array_equal(run.trajectory.x, pure.trajectory.x)
     assert s["time_to_converge"] == pure.summary["time_to_converge"]
-    assert s["escape"]["route"] and s["escape"]["route"][0] != list(sc.target)  # a route was planned first
-
-
-def test_a_long_way_round_also_tries_the_papers_direct_run(monkeypatch):
-    """Scenario 1 with its ellipses at random places, seed 215: the route's legs arrive without
-    a stall, 1.16x slower than pure LbCS, on a route less than DETOUR_CHECK times the straight
-    distance, so the escape run is the legs' own. Where the first route counts as a long way
-    round (DETOUR_CHECK lowered below its length ratio) the paper's direct run is tried too and
-    kept, being sooner: the same trajectory as pure LbCS, and the note says why."""
-    from ntrailer_sym import fields
-
-    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=215))
-    module = runner.kernels_for(sc)
-    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
-    own = runner.run(sc, module=module).summary
-    assert pure.summary["outcome"] == "converged" and own["outcome"] == "converged"
-    assert not own["escape"]["stalls"] and own["escape"]["legs"] > 1
-    assert own["time_to_converge"] > pure.summary["time_to_converge"]
-    route = [tuple(sc.start_position), *map(tuple, own["escape"]["route"])]
-    ratio = escape._length(tuple(route)) / math.dist(sc.start_position, sc.target)
-    assert 1.0 < ratio <= escape.DETOUR_CHECK
-    monkeypatch.setattr(escape, "DETOUR_CHECK", 0.5 * (1.0 + ratio))
-    again = runner.run(sc, module=module)
-    s = again.summary
-    assert s["escape"]["legs"] == 1 and "long way round" in s["escape"]["note"]
-    np.testing.assert_array_equal(again.trajectory.x, pure.trajectory.x)
+    assert len(s["escape"]["route"]) > 1  # a route with legs was planned, and not needed
+    legs = escape.Drive(sc.initial_state())
+    waypoints = deque(tuple(p) for p in s["escape"]["route"])
+    escape.follow(legs, sc, module, sc.params(), sc.integration, sc.escape, waypoints,
+                  max_replans=sc.escape.max_replans)
+    assert legs.outcome == "converged" and legs.t > pure.summary["time_to_converge"]  # the legs are slower
