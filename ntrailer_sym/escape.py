@@ -21,6 +21,8 @@ The strategy (measured in BENCHMARKS.md, ``ntrailer fields``):
    leg to the target, simulated first) does not reach the target: where pure LbCS succeeds the
    escape run is that run, so it never takes longer (the planner keeps a long train's
    off-tracking clear and may go the long way round where pure LbCS slips between obstacles);
+   with a t_final under the distance to the target over v_max (no run can arrive) the legs run
+   alone, and the searches below are skipped;
 3. intermediate legs end as soon as the tractor is within ``switch_radius`` of their
    sub-target, without stopping (``arrive_without_stopping`` of the RK loop);
 4. every leg's sub-target is within ``leg_bound`` = kappa delta1 v_max of the tractor (route
@@ -346,8 +348,12 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     waypoints: deque[Point2] = deque(route.subdivide(origin0, plan.waypoints if plan else (tuple(scenario.target),),
                                                      _piece(bound, esc.switch_radius)))
     first_route = tuple(waypoints)
+    # |v| <= v_max (S1 > 0) bounds the tractor's speed: with less time than the distance to the
+    # target radius over v_max no run can arrive, so neither the direct run nor the rescues run
+    reachable = options.t_final * scenario.limits.v_max >= (math.dist(origin0, scenario.target)
+                                                            - scenario.target_radius)
     direct = None
-    if first_route != (tuple(scenario.target),):
+    if reachable and first_route != (tuple(scenario.target),):
         # the route has legs: the paper's own run (one leg to the target) goes first and is the
         # run wherever it reaches the target, so escape never costs time where pure LbCS works
         # (the planner keeps a long train's off-tracking clear and may go the long way round)
@@ -362,16 +368,21 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     from . import lookahead, trainpath
 
     found = grown = traced = None
-    if drive.outcome != "converged" and esc.search_rollouts > 0:
+    if not reachable:
+        short = (f"t_final {options.t_final:g} s is under the distance to the target over v_max: no run can "
+                 "reach it, so no direct run or search was tried")
+        note = f"{note}; {short}" if note else short
+    rescue = reachable and drive.outcome != "converged"
+    if rescue and esc.search_rollouts > 0:
         drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
-    if drive.outcome != "converged" and esc.path_expansions > 0:
+    if rescue and drive.outcome != "converged" and esc.path_expansions > 0:
         rescued, traced = trainpath.rescue(scenario, module, params, options, esc, esc.path_expansions)
         if rescued is not None:
             rescued.planning += drive.planning
             drive = rescued
             note = ("the route's legs did not reach the target; a train-aware path (trainpath) was followed "
                     "from the start")
-    if drive.outcome != "converged" and esc.search_legs > 0:
+    if rescue and drive.outcome != "converged" and esc.search_legs > 0:
         drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
     search = None
     if found or grown or traced:  # summary.json: the rollouts' report, with the path's and the tree's inside it

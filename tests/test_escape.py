@@ -373,3 +373,22 @@ def test_where_pure_lbcs_reaches_the_target_the_escape_run_is_the_papers_run(see
     escape.follow(legs, sc, module, sc.params(), sc.integration, sc.escape, waypoints,
                   max_replans=sc.escape.max_replans)
     assert legs.outcome == "converged" and legs.t > pure.summary["time_to_converge"]  # the legs are slower
+
+
+def test_a_run_too_short_to_reach_the_target_skips_the_direct_run_and_the_searches():
+    """Scenario 1 (target 130 units away, v_max 5) with t_final = 20 s: no run can arrive, since
+    the barrier S1 > 0 keeps the tractor's speed below v_max. The legs run until t_final as
+    before; neither the paper's direct run nor any search is tried (a sweep of short runs once
+    paid 0.6 s per run in searches). With t_final = 200 s the same scene reaches the target."""
+    sc = load(PROJECT_ROOT / "scenarios" / "scenario1.toml")
+    far = math.dist(sc.start_position, sc.target) - sc.target_radius
+    short = replace(sc, integration=replace(sc.integration, t_final=20.0))
+    assert 20.0 * sc.limits.v_max < far
+    result = runner.run(short)
+    s = result.summary
+    assert s["outcome"] == "timeout" and s["escape"]["search"] is None and "no run can reach" in s["escape"]["note"]
+    assert s["escape"]["legs"] > 1  # the route's legs, not the direct run
+    x = result.trajectory.x
+    travelled = np.sum(np.hypot(np.diff(x[:, 0]), np.diff(x[:, 1])))
+    assert travelled <= sc.limits.v_max * result.trajectory.t[-1] + 1e-9  # the bound the skip relies on
+    assert runner.run(sc).summary["outcome"] == "converged"
