@@ -29,7 +29,8 @@ def main() -> int:
         sc = fields.scene(spec)
         best = np.inf
         for _ in range(args.repeat):
-            route._GRID_CACHE.clear()  # each repeat plans from scratch, as a run's first plan does
+            route._GRID_CACHE.clear()  # each repeat plans from scratch, as a run's first plan on a new map does
+            route._MEMO.clear()
             t0 = time.perf_counter()
             if route.feasibility(sc) is None:
                 escape._plan(sc, sc.escape.margin, 0, sc.start_position)

@@ -34,9 +34,10 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Iterator
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import networkx as nx
 import numpy as np
@@ -154,7 +155,36 @@ def robot_radius(scenario: Scenario) -> float:
 
 
 # ----------------------------------------------------------------------------- feasibility
+# Plans and feasibility answers of recent maps, reused: a sweep over gains, limits or timing
+# plans the same route for every run (the planner reads only what _map_key holds)
+MEMO_SIZE = 64
+_MEMO: OrderedDict[tuple, Any] = OrderedDict()
+
+
+def _map_key(scenario: Scenario) -> tuple:
+    """Everything route planning reads from a scenario (all frozen, hashable)."""
+    return (scenario.workspace, scenario.ellipses, scenario.lines, scenario.robot,
+            tuple(map(float, scenario.target)))
+
+
+def _memo(key: tuple, compute: Callable[[], Any]) -> Any:
+    if key in _MEMO:
+        _MEMO.move_to_end(key)
+        return _MEMO[key]
+    value = _MEMO[key] = compute()
+    if len(_MEMO) > MEMO_SIZE:
+        _MEMO.popitem(last=False)
+    return value
+
+
 def feasibility(scenario: Scenario, start: Point2 | None = None) -> NoRoute | None:
+    """``NoRoute`` with a one-line reason if no collision-free motion can exist, else None
+    (remembered for the last MEMO_SIZE maps and starts)."""
+    start = tuple(map(float, start or scenario.start_position))
+    return _memo(("feasibility", _map_key(scenario), start), lambda: _feasibility(scenario, start))
+
+
+def _feasibility(scenario: Scenario, start: Point2) -> NoRoute | None:
     """``NoRoute`` with a one-line reason if no collision-free motion can exist, else None.
 
     Necessary conditions only (each is proven, never guessed): the target must leave room
@@ -246,6 +276,14 @@ def _endpoint_inflation(scenario: Scenario, point: Point2, inflation: float) -> 
 
 
 def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None, run: float | None = None) -> Route | None:
+    """``_plan`` remembered for the last MEMO_SIZE maps, starts, margins and runs (a Route is
+    frozen; its ``planning_time`` is that of the first plan)."""
+    start = tuple(map(float, start or scenario.start_position))
+    return _memo(("plan", _map_key(scenario), start, float(margin), run),
+                 lambda: _plan(scenario, margin, start, run))
+
+
+def _plan(scenario: Scenario, margin: float, start: Point2, run: float | None) -> Route | None:
     """Shortest route from ``start`` (default: the scenario's) to the target with every
     obstacle inflated by B + ``margin``; None if the visibility graph has no path.
 

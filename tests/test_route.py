@@ -266,3 +266,26 @@ def test_clearance_grid_distances_match_geometry():
         # ellipse distances are to an inscribed 32-gon (normals pi/16 apart): at most its sagitta,
         # R (1 - cos(pi/32)) with R the largest radius of curvature max(a^2/b, b^2/a) = 12.5, more
         assert expect - 1e-9 <= dist[i, j] <= expect + 12.5 * (1 - math.cos(math.pi / 32)) + 1e-9
+
+
+def test_plans_are_remembered_per_map_and_a_changed_map_is_planned_afresh():
+    """route.plan and route.feasibility remember recent maps (a sweep over gains plans one
+    route). A scenario that differs only in its gains gets the same Route; one with an ellipse
+    moved gets the route planned for that map with the memory empty; the memory stays bounded."""
+    from dataclasses import replace
+
+    sc = scene(ellipses=[((0.0, 0.0), (12.0, 8.0))])
+    route._MEMO.clear()
+    first = route.plan(sc, 3.0)
+    assert len(first.waypoints) > 1  # the ellipse is in the way
+    gains = replace(sc, control=replace(sc.control, delta1=2.0 * sc.control.delta1))
+    assert route.plan(gains, 3.0) is first and route.feasibility(gains) is route.feasibility(sc)
+    moved = scene(ellipses=[((20.0, -20.0), (12.0, 8.0))])
+    remembered = route.plan(moved, 3.0)
+    route._MEMO.clear()
+    fresh = route.plan(moved, 3.0)
+    assert remembered.waypoints == fresh.waypoints and remembered.waypoints != first.waypoints
+    assert route.plan(moved, 4.0).inflation == pytest.approx(moved.robot.half_width + 4.0)  # margin in the key
+    for k in range(route.MEMO_SIZE + 5):
+        route.feasibility(sc, start=(-30.0 + 0.01 * k, 50.0))
+    assert len(route._MEMO) == route.MEMO_SIZE
