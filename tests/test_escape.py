@@ -368,6 +368,7 @@ def test_where_pure_lbcs_reaches_the_target_the_escape_run_is_the_papers_run(see
     np.testing.assert_array_equal(run.trajectory.x, pure.trajectory.x)
     assert s["time_to_converge"] == pure.summary["time_to_converge"]
     assert len(s["escape"]["route"]) > 1  # a route with legs was planned, and not needed
+    assert "[escape: 1 leg (the paper's direct run), 0 replans" in runner.one_line(s)
     legs = escape.Drive(sc.initial_state())
     waypoints = deque(tuple(p) for p in s["escape"]["route"])
     escape.follow(legs, sc, module, sc.params(), sc.integration, sc.escape, waypoints,
