@@ -168,6 +168,10 @@ def _map_key(scenario: Scenario) -> tuple:
 
 
 def _memo(key: tuple, compute: Callable[[], Any]) -> Any:
+    try:
+        hash(key)
+    except TypeError:  # a scenario built by hand with lists or arrays inside: planned, not remembered
+        return compute()
     if key in _MEMO:
         _MEMO.move_to_end(key)
         return _MEMO[key]

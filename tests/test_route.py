@@ -289,3 +289,5 @@ def test_plans_are_remembered_per_map_and_a_changed_map_is_planned_afresh():
     for k in range(route.MEMO_SIZE + 5):
         route.feasibility(sc, start=(-30.0 + 0.01 * k, 50.0))
     assert len(route._MEMO) == route.MEMO_SIZE
+    by_hand = replace(moved, ellipses=[moved.ellipses[0]])  # a list inside: not hashable, planned anyway
+    assert route.plan(by_hand, 3.0).waypoints == fresh.waypoints
