@@ -192,6 +192,7 @@ def test_interrupts_wait_outside_the_compiler_and_come_once():
     """The guard raises at once in an interruptible block, but never inside numba's or
     llvmlite's code (C callbacks swallow exceptions there): it raises at the block's end
     instead; elsewhere it waits for check(); and it is delivered only once."""
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN when started in the background
     ns: dict = {}
     fake = f"{os.sep}site-packages{os.sep}numba{os.sep}fake_compiler.py"
     exec(compile("import signal\ndef compile_step():\n    signal.raise_signal(signal.SIGINT)\n    return 'compiled'\n",
@@ -215,4 +216,4 @@ def test_interrupts_wait_outside_the_compiler_and_come_once():
             guard.check()
         signal.raise_signal(signal.SIGINT)
         guard.check()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
