@@ -326,6 +326,9 @@ class Drive:
         return replace(traj, routes=tuple(self.routes), first_weight=self.first_weight)
 
 
+DIRECT_NOTE = "the paper's direct run reached the target: no route leg was needed"  # summary.json escape.note
+
+
 def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         escape: EscapeOptions | None = None) -> tuple[Trajectory, EscapeReport]:
     """Route, then one guarded integration per leg; the legs joined into one Trajectory."""
@@ -361,7 +364,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         direct.leg(module, scenario, params, options, tuple(scenario.target), scenario.target_radius, True)
     if direct is not None and direct.outcome == "converged":
         drive = direct
-        note = "the paper's direct run reached the target: no route leg was needed"
+        note = DIRECT_NOTE
     else:
         drive = Drive(x0, routes=[(0.0, tuple(scenario.start_position), first_route)], planning=first_planning)
         follow(drive, scenario, module, params, options, esc, waypoints, max_replans=esc.max_replans)

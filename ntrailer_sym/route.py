@@ -196,7 +196,6 @@ def _feasibility(scenario: Scenario, start: Point2) -> NoRoute | None:
     free space with every obstacle inflated by the disc radius (inscribed polygons).
     """
     t0 = time.perf_counter()
-    start = start or scenario.start_position
     rho = robot_radius(scenario) * (1 - 1e-6)
     target = scenario.target
     dist = obstacle_distances(scenario, target)

@@ -117,7 +117,8 @@ def one_line(summary: dict) -> str:
     esc = summary.get("escape")
     tail = ""  # after the figures, so that the line still starts "<name>: <outcome>[ (why)] at t="
     if esc and summary["outcome"] != "no-route":
-        direct = " (the paper's direct run)" if esc.get("note", "").startswith("the paper's direct run") else ""
+        from .escape import DIRECT_NOTE
+        direct = " (the paper's direct run)" if esc.get("note") == DIRECT_NOTE else ""
         tail = (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}{direct}, {esc['replans']} replans, "
                 f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
