@@ -375,17 +375,16 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         short = (f"t_final {options.t_final:g} s is under the distance to the target over v_max: no run can "
                  "reach it, so no direct run or search was tried")
         note = f"{note}; {short}" if note else short
-    rescue = reachable and drive.outcome != "converged"
-    if rescue and esc.search_rollouts > 0:
+    if reachable and drive.outcome != "converged" and esc.search_rollouts > 0:
         drive, found = lookahead.search(drive, scenario, module, params, options, esc, esc.search_rollouts)
-    if rescue and drive.outcome != "converged" and esc.path_expansions > 0:
+    if reachable and drive.outcome != "converged" and esc.path_expansions > 0:
         rescued, traced = trainpath.rescue(scenario, module, params, options, esc, esc.path_expansions)
         if rescued is not None:
             rescued.planning += drive.planning
             drive = rescued
             note = ("the route's legs did not reach the target; a train-aware path (trainpath) was followed "
                     "from the start")
-    if rescue and drive.outcome != "converged" and esc.search_legs > 0:
+    if reachable and drive.outcome != "converged" and esc.search_legs > 0:
         drive, grown = lookahead.tree(drive, scenario, module, params, options, esc, esc.search_legs)
     search = None
     if found or grown or traced:  # summary.json: the rollouts' report, with the path's and the tree's inside it
@@ -468,7 +467,6 @@ def follow(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
         drive.routes.append((drive.t, (float(x[0]), float(x[1])), tuple(waypoints)))
         drive.kind = "replanned"
     return drive
-
 
 
 def _piece(bound: float, switch_radius: float) -> float:

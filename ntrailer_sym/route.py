@@ -287,7 +287,7 @@ def plan(scenario: Scenario, margin: float, *, start: Point2 | None = None, run:
 
 
 def _plan(scenario: Scenario, margin: float, start: Point2, run: float | None) -> Route | None:
-    """Shortest route from ``start`` (default: the scenario's) to the target with every
+    """Shortest route from ``start`` to the target with every
     obstacle inflated by B + ``margin``; None if the visibility graph has no path.
 
     ``run``: the straight run before and after each passage (default ``PASSAGE_RUN``
@@ -296,7 +296,6 @@ def _plan(scenario: Scenario, margin: float, start: Point2, run: float | None) -
 
     A clear direct segment gives the route (target,): that leg is pure LbCS."""
     t0 = time.perf_counter()
-    start = tuple(map(float, start or scenario.start_position))
     target = tuple(map(float, scenario.target))
     r = scenario.robot.half_width + margin
     s, t = np.asarray(start), np.asarray(target)
