@@ -539,7 +539,7 @@ def _clear_reach(scenario: Scenario, p: Point2, corner: Point2, u: Point2, reach
     ok = inside
     if polys:
         a = np.broadcast_to(np.asarray(p, dtype=float), pts.shape)
-        ok = ok & route._clear(a, pts, route.shapely.STRtree(polys))
+        ok = ok & route.clear_segments(a, pts, route.shapely.STRtree(polys))
     if ok.all():
         return reach
     first = int(np.argmin(ok))

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from ntrailer_sym import geometry, route
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.route import memo as route_memo
 from ntrailer_sym.scenario import ScenarioError, parse
 
 BASE = tomllib.loads((PROJECT_ROOT / "scenarios" / "scenario1.toml").read_text())
@@ -82,8 +83,8 @@ def test_planned_route_keeps_the_inflated_clearance(ellipses, segs, margin):
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0.5, 8.0), st.floats(0.5, 8.0), st.floats(0.0, 5.0), st.integers(8, 32))
 def test_outer_polygon_contains_and_inner_lies_inside_the_inflated_ellipse(a, b, r, sides):
-    outer = route._ellipse_polygon((0.0, 0.0), (a, b), r, outer=True, sides=sides)
-    inner = route._ellipse_polygon((0.0, 0.0), (a, b), r, outer=False, sides=sides)
+    outer = route.ellipse_polygon((0.0, 0.0), (a, b), r, outer=True, sides=sides)
+    inner = route.ellipse_polygon((0.0, 0.0), (a, b), r, outer=False, sides=sides)
     # points of the true inflated boundary: ellipse point + r * unit normal
     t = np.linspace(0, 2 * np.pi, 400, endpoint=False)
     p = np.stack([a * np.cos(t), b * np.sin(t)], axis=1)
@@ -275,19 +276,19 @@ def test_plans_are_remembered_per_map_and_a_changed_map_is_planned_afresh():
     from dataclasses import replace
 
     sc = scene(ellipses=[((0.0, 0.0), (12.0, 8.0))])
-    route._MEMO.clear()
+    route_memo.MEMO.clear()
     first = route.plan(sc, 3.0)
     assert len(first.waypoints) > 1  # the ellipse is in the way
     gains = replace(sc, control=replace(sc.control, delta1=2.0 * sc.control.delta1))
     assert route.plan(gains, 3.0) is first and route.feasibility(gains) is route.feasibility(sc)
     moved = scene(ellipses=[((20.0, -20.0), (12.0, 8.0))])
     remembered = route.plan(moved, 3.0)
-    route._MEMO.clear()
+    route_memo.MEMO.clear()
     fresh = route.plan(moved, 3.0)
     assert remembered.waypoints == fresh.waypoints and remembered.waypoints != first.waypoints
     assert route.plan(moved, 4.0).inflation == pytest.approx(moved.robot.half_width + 4.0)  # margin in the key
-    for k in range(route.MEMO_SIZE + 5):
+    for k in range(route_memo.MEMO_SIZE + 5):
         route.feasibility(sc, start=(-30.0 + 0.01 * k, 50.0))
-    assert len(route._MEMO) == route.MEMO_SIZE
+    assert len(route_memo.MEMO) == route_memo.MEMO_SIZE
     by_hand = replace(moved, ellipses=[moved.ellipses[0]])  # a list inside: not hashable, planned anyway
     assert route.plan(by_hand, 3.0).waypoints == fresh.waypoints
