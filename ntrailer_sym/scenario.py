@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from . import layout
-from .escape import EscapeOptions, parse_options
+from .escape.options import EscapeOptions, parse_options
 from .integrate import METHODS, IntegrationOptions, OptionError
 from .layout import STATE_COORDINATES, Shape
 from .moving import Motion, MotionControl, MotionError, parse_control, parse_motion

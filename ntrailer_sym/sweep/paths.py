@@ -14,7 +14,7 @@ from collections.abc import Iterable, Sequence
 from typing import Any
 
 from .. import scenario
-from ..escape import ESCAPE_KEYS
+from ..escape.options import ESCAPE_KEYS
 from ..scenario import ScenarioError
 
 Path_ = tuple[str | int, ...]

@@ -11,9 +11,10 @@ moves at unit speed, so theta_0' = kappa and theta_i' = sin(theta_(i-1) - theta_
 prod_(k<i) cos(theta_(k-1) - theta_k) / l_i), dropped where a body comes within ``margin``
 of an obstacle (each protective rectangle covered by three discs, distances from a fine
 clearance grid) or a hitch bends beyond ``BEND_FRACTION`` theta_max. The result is only a
-path: the escape strategy tracks it with ordinary LbCS legs (every barrier kept), so the
+path: the escape strategy (``train_path``) tracks it with ordinary LbCS legs (every barrier kept), so the
 collision guarantee does not depend on this module.
 """
+
 
 from __future__ import annotations
 
@@ -21,18 +22,15 @@ import heapq
 import math
 import time
 from dataclasses import dataclass
-from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import geometry
+from .. import geometry, route
+from .progress import ProgressField
 
 if TYPE_CHECKING:
-    from .escape import Drive, EscapeOptions
-    from .integrate import IntegrationOptions
-    from .lookahead import ProgressField
-    from .scenario import Scenario
+    from ..scenario import Scenario
 
 Point2 = tuple[float, float]
 
@@ -96,12 +94,10 @@ def rk4_arc(q: np.ndarray, kappa: np.ndarray, lengths: np.ndarray, ds: float) ->
     return q + ds / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-class _Clearance:
+class ClearanceLookup:
     """Bilinear lookup in a clearance grid (distance to the nearest obstacle or wall)."""
 
     def __init__(self, scenario: Scenario, cap: float) -> None:
-        from . import route
-
         self.xs, self.ys, self.dist = route.clearance_grid(scenario, cap, spacing=GRID_SPACING)
         self.usable = min(len(self.xs), len(self.ys)) >= 2  # a workspace under a cell or two: no plan
         self.h = float(self.xs[1] - self.xs[0]) if self.usable else GRID_SPACING
@@ -134,7 +130,7 @@ def _disc_centres(q: np.ndarray, lengths: np.ndarray, offsets: np.ndarray) -> tu
 
 def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: float, goal: float,
          tail: float = math.inf, max_expansions: int,
-         grids: dict[float, _Clearance] | None = None) -> tuple[TrainPath | None, TrainSearchReport]:
+         grids: dict[float, ClearanceLookup] | None = None) -> tuple[TrainPath | None, TrainSearchReport]:
     """Weighted A* from ``pose`` (x0, y0, theta_0..theta_n) until the tractor is within
     ``goal`` (geodesic distance) of the target and the last body within the train's length +
     ``tail`` (the train strung out behind the tractor, not still wrapped round an obstacle);
@@ -149,7 +145,7 @@ def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: 
     cap = float(need.max()) + 1.0
     grids = {} if grids is None else grids
     if cap not in grids:
-        grids[cap] = _Clearance(scenario, cap)
+        grids[cap] = ClearanceLookup(scenario, cap)
     clearance = grids[cap]
     if not clearance.usable:
         return None, TrainSearchReport(0, 0, time.perf_counter() - clock, False)
@@ -227,94 +223,3 @@ def plan(scenario: Scenario, pose: np.ndarray, field: ProgressField, *, margin: 
         k = parent[k]
     chain.reverse()
     return TrainPath(np.array(chain)), report
-
-
-
-# ----------------------------------------------------------------------------- the escape stage
-PLANS = ((0.5, 3.0, 10.0), (0.5, 6.0, math.inf), (1.0, 3.0, 10.0))  # (margin, goal, tail) of plan()
-TRACKS = ((0.75, 0.1), (1.5, 0.1), (0.75, 1.0), (0.75, 0.01))  # (switch radius, obstacle weight) of the
-# legs that follow a path; weaker repulsion lets a train into a gap it is lined up for (barriers kept)
-TRACK_LOOKAHEAD = 40.0  # each leg aims this far beyond its path point (keeps the speed up)
-RETRACKS = 2  # a run that stalls is cut BACK_LEGS legs back and follows a path planned from there
-BACK_LEGS = 8  # (about 24 units of the tractor's path), at most this many times
-TOTAL_PLANS = 3  # all the stage's plans expand at most this many times ``expansions`` nodes
-
-
-@dataclass(frozen=True)
-class PathReport:
-    """summary.json ``escape.search.path``."""
-
-    expansions: int  # nodes expanded over all plans
-    paths: int  # plans that found a path
-    tracks: int  # runs that followed one
-    compute_time: float  # wall seconds (plans and runs)
-    reached: bool
-
-
-def rescue(scenario: Scenario, module: ModuleType, params: np.ndarray, options: IntegrationOptions,
-           esc: EscapeOptions, expansions: int) -> tuple[Drive | None, PathReport]:
-    """Plan a train-aware path from the start (``PLANS``, at most ``expansions`` nodes each,
-    TOTAL_PLANS x ``expansions`` in all) and follow it from the start with ordinary LbCS legs,
-    one per path point (``escape.follow`` without carry-through legs or replans, ``TRACKS``),
-    the last leg the paper's to the real target; a run that stalls is cut back and follows a
-    path planned from the train's pose there (RETRACKS). The first run that reaches the target
-    is returned (else None)."""
-    from collections import deque
-    from dataclasses import replace
-
-    from . import escape, lookahead
-
-    clock = time.perf_counter()
-    field = lookahead.progress_field(scenario)
-    x0 = scenario.initial_state()
-    used = found = runs = 0
-    target = tuple(scenario.target)
-    total = TOTAL_PLANS * expansions
-
-    def budget() -> int:
-        return min(expansions, total - used)
-
-    grids: dict[float, _Clearance] = {}
-
-    def follow_path(drive: Drive, path: TrainPath, track: EscapeOptions, weight: float) -> None:
-        here = (float(drive.x[0]), float(drive.x[1]))
-        waypoints = (*path.points[1:], target)
-        drive.routes.append((drive.t, here, waypoints))
-        escape.follow(drive, scenario, module, params, options, track, deque(waypoints), max_replans=0,
-                      carry=False, weight=weight)
-
-    failed_margin = math.inf  # the smallest margin whose plan found nothing: a larger one is not tried
-    for margin, goal, tail in PLANS:
-        if budget() <= 0:
-            break
-        if margin > failed_margin:
-            continue
-        path, report = plan(scenario, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=budget(),
-                            grids=grids)
-        used += report.expansions
-        if path is None:
-            failed_margin = min(failed_margin, margin)
-            continue
-        found += 1
-        for switch, weight in TRACKS:
-            runs += 1
-            track = replace(esc, switch_radius=switch, lookahead=TRACK_LOOKAHEAD)
-            drive = escape.Drive(x0.copy())
-            follow_path(drive, path, track, weight)
-            for _ in range(RETRACKS):
-                if drive.outcome != "stalled" or len(drive.pieces) <= BACK_LEGS or budget() <= 0:
-                    break
-                # the run as it stood BACK_LEGS legs before the stall (the train still clear):
-                # a fresh path from there, planned from the train's actual pose
-                back = drive.prefix(len(drive.pieces) - BACK_LEGS)
-                again, report = plan(scenario, back.x[:-2], field, margin=margin, goal=goal, tail=tail,
-                                     max_expansions=budget(), grids=grids)
-                used += report.expansions
-                if again is None:
-                    break  # the stalled run stays the result
-                drive = back
-                drive.kind = "replanned"
-                follow_path(drive, again, track, weight)
-            if drive.outcome == "converged" and math.dist(drive.x[:2], target) <= scenario.target_radius:
-                return drive, PathReport(used, found, runs, time.perf_counter() - clock, True)
-    return None, PathReport(used, found, runs, time.perf_counter() - clock, False)

@@ -1,7 +1,7 @@
 """Lookahead search after the escape strategy fails: try changed legs from earlier
 checkpoints in simulation, keep the run that gets the whole train farthest, repeat.
 
-The escape strategy (``escape.follow``) tracks a route whose shape knows the train only
+The escape strategy (``legs.follow``) tracks a route whose shape knows the train only
 through its width and its off-tracking, with the scenario's obstacle weights; where its
 forward legs cannot bring the trailers through (a long train in a gap or a corridor mouth
 reached at an angle, a corridor whose sides' repulsion holds the tractor at the mouth) it
@@ -30,27 +30,25 @@ strategy failed, so runs that reach the target without it are unchanged. It is b
 
 from __future__ import annotations
 
-import heapq
 import math
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
-from . import geometry
+from .. import route
+from ..integrate import IntegrationOptions
+from .drive import Drive, Point2, leg_bound
+from .legs import follow, piece_length, plan_from
+from .options import EscapeOptions
+from .progress import progress_field, train_length
+from .stage import Context, Stage, StageResult, rescue_reason, static_one_train
 
 if TYPE_CHECKING:
-    from .escape import Drive, EscapeOptions
-    from .integrate import IntegrationOptions
-    from .scenario import Scenario
-
-Point2 = tuple[float, float]
+    from ..scenario import Scenario
 
 DIRECTIONS = 12  # detour points per ring around the tractor
 RINGS = (1.0, 2.0)  # ring radii, in units of max(turn_reach, 2 switch_radius), capped at the leg bound
@@ -72,66 +70,12 @@ PROGRESS_TOL = 0.5  # a kept rollout must end at least this much closer (sum of 
 
 
 @dataclass(frozen=True)
-class ProgressField:
-    """Geodesic distance to the target over the grid cells a body's centre can occupy
-    (clearance >= the half width), 8-connected steps; other cells take the value of their
-    nearest free cell."""
-
-    xs: np.ndarray
-    ys: np.ndarray
-    distance: np.ndarray  # (ny, nx); inf where the target cannot be reached
-
-    def at(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        h = float(self.xs[1] - self.xs[0])
-        ix = np.clip(np.rint((np.asarray(px) - self.xs[0]) / h).astype(int), 0, len(self.xs) - 1)
-        iy = np.clip(np.rint((np.asarray(py) - self.ys[0]) / h).astype(int), 0, len(self.ys) - 1)
-        return self.distance[iy, ix]
-
-    def train_cost(self, scenario: Scenario, x: np.ndarray) -> float:
-        """Sum over the tractor and the trailers of their centres' geodesic distance to the target."""
-        cx, cy, _ = geometry.body_centres(x, scenario.robot.lengths)
-        return float(np.sum(self.at(cx, cy)))
-
-
-def progress_field(scenario: Scenario) -> ProgressField:
-    from . import route
-
-    half = scenario.robot.half_width
-    xs, ys, dist = route.clearance_grid(scenario, 2.0 * half + 1.0)
-    h = float(xs[1] - xs[0]) if len(xs) > 1 else 1.0
-    free = dist >= half
-    ny, nx_ = dist.shape
-    n_cells = ny * nx_
-    idx = np.arange(n_cells).reshape(ny, nx_)
-    rows, cols, cost = [], [], []
-    for off, step, ok in route.grid_steps(free):
-        a = np.flatnonzero(ok)
-        rows.append(a)
-        cols.append(a + off)
-        cost.append(np.full(len(a), h * step))
-    graph = csr_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))), shape=(n_cells, n_cells))
-    tx, ty = scenario.target
-    # the target's cell, or the free cell nearest to it
-    _, near = distance_transform_edt(~free, return_indices=True)
-    jx = int(np.clip(round((tx - xs[0]) / h), 0, nx_ - 1))
-    jy = int(np.clip(round((ty - ys[0]) / h), 0, ny - 1))
-    source = int(idx[near[0][jy, jx], near[1][jy, jx]])
-    d = dijkstra(graph, directed=False, indices=source).reshape(ny, nx_)
-    # cells no body centre can occupy: the value of the nearest free cell
-    d = d[near[0], near[1]]
-    return ProgressField(xs, ys, d)
-
-
-@dataclass(frozen=True)
 class SearchReport:
     rollouts: int  # rollouts simulated
     kept: int  # rounds whose best rollout replaced the run
     compute_time: float  # wall seconds of the search (rollouts and the field)
     reached: bool
 
-
-def _train_length(scenario: Scenario) -> float:
-    return float(sum(scenario.robot.lengths))
 
 
 def _failed_legs(drive: Drive) -> int:
@@ -153,7 +97,7 @@ def _checkpoints(scenario: Scenario, drive: Drive, backs: tuple[float, ...]) -> 
     end = np.array([float(drive.x[0]), float(drive.x[1])])
     path = np.concatenate([starts, end[None]])
     back = np.concatenate([np.cumsum(np.hypot(*np.diff(path, axis=0).T)[::-1])[::-1], [0.0]])[:-1]
-    unit = max(_train_length(scenario), CHECKPOINT_UNIT)
+    unit = max(train_length(scenario), CHECKPOINT_UNIT)
     chosen: list[int] = []
     for k in backs:
         leg = int(np.argmin(np.abs(back - k * unit)))
@@ -165,8 +109,6 @@ def _checkpoints(scenario: Scenario, drive: Drive, backs: tuple[float, ...]) -> 
 def _detours(scenario: Scenario, x: np.ndarray, bound: float, switch_radius: float) -> list[Point2]:
     """Points on rings around the tractor (headings relative to the tractor's), inside the
     walls with the half width + 1 to spare and at least that far from every obstacle."""
-    from . import route
-
     unit = max(route.turn_reach(scenario), 2.0 * switch_radius)
     px, py, th = float(x[0]), float(x[1]), float(x[2])
     eta1, eta2 = scenario.workspace
@@ -196,12 +138,12 @@ class Variant:
     run: float | None = None  # route.plan's passage runs (None: the default)
     tracking: str = "ahead"  # "ahead": legs aimed beyond the corners (the default strategy);
     # "close": small switch radius and lookahead; "corners": legs aimed at the corners themselves
-    weight: float = 1.0  # the legs' obstacle weights over the scenario's (escape.with_target)
+    weight: float = 1.0  # the legs' obstacle weights over the scenario's (with_target)
 
 
 def _variants(scenario: Scenario, x: np.ndarray, bound: float, esc: EscapeOptions) -> list[Variant]:
     """The tries at one checkpoint, the cheap strategy changes first, then the detours."""
-    length = _train_length(scenario) + 2.0 * scenario.robot.half_width
+    length = train_length(scenario) + 2.0 * scenario.robot.half_width
     runs = [None, *(length * f for f in RUN_FACTORS)]
     weaker = [Variant(None, run, "ahead", w) for w in WEAKER for run in (None, runs[2])]
     out = [Variant(None, run, tracking) for tracking in TRACKINGS for run in runs][1:]
@@ -217,15 +159,13 @@ def _tracking(esc: EscapeOptions, tracking: str) -> EscapeOptions:
     return esc
 
 
-def _rollout(drive: Drive, variant: Variant, scenario: Scenario, module: ModuleType, params: np.ndarray,
+def rollout(drive: Drive, variant: Variant, scenario: Scenario, module: ModuleType, params: np.ndarray,
              options: IntegrationOptions, esc: EscapeOptions, horizon_end: float) -> Drive:
     """From ``drive`` (a prefix): a leg to the variant's detour (if any), then the escape
     strategy from there as the variant says, without replans, until ``horizon_end``
     (simulated seconds) at most."""
-    from . import escape, route
-
     limited = replace(options, t_final=min(options.t_final, horizon_end))
-    bound = escape.leg_bound(scenario)
+    bound = leg_bound(scenario)
     detour, run = variant.detour, variant.run
     esc = _tracking(esc, variant.tracking)
     drive.kind = "search"
@@ -238,12 +178,12 @@ def _rollout(drive: Drive, variant: Variant, scenario: Scenario, module: ModuleT
         drive.kind = "reached"
     here = (float(drive.x[0]), float(drive.x[1]))
     clock = time.perf_counter()
-    plan = escape._plan(scenario, esc.margin, 0, here, run)
+    plan = plan_from(scenario, esc.margin, 0, here, run)
     drive.planning += time.perf_counter() - clock
     corners = plan.waypoints if plan else (tuple(scenario.target),)
-    waypoints = deque(route.subdivide(here, corners, escape._piece(bound, esc.switch_radius)))
+    waypoints = deque(route.subdivide(here, corners, piece_length(bound, esc.switch_radius)))
     drive.routes.append((drive.t, here, tuple(waypoints)))
-    return escape.follow(drive, scenario, module, params, limited, esc, waypoints, max_replans=0, run=run,
+    return follow(drive, scenario, module, params, limited, esc, waypoints, max_replans=0, run=run,
                          weight=variant.weight)
 
 
@@ -251,19 +191,17 @@ def search(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
            esc: EscapeOptions, rollouts: int) -> tuple[Drive, SearchReport]:
     """Greedy lookahead from ``drive`` (a run that did not reach the target); at most
     ``rollouts`` rollouts. Returns the run to keep (``drive`` itself if nothing beat it)."""
-    from . import escape
-
     clock = time.perf_counter()
     field = progress_field(scenario)
     v_max = scenario.limits.v_max
-    bound = escape.leg_bound(scenario)
+    bound = leg_bound(scenario)
     # the search starts from the run cut at its first stall, and keeps the whole run (with its
     # replans) if it finds nothing that ends closer
     best = drive.prefix(_failed_legs(drive))
     best_cost = field.train_cost(scenario, best.x)
     used = kept = 0
     # first improvement: a rollout whose bodies end on average ENOUGH train lengths closer
-    enough = ENOUGH * len(drive.x[2:-2]) * max(_train_length(scenario), 10.0)
+    enough = ENOUGH * len(drive.x[2:-2]) * max(train_length(scenario), 10.0)
     widen = 0
     tried: set = set()  # (checkpoint time, variant): the same try from the same state gives the same run
     for _ in range(MAX_ROUNDS):
@@ -280,7 +218,7 @@ def search(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
                     continue
                 tried.add(key)
                 used += 1
-                trial = _rollout(best.prefix(leg), variant, scenario, module, params, options, esc, horizon)
+                trial = rollout(best.prefix(leg), variant, scenario, module, params, options, esc, horizon)
                 if trial.outcome == "converged":
                     return trial, SearchReport(used, kept + 1, time.perf_counter() - clock, True)
                 cost = field.train_cost(scenario, trial.x)
@@ -301,7 +239,7 @@ def search(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
         widen = 0
         kept += 1
         if best.outcome == "timeout" and best.t < options.t_final:  # stopped by the horizon, still moving
-            best = _rollout(best, replace(variant, detour=None), scenario, module, params, options, esc,
+            best = rollout(best, replace(variant, detour=None), scenario, module, params, options, esc,
                             options.t_final)
             if best.outcome == "converged":
                 return best, SearchReport(used, kept, time.perf_counter() - clock, True)
@@ -311,150 +249,21 @@ def search(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndar
     return best, SearchReport(used, kept, time.perf_counter() - clock, False)
 
 
-# ----------------------------------------------------------------------------- tree of short legs
-STEP_ANGLES_DEG = (-90.0, -60.0, -30.0, -15.0, 0.0, 15.0, 30.0, 60.0, 90.0)  # short legs' directions off
-# the tractor's heading
-STEP_WEIGHTS = (1.0, 0.1)  # ... and obstacle weights (over the scenario's)
-STEP_LENGTH = 8.0  # a short leg ends when the tractor has come this much closer to its sub-target ...
-STEP_AIM = 50.0  # ... which lies this far away (at most half the leg bound): the controller's speed
-# scales with the distance to its target (about distance / delta1), so a far aim keeps it moving
-STEP_TIME = 4.0  # a short leg runs at most this many times its free-speed time
-STEP_STALL = 2.0  # s: a short leg stopped this long is given up (at most the scenario's stall time)
-HEURISTIC_WEIGHT = 2.0  # weighted A*: f = tractor path length + this x the bodies' mean geodesic distance
-FINISH_GAIN = 2.0  # the strategy is rolled out from a node whose bodies are on average this much closer
-# to the target than at any node it was rolled out from before
 
+class Rollouts(Stage):
+    """Stage ``rollouts``: the greedy lookahead search (``search``) from the stalled run."""
 
-@dataclass(frozen=True)
-class _Node:
-    parent: int  # index into the tree's node list (-1: a root, a leg start of the run searched from)
-    leg: int  # a root: that leg
-    target: Point2 | None  # the short leg that led here: its sub-target and obstacle weight
-    weight: float
-    t: float
-    x: np.ndarray
-    travelled: float  # the tractor's path length from the run's start (straight between nodes)
-    mean_distance: float  # the bodies' mean geodesic distance to the target
+    name = "rollouts"
 
+    def applies(self, scenario: Scenario) -> str | None:
+        return static_one_train(scenario)
 
-def _node_key(scenario: Scenario, x: np.ndarray) -> tuple[int, ...]:
-    """Coarse cells of the tractor (2 units, 30 deg heading sectors), the middle body and the
-    last (3 units): two legs ending in the same cells are one node of the tree (the first)."""
-    cx, cy, _ = geometry.body_centres(x, scenario.robot.lengths)
-    mid = len(cx) // 2
-    sector = int(round(float(x[2]) / (math.pi / 6.0))) % 12
-    return (int(round(float(x[0]) / 2.0)), int(round(float(x[1]) / 2.0)), sector,
-            int(round(float(cx[mid]) / 3.0)), int(round(float(cy[mid]) / 3.0)),
-            int(round(float(cx[-1]) / 3.0)), int(round(float(cy[-1]) / 3.0)))
-
-
-@dataclass(frozen=True)
-class TreeReport:
-    legs: int  # short legs simulated (and strategy rollouts and final legs tried from nodes)
-    nodes: int
-    compute_time: float
-    reached: bool
-
-
-def tree(drive: Drive, scenario: Scenario, module: ModuleType, params: np.ndarray, options: IntegrationOptions,
-         esc: EscapeOptions, budget: int) -> tuple[Drive, TreeReport]:
-    """Where the rollouts found no way, a weighted A* search over short LbCS legs, rooted at
-    every leg start of ``drive``: a node's children are legs towards points STEP_AIM away in
-    STEP_ANGLES_DEG off the tractor's heading (obstacle weights STEP_WEIGHTS), each ended once
-    the tractor has come STEP_LENGTH closer; legs that stall or time out are dropped. Nodes
-    are ordered by the tractor's path length + HEURISTIC_WEIGHT x the bodies' mean geodesic
-    distance. From a node with a clear straight view of the target within the leg bound, the
-    final leg (the paper's, to the real target) is tried; from a node that brings the train
-    FINISH_GAIN closer than before, the escape strategy is rolled out. At most ``budget`` legs
-    and tries; returns the run that reaches the target, else ``drive``.
-
-    Each short leg is an ordinary LbCS leg (every barrier, L non-increasing); the run returned
-    replays the chosen legs through ``Drive.leg``, so it is one continuous run like any other."""
-    from . import escape, route
-    from .integrate import integrate
-
-    clock = time.perf_counter()
-    field = progress_field(scenario)
-    bodies = len(drive.x[2:-2])
-    bound = escape.leg_bound(scenario)
-    aim = min(STEP_AIM, 0.5 * bound)
-    radius = aim - min(STEP_LENGTH, 0.5 * aim)
-    step_time = STEP_TIME * (aim - radius) / min(scenario.limits.v_max, aim / scenario.control.delta1)
-    stall = min(esc.stall_time, STEP_STALL)
-    # the search's legs record nothing (only their ends are kept); the run returned replays them
-    quiet = replace(options, record_every=max(options.record_every, options.max_steps), stall_time=stall)
-    target = tuple(scenario.target)
-    nodes: list[_Node] = []
-    heap: list[tuple[float, int]] = []
-    seen: set = set()
-
-    def add(node: _Node) -> None:
-        key = _node_key(scenario, node.x)
-        if key in seen:
-            return
-        seen.add(key)
-        nodes.append(node)
-        heapq.heappush(heap, (node.travelled + HEURISTIC_WEIGHT * node.mean_distance, len(nodes) - 1))
-
-    travelled, before = 0.0, None
-    for leg, (t0, x) in enumerate([*drive.leg_starts(), (drive.t, drive.x)]):
-        here = (float(x[0]), float(x[1]))
-        travelled += math.dist(here, before) if before else 0.0
-        before = here
-        add(_Node(-1, leg, None, 1.0, t0, x, travelled, field.train_cost(scenario, x) / bodies))
-    finish_below = min(n.mean_distance for n in nodes) - FINISH_GAIN
-    used = 0
-
-    def replay(k: int) -> Drive:
-        chain = []
-        while nodes[k].parent >= 0:
-            chain.append(nodes[k])
-            k = nodes[k].parent
-        run = drive.prefix(nodes[k].leg)
-        for node in reversed(chain):
-            run.kind = "search"
-            run.leg(module, scenario, params, replace(options, stall_time=stall, t_final=min(options.t_final,
-                    run.t + step_time)), node.target, radius, False, node.weight)
-        return run
-
-    def done(run: Drive | None) -> tuple[Drive, TreeReport]:
-        reached = run is not None
-        return (run if reached else drive), TreeReport(used, len(nodes), time.perf_counter() - clock, reached)
-
-    while heap and used < budget:
-        _, k = heapq.heappop(heap)
-        node = nodes[k]
-        px, py, th = float(node.x[0]), float(node.x[1]), float(node.x[2])
-        if node.parent >= 0:
-            if math.dist((px, py), target) <= bound and route.segment_clear(scenario, (px, py), target,
-                                                                             scenario.robot.half_width):
-                used += 1
-                run = replay(k)
-                run.kind = "search"
-                run.leg(module, scenario, params, options, target, scenario.target_radius, True)
-                if run.outcome == "converged":
-                    return done(run)
-            if node.mean_distance < finish_below and used < budget:
-                finish_below = node.mean_distance - FINISH_GAIN
-                used += 1
-                run = _rollout(replay(k), Variant(), scenario, module, params, options, esc, options.t_final)
-                if run.outcome == "converged":
-                    return done(run)
-        remaining = min(options.t_final - node.t, step_time)
-        if remaining <= options.dt:
-            continue
-        for a in STEP_ANGLES_DEG:
-            p = (px + aim * math.cos(th + math.radians(a)), py + aim * math.sin(th + math.radians(a)))
-            for w in STEP_WEIGHTS:
-                if used >= budget:
-                    break
-                used += 1
-                leg = integrate(module, node.x, escape.with_target(scenario, params, p, w), target=p,
-                                target_radius=radius, options=replace(quiet, t_final=remaining),
-                                arrive_without_stopping=True)
-                if leg.outcome != "converged":
-                    continue
-                x = leg.x[-1].copy()
-                add(_Node(k, -1, p, w, node.t + leg.t_end, x, node.travelled + math.dist((px, py), (x[0], x[1])),
-                          field.train_cost(scenario, x) / bodies))
-    return done(None)
+    def attempt(self, context: Context) -> StageResult:
+        why = rescue_reason(context, "search_rollouts")
+        if why is not None:
+            return StageResult(reason=why)
+        assert context.drive is not None
+        drive, found = search(context.drive, context.scenario, context.module, context.params, context.options,
+                              context.esc, context.esc.search_rollouts)
+        context.reports[self.name] = asdict(found)
+        return StageResult(drive)
