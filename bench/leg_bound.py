@@ -1,4 +1,4 @@
-"""The escape strategy's leg length bound (escape.LEG_SPEED_FRACTION = kappa) on the paper's
+"""The escape strategy's leg length bound (escape.drive.LEG_SPEED_FRACTION = kappa) on the paper's
 scenarios: one run per line, printing the outcome, end time, legs, replans, the smallest
 barrier value and the largest recorded |v|.
 
@@ -19,7 +19,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np  # noqa: E402
 
-from ntrailer_sym import escape, runner, scenario  # noqa: E402
+from ntrailer_sym import runner, scenario  # noqa: E402
+from ntrailer_sym.escape import drive as escape_drive  # noqa: E402
 
 
 def main(argv: list[str]) -> None:
@@ -28,7 +29,7 @@ def main(argv: list[str]) -> None:
     if "delta1" in options:
         sc = replace(sc, control=replace(sc.control, delta1=float(options["delta1"])))
     if "kappa" in options:
-        escape.LEG_SPEED_FRACTION = float(options["kappa"])
+        escape_drive.LEG_SPEED_FRACTION = float(options["kappa"])
     if options.get("escape") == "0":
         sc = replace(sc, escape=replace(sc.escape, enabled=False))
     clock = time.perf_counter()

@@ -13,7 +13,10 @@ import time
 
 import numpy as np
 
-from ntrailer_sym import escape, fields, route
+from ntrailer_sym import fields, route
+from ntrailer_sym.escape.legs import plan_from
+from ntrailer_sym.route import clearance as route_clearance
+from ntrailer_sym.route import memo as route_memo
 
 
 def main() -> int:
@@ -29,11 +32,11 @@ def main() -> int:
         sc = fields.scene(spec)
         best = np.inf
         for _ in range(args.repeat):
-            route._GRID_CACHE.clear()  # each repeat plans from scratch, as a run's first plan on a new map does
-            route._MEMO.clear()
+            route_clearance.GRID_CACHE.clear()  # each repeat plans from scratch, as a first plan on a new map
+            route_memo.MEMO.clear()
             t0 = time.perf_counter()
             if route.feasibility(sc) is None:
-                escape._plan(sc, sc.escape.margin, 0, sc.start_position)
+                plan_from(sc, sc.escape.margin, 0, sc.start_position)
             best = min(best, time.perf_counter() - t0)
         groups.setdefault(spec.family, []).append(1e3 * best)
     print(f"load average at end: {' / '.join(f'{v:.2f}' for v in os.getloadavg())}")

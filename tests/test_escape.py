@@ -1,4 +1,4 @@
-"""The escape strategy (escape.py): a map where pure LbCS stalls is solved, and every leg
+"""The escape strategy (ntrailer_sym/escape/): a map where pure LbCS stalls is solved, and every leg
 keeps the paper's facts (L non-increasing, L-dot identity, every barrier positive, true
 clearance by independent geometry); leg switching; the off switch; no-route up front.
 
@@ -20,6 +20,8 @@ from hypothesis import strategies as st
 
 from ntrailer_sym import escape, geometry, integrate, runner
 from ntrailer_sym.cli import main as cli_main
+from ntrailer_sym.escape import drive as escape_drive
+from ntrailer_sym.escape import legs as escape_legs
 from ntrailer_sym.kernels import PROJECT_ROOT
 from ntrailer_sym.scenario import ScenarioError, load, parse
 
@@ -239,10 +241,10 @@ def test_intermediate_sub_targets_respect_the_leg_length_bound(x, corner, delta1
     doc["convergence"]["delta1"] = delta1
     sc = parse(doc, "bound.toml", check=False)
     bound = escape.leg_bound(sc)
-    assert bound == pytest.approx(escape.LEG_SPEED_FRACTION * delta1 * sc.limits.v_max)
+    assert bound == pytest.approx(escape_drive.LEG_SPEED_FRACTION * delta1 * sc.limits.v_max)
     state = np.array([*x, 0.0])
-    for target, radius in (escape._aim(sc, state, corner, sc.escape, bound),
-                           escape._towards(state, corner, bound, sc.escape.switch_radius)):
+    for target, radius in (escape_legs.aim(sc, state, corner, sc.escape, bound),
+                           escape_legs.towards(state, corner, bound, sc.escape.switch_radius)):
         assert math.dist(x, target) <= bound * (1 + 1e-12)
         # the leg cannot end before it moves, unless it aims at a corner already in reach
         assert math.dist(x, target) > radius or math.dist(x, corner) <= sc.escape.switch_radius
@@ -253,14 +255,15 @@ def test_leg_bound_has_a_floor_for_degenerate_weights():
     doc = copy.deepcopy(DOC)
     doc["convergence"]["delta1"] = 1e-12
     sc = parse(doc, "tiny.toml", check=False)
-    assert escape.leg_bound(sc) == pytest.approx(2 * math.hypot(60.0, 60.0) / escape.MAX_LEGS_PER_DIAGONAL)
-    assert len(route_subdivide_of(sc)) <= 2 * escape.MAX_LEGS_PER_DIAGONAL
+    assert escape.leg_bound(sc) == pytest.approx(2 * math.hypot(60.0, 60.0) / escape_drive.MAX_LEGS_PER_DIAGONAL)
+    assert len(route_subdivide_of(sc)) <= 2 * escape_drive.MAX_LEGS_PER_DIAGONAL
 
 
 def route_subdivide_of(sc):
     from ntrailer_sym import route
     bound = escape.leg_bound(sc)
-    return route.subdivide(sc.start_position, (tuple(sc.target),), escape._piece(bound, sc.escape.switch_radius))
+    piece = escape_legs.piece_length(bound, sc.escape.switch_radius)
+    return route.subdivide(sc.start_position, (tuple(sc.target),), piece)
 
 
 def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
@@ -326,7 +329,7 @@ def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_s
     assert np.dot(ahead, axis) / (np.linalg.norm(ahead) * np.linalg.norm(axis)) > 0.999
     assert np.linalg.norm(ahead) <= sum(rb.lengths) + sc.escape.switch_radius + 1e-9
     # without carry-through legs (and without the lookahead search) the same train stalls at the gap
-    monkeypatch.setattr(escape, "THROUGH_TURN_DEG", 181.0)
+    monkeypatch.setattr(escape_legs, "THROUGH_TURN_DEG", 181.0)
     legs_only = replace(sc, escape=replace(sc.escape, search_rollouts=0, path_expansions=0, search_legs=0))
     assert runner.run(legs_only, module=module).summary["outcome"] == "stalled"
 
@@ -371,8 +374,8 @@ def test_where_pure_lbcs_reaches_the_target_the_escape_run_is_the_papers_run(see
     assert "[escape: 1 leg (the paper's direct run), 0 replans" in runner.one_line(s)
     legs = escape.Drive(sc.initial_state())
     waypoints = deque(tuple(p) for p in s["escape"]["route"])
-    escape.follow(legs, sc, module, sc.params(), sc.integration, sc.escape, waypoints,
-                  max_replans=sc.escape.max_replans)
+    escape_legs.follow(legs, sc, module, sc.params(), sc.integration, sc.escape, waypoints,
+                      max_replans=sc.escape.max_replans)
     assert legs.outcome == "converged" and legs.t > pure.summary["time_to_converge"]  # the legs are slower
 
 
@@ -393,3 +396,146 @@ def test_a_run_too_short_to_reach_the_target_skips_the_direct_run_and_the_search
     travelled = np.sum(np.hypot(np.diff(x[:, 0]), np.diff(x[:, 1])))
     assert travelled <= sc.limits.v_max * result.trajectory.t[-1] + 1e-9  # the bound the skip relies on
     assert runner.run(sc).summary["outcome"] == "converged"
+
+
+# ----------------------------------------------------------------------------- stages and their reasons
+def test_every_stage_says_where_it_applies():
+    """The direct run applies to every scene; the planned stages only to one train among static
+    obstacles, and elsewhere they give the reason (a scene stand-in: ``applies`` reads only
+    ``is_moving`` and ``trains``)."""
+    from types import SimpleNamespace
+
+    from ntrailer_sym.escape import stage, strategy
+
+    names = [s.name for s in strategy.STAGES]
+    assert names == ["direct", "route-legs", "rollouts", "train-path", "tree"]
+    assert all(isinstance(s, stage.Stage) for s in strategy.STAGES)
+    sc = load(PROJECT_ROOT / "scenarios" / "scenario1.toml")
+    moving = SimpleNamespace(is_moving=True, trains=())
+    two = SimpleNamespace(is_moving=False, trains=("a", "b"))
+    for s in strategy.STAGES:
+        assert s.applies(sc) is None
+        if s.name == "direct":
+            assert s.applies(moving) is None and s.applies(two) is None
+        else:
+            assert "obstacles move" in s.applies(moving) and "several trains" in s.applies(two)
+    with pytest.raises(TypeError):  # the interface is abstract: a stage must say both
+        type("Half", (stage.Stage,), {"applies": lambda self, sc: None})()
+
+
+def test_summary_lists_the_stages_not_used_and_why():
+    """Scenario 1: the paper's direct run reaches the target, so no later stage runs and each
+    says why; the stages' seconds and the run's time split are in the summary."""
+    s = runner.run(load(PROJECT_ROOT / "scenarios" / "scenario1.toml")).summary
+    esc = s["escape"]
+    assert [st["name"] for st in esc["stages"] if st["used"]] == ["direct"]
+    assert esc["not_used"]["route-legs"] == "the direct run reached the target"
+    for name in ("rollouts", "train-path"):
+        assert esc["not_used"][name] == "the run reached the target before this stage"
+    assert esc["not_used"]["tree"] == "off ([escape] search_legs = 0)"
+    spent = esc["time"]
+    assert spent["integration"] == s["wall_time"] and spent["search"] == 0.0
+    assert spent["total"] >= sum(st["seconds"] for st in esc["stages"])
+    assert spent["total"] >= max(spent["integration"], spent["planning"]) and "compile_load" in spent
+
+
+def test_short_horizons_at_a_small_step_get_no_search(monkeypatch):
+    """A sweep of Scenario 1 over short horizons (t_final 10-40 s) at dt 0.0005: every run ends
+    by timeout while still moving, so no rescue search runs (no rollouts, no path expansions, no
+    tree legs); the reason is in the summary. 10 and 20 s cannot reach the target at v_max,
+    30 and 40 s could but run out of time. The sweep row's wall_time holds the whole run."""
+    from ntrailer_sym.sweep import worker
+
+    runs = []
+    real_run = runner.run
+
+    def recording(*args, **kwargs):
+        result = real_run(*args, **kwargs)
+        runs.append(result.summary)
+        return result
+
+    monkeypatch.setattr(runner, "run", recording)
+    for t_final in (10.0, 20.0, 30.0, 40.0):
+        doc = copy.deepcopy(DOC)
+        doc["integration"].update(t_final=t_final, dt=0.0005)
+        row = worker.result_row(doc, "scenario1.toml", clearance=False)
+        s = runs[-1]
+        esc = s["escape"]
+        assert row["outcome"] == s["outcome"] == "timeout" and s["time"] == pytest.approx(t_final)
+        assert esc["search"] is None and esc["time"]["search"] == 0.0
+        for name in ("rollouts", "train-path"):
+            reason = esc["not_used"][name]
+            if t_final * 5.0 < 128.0:  # v_max 5, the target about 128 units away
+                assert "no run can reach it" in reason
+            else:
+                assert "ran out of time while still moving" in reason
+        assert row["wall_time"] >= esc["time"]["total"] >= esc["time"]["integration"] > 0
+        assert row["integrate_time"] == s["wall_time"]
+
+
+def test_a_stalled_run_gets_the_searches_and_a_search_that_is_off_says_so():
+    """Scenario 1 with its ellipses at random places (seed 5: the first route stalls): with no
+    replans and the searches off, each search gives its switch as the reason; with the rollouts
+    on they run after the stall."""
+    from ntrailer_sym import fields
+
+    sc = fields.scene(fields.SceneSpec("s1-random", 4, 0.0, seed=5))
+    module = runner.kernels_for(sc)
+    off = replace(sc.escape, max_replans=0, search_rollouts=0, path_expansions=0, search_legs=0)
+    s = runner.run(replace(sc, escape=off), module=module).summary
+    assert s["outcome"] == "stalled"
+    assert s["escape"]["not_used"]["rollouts"] == "off ([escape] search_rollouts = 0)"
+    assert s["escape"]["not_used"]["train-path"] == "off ([escape] path_expansions = 0)"
+    on = runner.run(replace(sc, escape=replace(off, search_rollouts=3)), module=module).summary
+    assert "rollouts" not in on["escape"]["not_used"] and on["escape"]["search"]["rollouts"] <= 3
+    assert on["escape"]["time"]["search"] > 0
+
+
+def test_escape_options_load_without_the_strategy():
+    """The scene loader imports the ``[escape]`` options from a leaf module: importing it loads
+    neither the loader, the strategy nor the route planner (shapely)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, ntrailer_sym.escape.options as o; o.EscapeOptions(); "
+            "bad = [m for m in ('ntrailer_sym.scenario', 'ntrailer_sym.escape.strategy', 'ntrailer_sym.route', "
+            "'shapely') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_escape_and_route_have_no_import_cycles():
+    """No cycle through any module of ntrailer_sym.escape or ntrailer_sym.route, function-level
+    and TYPE_CHECKING imports included (read from the source with ast, not by importing)."""
+    import ast
+
+    root = PROJECT_ROOT / "ntrailer_sym"
+    graph: dict[str, set[str]] = {}
+    for f in root.rglob("*.py"):
+        parts = list(f.relative_to(root.parent).with_suffix("").parts)
+        is_pkg = parts[-1] == "__init__"
+        me = ".".join(parts[:-1] if is_pkg else parts)
+        base = me.split(".") if is_pkg else me.split(".")[:-1]
+        out = graph.setdefault(me, set())
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                mod = ".".join(base[: len(base) - node.level + 1] + ([node.module] if node.module else [])) \
+                    if node.level else node.module or ""
+                out.update({mod, *(f"{mod}.{a.name}" for a in node.names)})
+            elif isinstance(node, ast.Import):
+                out.update(a.name for a in node.names)
+    for deps in graph.values():
+        deps.intersection_update(graph)
+
+    def reach(start: str) -> set[str]:
+        seen, todo = set(), [start]
+        while todo:
+            for d in graph[todo.pop()]:
+                if d not in seen:
+                    seen.add(d)
+                    todo.append(d)
+        return seen
+
+    mine = [m for m in graph if m.startswith(("ntrailer_sym.escape", "ntrailer_sym.route"))]
+    assert len(mine) >= 15
+    assert [m for m in mine if m in reach(m)] == []

@@ -14,7 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_escape import DOC, assert_leg_facts, gap_doc  # the same scenes and leg checks
 
-from ntrailer_sym import escape, geometry, lookahead, runner
+from ntrailer_sym import escape, geometry, runner
+from ntrailer_sym.escape import legs as escape_legs
+from ntrailer_sym.escape import progress
 from ntrailer_sym.scenario import parse
 
 
@@ -24,12 +26,12 @@ def gap_runs_without_carry_through(*changes: dict) -> tuple:
     repair. One run per ``changes`` (fields of its [escape] options)."""
     sc = parse(gap_doc(), "gap.toml")
     module = runner.kernels_for(sc)
-    saved = escape.THROUGH_TURN_DEG
-    escape.THROUGH_TURN_DEG = 181.0
+    saved = escape_legs.THROUGH_TURN_DEG
+    escape_legs.THROUGH_TURN_DEG = 181.0
     try:
         runs = [runner.run(replace(sc, escape=replace(sc.escape, **change)), module=module) for change in changes]
     finally:
-        escape.THROUGH_TURN_DEG = saved
+        escape_legs.THROUGH_TURN_DEG = saved
     return sc, module, *runs
 
 
@@ -89,7 +91,7 @@ def _open_scene(lines: list[dict]):
 def open_field():
     far = [{"from": [-58.0 + 2.0 * k, 58.0], "to": [-57.5 + 2.0 * k, 58.0]} for k in range(4)]
     sc = _open_scene(far)
-    return sc, lookahead.progress_field(sc)
+    return sc, progress.progress_field(sc)
 
 
 @settings(max_examples=60, deadline=None)
@@ -108,7 +110,7 @@ def test_field_goes_round_a_wall_by_its_end():
     """A wall x = 0 from y = -60 to y = 20: from (-20, 0) the shortest way to (50, 0) for a body
     centre passes the wall's end (0, 20) at the half width: |p - e| + |e - t| by hand."""
     sc = _open_scene([{"from": [0.0, -59.5], "to": [0.0, 20.0]}])
-    field = lookahead.progress_field(sc)
+    field = progress.progress_field(sc)
     h = float(field.xs[1] - field.xs[0])
     end = np.array([0.0, 20.0 + sc.robot.half_width])
     p, t = np.array([-20.0, 0.0]), np.array(sc.target)
@@ -121,7 +123,7 @@ def test_field_goes_round_a_wall_by_its_end():
 
 def test_train_cost_sums_the_bodies():
     sc = _open_scene([])
-    field = lookahead.progress_field(sc)
+    field = progress.progress_field(sc)
     x = sc.initial_state()
     cx, cy, _ = geometry.body_centres(x, sc.robot.lengths)
     assert field.train_cost(sc, x) == pytest.approx(float(np.sum(field.at(cx, cy))))
@@ -210,7 +212,7 @@ def test_tree_of_short_legs_reaches_the_target_where_the_legs_alone_stall(gap_tr
     traj = grown.trajectory
     assert "search" in [e.kind for e in traj.events]
     assert tuple(traj.events[-1].target) == tuple(sc.target)  # the last leg is the paper's, to the real target
-    assert {e.weight for e in traj.events} <= set(lookahead.STEP_WEIGHTS)
+    assert {e.weight for e in traj.events} <= set(tree.STEP_WEIGHTS)
     # every leg (its own target and weight) keeps L non-increasing and the L-dot identity,
     # and the independent geometry finds no collision
     assert_leg_facts(sc, module, grown)

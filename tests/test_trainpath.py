@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 from test_escape import assert_leg_facts, gap_doc
 from test_lookahead import gap_runs_without_carry_through
 
-from ntrailer_sym import geometry, lookahead, trainpath
+from ntrailer_sym import geometry
+from ntrailer_sym.escape import progress, train_path, train_planner
 from ntrailer_sym.scenario import parse
 
 
@@ -42,7 +43,7 @@ def test_arcs_keep_every_axle_rolling_along_its_own_heading(n, seed):
     ds = 0.01
     qs = [q]
     for kappa in np.repeat(rng.uniform(-0.3, 0.3, 8), 50):
-        qs.append(trainpath.rk4_arc(qs[-1][None], np.array([kappa]), lengths, ds)[0])
+        qs.append(train_planner.rk4_arc(qs[-1][None], np.array([kappa]), lengths, ds)[0])
     hitch = np.array([_hitches(p, lengths) for p in qs])  # (steps, bodies, 2)
     vel = (hitch[2:] - hitch[:-2]) / (2.0 * ds)
     th = np.array(qs)[1:-1, 2:]
@@ -65,9 +66,9 @@ def _wall_scene():
 
 def test_planned_path_keeps_every_body_clear_and_within_the_bending_limit():
     sc = _wall_scene()
-    field = lookahead.progress_field(sc)
+    field = progress.progress_field(sc)
     margin, goal = 0.5, 3.0
-    path, report = trainpath.plan(sc, sc.initial_state()[:-2], field, margin=margin, goal=goal, tail=10.0,
+    path, report = train_planner.plan(sc, sc.initial_state()[:-2], field, margin=margin, goal=goal, tail=10.0,
                                   max_expansions=30000)
     assert path is not None and report.found and report.expansions <= 30000
     poses = path.poses
@@ -75,7 +76,7 @@ def test_planned_path_keeps_every_body_clear_and_within_the_bending_limit():
     assert math.dist(path.points[-1], sc.target) <= goal + 1e-9
     # consecutive poses one arc apart (the tractor's centre moves about ARC)
     steps = np.hypot(*np.diff(poses[:, :2], axis=0).T)
-    assert np.all(steps <= trainpath.ARC * 1.5) and np.all(steps >= trainpath.ARC * 0.5)
+    assert np.all(steps <= train_planner.ARC * 1.5) and np.all(steps >= train_planner.ARC * 0.5)
     # the path goes through the gap (the wall x = 0 has its gap between y = -25 and -15)
     k = int(np.argmax(poses[:, 0] > 0.0))
     assert k > 0 and -25.0 < poses[k, 1] < -15.0
@@ -92,13 +93,13 @@ def test_planned_path_keeps_every_body_clear_and_within_the_bending_limit():
         clear = np.minimum(clear, geometry.rectangle_ellipse_clearance_many(corners.reshape(-1, 4, 2), o[:2], o[2:]))
     assert min(clear.min(), walls.min()) >= margin - 0.05
     bends = np.abs(np.diff(poses[:, 2:], axis=1))
-    assert bends.max() < trainpath.BEND_FRACTION * sc.limits.theta_max
+    assert bends.max() < train_planner.BEND_FRACTION * sc.limits.theta_max
 
 
 def test_a_tiny_budget_is_a_bound_and_finds_nothing():
     sc = _wall_scene()
-    field = lookahead.progress_field(sc)
-    path, report = trainpath.plan(sc, sc.initial_state()[:-2], field, margin=0.5, goal=3.0, max_expansions=5)
+    field = progress.progress_field(sc)
+    path, report = train_planner.plan(sc, sc.initial_state()[:-2], field, margin=0.5, goal=3.0, max_expansions=5)
     assert path is None and not report.found and report.expansions <= 5
 
 
@@ -117,7 +118,7 @@ def test_path_stage_reaches_the_target_where_the_legs_stall(gap_path_runs):
     assert s["outcome"] == "converged", s
     assert s["final_distance"] <= sc.target_radius
     found = s["escape"]["search"]["path"]
-    assert found["reached"] and found["paths"] >= 1 and 1 <= found["tracks"] <= found["paths"] * len(trainpath.TRACKS)
+    assert found["reached"] and found["paths"] >= 1 and 1 <= found["tracks"] <= found["paths"] * len(train_path.TRACKS)
     assert s["escape"]["search"]["reached"] and "trainpath" in s["escape"]["note"]
     assert tuple(traced.trajectory.events[-1].target) == tuple(sc.target)  # the last leg: the real target
     # every leg (its own target and obstacle weight) keeps the Lyapunov and guard facts, and the
@@ -133,6 +134,6 @@ def test_the_stage_budget_bounds_every_plan_together(gap_path_runs):
     """rescue() with a budget of 5 nodes a plan: no plan can reach the goal, every plan's
     nodes count, and all of them together stay within TOTAL_PLANS x 5."""
     sc, module, *_ = gap_path_runs
-    drive, report = trainpath.rescue(sc, module, sc.params(), sc.integration, sc.escape, 5)
+    drive, report = train_path.rescue(sc, module, sc.params(), sc.integration, sc.escape, 5)
     assert drive is None and not report.reached and report.paths == 0 and report.tracks == 0
-    assert 0 < report.expansions <= trainpath.TOTAL_PLANS * 5
+    assert 0 < report.expansions <= train_path.TOTAL_PLANS * 5
