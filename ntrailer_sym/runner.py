@@ -120,7 +120,9 @@ def one_line(summary: dict) -> str:
         from .escape import DIRECT_NOTE
         direct = " (the paper's direct run)" if esc.get("note") == DIRECT_NOTE else ""
         tail = (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}{direct}, {esc['replans']} replans, "
-                f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
+                f"route planned in {1e3 * esc['planning_time']:.0f} ms"
+                + (f", searches {esc['time']['search']:.1f} s" if (esc.get("time") or {}).get("search") else "")
+                + "]")
     return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
             f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}"
             + _steering_text(summary) +

@@ -488,7 +488,7 @@ def test_a_stalled_run_gets_the_searches_and_a_search_that_is_off_says_so():
     assert s["escape"]["not_used"]["train-path"] == "off ([escape] path_expansions = 0)"
     on = runner.run(replace(sc, escape=replace(off, search_rollouts=3)), module=module).summary
     assert "rollouts" not in on["escape"]["not_used"] and on["escape"]["search"]["rollouts"] <= 3
-    assert on["escape"]["time"]["search"] > 0
+    assert on["escape"]["time"]["search"] > 0 and ", searches " in runner.one_line(on)
 
 
 def test_escape_options_load_without_the_strategy():

@@ -1,4 +1,5 @@
-"""The lookahead search after a failed escape run (lookahead.py): it reaches the target where
+"""The lookahead search after a stalled escape run (escape/rollouts.py, escape/tree.py): it
+reaches the target where
 the legs alone stall, the run it keeps has every leg's Lyapunov and guard facts and true
 clearance by independent geometry, its budget holds, and its progress measure (geodesic
 distance on the free grid) agrees with distances worked out by hand."""
@@ -133,7 +134,7 @@ def test_train_cost_sums_the_bodies():
 
 def test_leg_weight_scales_exactly_the_obstacle_weights():
     """escape.with_target(weight=w) is the parameter vector of the same scenario written with
-    xi, xi*, varsigma, varsigma* times w (read by the loader, not by escape.py)."""
+    xi, xi*, varsigma, varsigma* times w (read by the loader, not by the escape package)."""
     doc = dict(DOC)
     sc = parse(doc, "a.toml")
     w = 0.1

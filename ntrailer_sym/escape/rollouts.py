@@ -23,9 +23,10 @@ stalls. The model is deterministic, so the run can look ahead:
 Every rollout is an ordinary sequence of LbCS legs (every barrier, L non-increasing within
 each leg; a weaker obstacle weight is still a positive one), so the run that is kept is as
 collision-free as any escape run; rollouts that are not kept are discarded simulations
-(their count and compute time are reported). The search only starts where the escape
-strategy failed, so runs that reach the target without it are unchanged. It is bounded by
-``[escape] search_rollouts`` rollouts (0: off).
+(their count and compute time are reported). The search only starts where the route legs'
+run stalled (``stage.rescue_reason``), so runs that reach the target without it, and runs that
+simply run out of time, are unchanged. It is bounded by ``[escape] search_rollouts`` rollouts
+(0: off).
 """
 
 from __future__ import annotations
