@@ -1,6 +1,5 @@
 """The lookahead search after a stalled escape run (escape/rollouts.py, escape/tree.py): it
-reaches the target where
-the legs alone stall, the run it keeps has every leg's Lyapunov and guard facts and true
+reaches the target where the legs alone stall, the run it keeps has every leg's Lyapunov and guard facts and true
 clearance by independent geometry, its budget holds, and its progress measure (geodesic
 distance on the free grid) agrees with distances worked out by hand."""
 

@@ -1,6 +1,5 @@
 """The train-aware path stage (escape/train_path.py, escape/train_planner.py): its arc kinematics
-obey the trailers' rolling
-constraint (checked by finite differences of the hitch points, not by the formula), a path it
+obey the trailers' rolling constraint (checked by finite differences of the hitch points, not by the formula), a path it
 plans keeps every body's protective rectangle clear by the independent geometry and within the
 bending limit, and the stage, after the legs alone stall, gives a run that reaches the target
 with every leg's Lyapunov facts and true clearance."""
