@@ -17,6 +17,7 @@ from test_escape import DOC, assert_leg_facts, gap_doc  # the same scenes and le
 from ntrailer_sym import escape, geometry, runner
 from ntrailer_sym.escape import legs as escape_legs
 from ntrailer_sym.escape import progress
+from ntrailer_sym.escape import tree as tree_search
 from ntrailer_sym.scenario import parse
 
 
@@ -212,7 +213,7 @@ def test_tree_of_short_legs_reaches_the_target_where_the_legs_alone_stall(gap_tr
     traj = grown.trajectory
     assert "search" in [e.kind for e in traj.events]
     assert tuple(traj.events[-1].target) == tuple(sc.target)  # the last leg is the paper's, to the real target
-    assert {e.weight for e in traj.events} <= set(tree.STEP_WEIGHTS)
+    assert {e.weight for e in traj.events} <= set(tree_search.STEP_WEIGHTS)
     # every leg (its own target and weight) keeps L non-increasing and the L-dot identity,
     # and the independent geometry finds no collision
     assert_leg_facts(sc, module, grown)
