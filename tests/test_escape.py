@@ -469,7 +469,10 @@ def test_short_horizons_at_a_small_step_get_no_search(monkeypatch):
                 assert "no run can reach it" in reason
             else:
                 assert "ran out of time while still moving" in reason
-        assert row["wall_time"] >= esc["time"]["total"] >= esc["time"]["integration"] > 0
+        spent = esc["time"]
+        assert row["wall_time"] >= spent["total"] >= spent["integration"] + spent["planning"]
+        assert spent["integration"] >= s["wall_time"] > 0  # the kept run's, and a direct run's not kept
+        assert "direct" in esc["not_used"] or spent["integration"] > s["wall_time"]
         assert row["integrate_time"] == s["wall_time"]
 
 

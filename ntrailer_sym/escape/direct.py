@@ -32,6 +32,7 @@ class DirectRun(Stage):
                                           "first leg is the direct run")
         drive = Drive(context.x0.copy(), planning=context.first_planning)
         drive.leg(context.module, sc, context.params, context.options, target, sc.target_radius, True)
+        context.drove(drive, context.first_planning)
         if drive.outcome == "converged":
             return StageResult(drive, note=DIRECT_NOTE)
         # not reached: kept only where no route legs follow (the only run there is)

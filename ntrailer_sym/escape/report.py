@@ -25,10 +25,13 @@ class StageRecord:
 
 @dataclass(frozen=True)
 class TimeSpent:
-    """Where the wall seconds of one escape run went. ``search`` is the rescue stages' whole
-    time (their discarded simulations and plans included); ``integration`` and ``planning`` are
-    those of the run kept; ``compile_load`` is the kernels' compile or cache load as the
-    integrations measured it (0 once warm; the loader's own time is the runtime's to add)."""
+    """Where the wall seconds of one escape run went: ``integration`` and ``planning`` of the
+    direct and route-legs stages (every leg they drove, a direct run that was not kept
+    included; the kept run's own integration is the summary's ``wall_time``), ``search`` the
+    rescue stages' whole time (their simulations and plans, kept or discarded), and
+    ``compile_load`` the kernels' compile or cache load as the integrations measured it (0 once
+    warm; the loader's own time before the run is the runtime's to add). ``total`` - the others
+    is bookkeeping (joining the legs' records)."""
 
     integration: float
     planning: float

@@ -31,4 +31,5 @@ class RouteLegs(Stage):
         follow(drive, sc, context.module, context.params, context.options, context.esc,
                deque(context.first_route), max_replans=context.esc.max_replans)
         context.legs_outcome = drive.outcome
+        context.drove(drive, context.first_planning)
         return StageResult(drive)

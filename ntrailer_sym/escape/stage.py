@@ -42,6 +42,13 @@ class Context:
     drive: Drive | None = None  # the run kept so far
     legs_outcome: str = ""  # how the route legs' run ended ("" if they did not run)
     reports: dict[str, dict] = field(default_factory=dict)  # the searches' reports by stage name
+    integration: float = 0.0  # wall seconds integrating in the direct and route-legs stages (kept or not)
+    planning: float = 0.0  # wall seconds of route planning outside the searches (first plan, replans)
+
+    def drove(self, drive: Drive, planned_before: float = 0.0) -> None:
+        """Count a run's integration and its planning beyond ``planned_before`` (already counted)."""
+        self.integration += sum(p.wall_time for p in drive.pieces)
+        self.planning += drive.planning - planned_before
 
     @property
     def reachable(self) -> bool:

@@ -69,6 +69,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
         return traj, EscapeReport((), (), None, seconds, seconds, 0, 0, no_route=reason,
                                   time=TimeSpent(0.0, seconds, 0.0, 0.0, time.perf_counter() - clock))
     ctx.plan, ctx.first_route, ctx.first_planning = planned.plan, planned.first_route, planned.seconds
+    ctx.planning = planned.seconds
     note = NO_PLAN_NOTE if ctx.first_route is not None and planned.plan is None else ""
     records: list[StageRecord] = []
     for stage in STAGES:
@@ -92,7 +93,7 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     if found or traced or grown:  # summary.json: the rollouts' report, with the path's and the tree's inside it
         search = {**(found or asdict(SearchReport(0, 0, 0.0, False))), "path": traced, "tree": grown}
         search["reached"] = drive.outcome == "converged"
-    spent = TimeSpent(traj.wall_time, drive.planning, sum(r.seconds for r in records if r.name in SEARCHES and r.used),
+    spent = TimeSpent(ctx.integration, ctx.planning, sum(r.seconds for r in records if r.name in SEARCHES and r.used),
                       traj.compile_time, time.perf_counter() - clock)
     report = EscapeReport(ctx.first_route or (), tuple(drive.routes), planned.plan.margin if planned.plan else None,
                           drive.planning, ctx.first_planning, len(drive.pieces), drive.replans, note=note,
