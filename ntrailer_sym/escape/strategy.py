@@ -93,8 +93,8 @@ def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
     if found or traced or grown:  # summary.json: the rollouts' report, with the path's and the tree's inside it
         search = {**(found or asdict(SearchReport(0, 0, 0.0, False))), "path": traced, "tree": grown}
         search["reached"] = drive.outcome == "converged"
-    spent = TimeSpent(ctx.integration, ctx.planning, sum(r.seconds for r in records if r.name in SEARCHES and r.used),
-                      traj.compile_time, time.perf_counter() - clock)
+    searching = sum((r.seconds for r in records if r.name in SEARCHES and r.used), 0.0)
+    spent = TimeSpent(ctx.integration, ctx.planning, searching, traj.compile_time, time.perf_counter() - clock)
     report = EscapeReport(ctx.first_route or (), tuple(drive.routes), planned.plan.margin if planned.plan else None,
                           drive.planning, ctx.first_planning, len(drive.pieces), drive.replans, note=note,
                           stalls=tuple(drive.stalls), search=search, stages=tuple(records), time=spent)
