@@ -55,7 +55,7 @@ def main() -> int:
     for path in sorted(SCENARIOS.glob("scenario*.toml")):
         base = scenario.load(path)
         for delta1 in (base.control.delta1, args.delta1):
-            sc = dataclasses.replace(base, control=dataclasses.replace(base.control, delta1=delta1))
+            sc = base.with_changes({"convergence.delta1": delta1})
             rows = run_both(sc, args.repeat)
             for c, row in rows.items():
                 ratio = row["per_step_us"] / rows["direct"]["per_step_us"]
@@ -72,7 +72,7 @@ def main() -> int:
     for path in sorted(SCENARIOS.glob("scenario*.toml")):
         base = scenario.load(path)
         options = dataclasses.replace(base.integration, coordinates="accurate", dt_min=args.follow_dt_min)
-        sc = dataclasses.replace(base, control=dataclasses.replace(base.control, delta1=args.delta1))
+        sc = base.with_changes({"convergence.delta1": args.delta1})
         traj = runner.run(sc, options=options).trajectory
         print(f"| {base.name} | {traj.outcome} | {traj.t_end:.6f} | {traj.min_barrier.min():.3g} | "
               f"{traj.lyapunov[-1]:.7g} | {traj.lyapunov[0]:.7g} |")

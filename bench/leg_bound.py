@@ -26,7 +26,7 @@ def main(argv: list[str]) -> None:
     path, options = argv[0], dict(a.split("=", 1) for a in argv[1:])
     sc = scenario.load(path)
     if "delta1" in options:
-        sc = replace(sc, control=replace(sc.control, delta1=float(options["delta1"])))
+        sc = sc.with_changes({"convergence.delta1": float(options["delta1"])})
     if "kappa" in options:
         escape.LEG_SPEED_FRACTION = float(options["kappa"])
     if options.get("escape") == "0":

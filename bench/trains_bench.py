@@ -14,13 +14,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ntrailer_sym import multi, multi_run, runner, scenario  # noqa: E402
+from ntrailer_sym import multi_run, runner, scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN_TABLES = ("robot", "start", "target", "limits", "control", "convergence")
 
 
-def two_trains() -> multi.MultiScenario:
+def two_trains() -> scenario.Scenario:
     """Scenario 1 with a second copy of its train, started and aimed mirrored in y."""
     doc = scenario.read_toml(ROOT / "scenarios" / "scenario1.toml")
     first = {k: copy.deepcopy(doc[k]) for k in TRAIN_TABLES}
@@ -28,7 +28,7 @@ def two_trains() -> multi.MultiScenario:
     second["start"]["position"] = [-30.0, -45.0]
     second["target"]["position"] = [45.0, 45.0]
     shared = {k: doc[k] for k in ("name", "mdt", "workspace", "ellipses", "lines", "integration")}
-    return multi.parse_multi({**shared, "interaction": {"weight": 0.1}, "trains": [first, second]}, "bench")
+    return scenario.parse({**shared, "interaction": {"weight": 0.1}, "trains": [first, second]}, "bench")
 
 
 def main() -> int:

@@ -8,8 +8,12 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
+
+if TYPE_CHECKING:
+    from .scenario import Scenario
 
 EXIT_BAD_INPUT = 2
 MAX_CHECK_STATES = 10_000
@@ -103,14 +107,14 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import multi, scenario  # no SymPy or numba import until the input has passed every check
+    from . import scenario  # no SymPy or numba import until the input has passed every check
 
-    if multi.is_multi(scenario.read_toml(args.scenario)):  # several trains (docs/trains.md)
-        return _run_trains(args)
     sc = scenario.load(args.scenario)
     changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
     if changes:  # held to exactly the rules of the file's [integration] table
         sc = scenario.override_integration(sc, {"t_final": "--t-final", "dt": "--dt"}, **changes)
+    if len(sc.trains) > 1:  # several trains (docs/trains.md)
+        return _run_trains(args, sc)
     out = output_folder(args.out)
     from . import runner
 
@@ -150,24 +154,14 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
 
 
-def _run_trains(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from . import multi, multi_plots, multi_run, plots, runner, scenario
+def _run_trains(args: argparse.Namespace, ms: Scenario) -> int:
+    from . import multi_plots, multi_run, plots, runner, scenario
     from .integrate import OptionError, check_record_bytes
 
-    ms = multi.load_multi(args.scenario)
+    if ms.is_moving:
+        raise InputError(f"{scenario.display_path(args.scenario)}: ellipses: running several trains among moving "
+                         "obstacles needs the joint timed kernels, which this version does not generate")
     options = ms.integration
-    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
-    if changes:  # held to the rules of the file's [integration] table, as for one train
-        flags = {"t_final": "--t-final", "dt": "--dt"}
-        try:
-            options = replace(options, **changes)
-        except OptionError as err:
-            where = f"integration.{err.field}"
-            if err.field in flags:
-                where = f"{flags[err.field]} ({where})"
-            raise InputError(f"{scenario.display_path(args.scenario)}: {where}: {err.reason}") from None
     out = output_folder(args.out)  # checked before any work
     try:  # several trains' records are wider: their bound is checked before any work
         check_record_bytes(options, ms.initial_state().size + 4)

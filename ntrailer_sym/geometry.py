@@ -274,6 +274,30 @@ def rectangle_workspace_clearance(corners: ArrayLike, eta1: float, eta2: float) 
     return float(rectangle_workspace_clearance_many(corners, eta1, eta2))
 
 
+# ----------------------------------------------------------------------------- rectangle-rectangle
+def _side_normals(corners: FloatArray) -> FloatArray:
+    """Unit normals (..., 2, 2) of two adjacent sides of each rectangle (..., 4, 2)."""
+    d = corners[..., 1:3, :] - corners[..., 0:2, :]
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def rectangle_rectangle_clearance_many(c1: ArrayLike, c2: ArrayLike) -> FloatArray:
+    """Clearance between filled rectangles c1 and c2, corners (..., 4, 2), broadcast (bodies of
+    different trains). Disjointness by the separating-axis theorem over the four side normals;
+    disjoint rectangles are as far apart as their closest pair of sides (16 exact segment
+    distances); overlapping ones get minus the smallest overlap of their projections."""
+    c1, c2 = np.broadcast_arrays(np.asarray(c1, dtype=float), np.asarray(c2, dtype=float))
+    axes = np.concatenate([_side_normals(c1), _side_normals(c2)], axis=-2)       # (..., 4, 2)
+    p1 = np.einsum("...kd,...jd->...kj", axes, c1)                                # (..., 4 axes, 4 corners)
+    p2 = np.einsum("...kd,...jd->...kj", axes, c2)
+    separation = np.maximum(p2.min(-1) - p1.max(-1), p1.min(-1) - p2.max(-1)).max(-1)
+    dist = segment_distance_many(c1[..., :, None, :], np.roll(c1, -1, axis=-2)[..., :, None, :],
+                                 c2[..., None, :, :], np.roll(c2, -1, axis=-2)[..., None, :, :])
+    dist = dist.reshape(dist.shape[:-2] + (16,)).min(-1)
+    return np.where(separation > 0.0, dist, np.minimum(separation, 0.0))
+
+
 # ----------------------------------------------------------------------------- reports
 @dataclass(frozen=True)
 class RobotGeometry:

@@ -5,13 +5,13 @@ velocity or random timed waypoints), compare the generated moving module with:
 
 1. SymPy's L(x, t) (``moving_model``), lambdified, independent of the generated code: L,
    grad_x L, dL/dt and the closed loop x' (compensated controllers). The obstacles' poses and
-   velocities at t, which the SymPy model takes as c + u t, come from ``moving.displacement``
-   and ``moving.velocity`` (numpy.interp), not from the kernels' knot scan;
+   velocities at t, which the SymPy model takes as c + u t, come from ``displacement``
+   and ``velocity`` (numpy.interp), not from the kernels' knot scan;
 2. central finite differences of the generated L in x and in t;
 3. L-dot against its derived expression
    -delta1 v^2 - delta2 omega^2 + dL/dt - kappa max(dL/dt, 0) (v^2 + omega^2)/(v^2 + omega^2 + eps^2),
    evaluated with SymPy's dL/dt, and against grad L . x' + dL/dt from SymPy's quantities;
-4. the kernels' obstacle displacement and velocity against ``moving``'s numpy evaluation.
+4. the kernels' obstacle displacement and velocity against the loader's numpy evaluation (``scenario.motion``).
 """
 
 from __future__ import annotations
@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from . import check, layout, model, moving, moving_kernels, moving_model
+from . import check, layout, model, moving_kernels, moving_model
 from .layout import Shape
+from .scenario import Motion, MotionControl, displacement, motion_vector, velocity
 
 
 @dataclass(frozen=True)
@@ -49,16 +50,16 @@ class MovingCheckReport:
         return all(v <= tol for v in exact) and self.max_rel_grad_fd <= tol_fd and self.max_rel_Lt_fd <= tol_fd
 
 
-def random_motion(rng: np.random.Generator, reference: tuple[float, float]) -> moving.Motion | None:
+def random_motion(rng: np.random.Generator, reference: tuple[float, float]) -> Motion | None:
     kind = rng.integers(3)
     if kind == 0:
         return None
     if kind == 1:
-        return moving.Motion.constant_velocity(*rng.uniform(-3, 3, 2))
+        return Motion.constant_velocity(*rng.uniform(-3, 3, 2))
     times = np.cumsum(rng.uniform(1.0, 6.0, rng.integers(1, 5)))
     points = [(float(t), reference[0] + float(dx), reference[1] + float(dy))
               for t, (dx, dy) in zip(times, rng.uniform(-10, 10, (len(times), 2)))]
-    return moving.Motion.through(reference, points)
+    return Motion.through(reference, points)
 
 
 def _away_from_knots(motions, rng: np.random.Generator, gap: float = 1e-3) -> float:
@@ -97,13 +98,13 @@ def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, s
         refs = [tuple(p[fe.offset + 4 * l: fe.offset + 4 * l + 2]) for l in range(q)]
         refs += [tuple(p[fl.offset + 4 * k: fl.offset + 4 * k + 2]) for k in range(m)]
         motions = tuple(random_motion(rng, ref) for ref in refs)
-        control = moving.MotionControl(kappa=float(rng.choice([0.0, 1.0, rng.uniform(0, 1)])),
+        control = MotionControl(kappa=float(rng.choice([0.0, 1.0, rng.uniform(0, 1)])),
                                        eps=float(rng.uniform(0.05, 2.0)))
-        mo = moving.motion_vector(motions, control)
+        mo = motion_vector(motions, control)
         t = _away_from_knots(motions, rng)
         # the obstacles at t, by numpy: position c + u t of the current piece, velocity u
-        disp = np.array([moving.displacement(mo_, t) for mo_ in motions]).reshape(-1, 2)
-        vel = np.array([moving.velocity(mo_, t) for mo_ in motions]).reshape(-1, 2)
+        disp = np.array([displacement(mo_, t) for mo_ in motions]).reshape(-1, 2)
+        vel = np.array([velocity(mo_, t) for mo_ in motions]).reshape(-1, 2)
         worst["motion"] = max(worst["motion"], float(np.max(np.abs(module.motion(t, mo) - np.hstack([disp, vel])),
                                                               initial=0.0)))
         p_sym = p.copy()

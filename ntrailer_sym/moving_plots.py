@@ -19,9 +19,9 @@ from matplotlib.collections import PolyCollection
 from matplotlib.colors import Normalize
 from matplotlib.patches import Ellipse, Polygon
 
-from . import moving, plots
+from . import plots
 from .integrate import Trajectory
-from .scenario import Scenario
+from .scenario import Motion, Scenario, displacement, obstacles_at
 
 MOVING_COLOUR = "0.35"
 
@@ -35,13 +35,13 @@ def static_part(scenario: Scenario) -> Scenario:
     return replace(scenario, ellipses=ellipses, lines=lines, motions=())
 
 
-def _moving_items(scenario: Scenario) -> list[tuple[int, moving.Motion]]:
+def _moving_items(scenario: Scenario) -> list[tuple[int, Motion]]:
     return [(k, mo) for k, mo in enumerate(scenario.motions) if mo is not None]
 
 
 def _obstacle_artist(scenario: Scenario, k: int, t: float, **style):  # noqa: ANN003, ANN202
     q = len(scenario.ellipses)
-    ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions, t)
+    ell, seg = obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions, t)
     if k < q:
         o1, o2, a, b = ell[k]
         return Ellipse((o1, o2), 2 * a, 2 * b, **style)
@@ -57,7 +57,7 @@ def _draw_paths(ax, scenario: Scenario, t_end: float) -> None:  # noqa: ANN001
     ts = np.linspace(0.0, t_end, 400)
     for n, (k, mo) in enumerate(_moving_items(scenario)):
         ts_k = np.unique(np.concatenate([ts, [t for t in mo.times if t <= t_end]]))
-        d = moving.displacement(mo, ts_k)
+        d = displacement(mo, ts_k)
         ref = scenario.ellipses[k].centre if k < q else scenario.lines[k - q].start
         ax.plot(ref[0] + d[:, 0], ref[1] + d[:, 1], ls=":", color=MOVING_COLOUR, lw=1.0,
                 label="moving obstacles' paths" if n == 0 else None)
@@ -168,7 +168,7 @@ def write_animation(scenario: Scenario, trajectory: Trajectory, path: Path, *, p
     def draw(k: int) -> None:
         trail.set_data(x[: k + 1, 0], x[: k + 1, 1])
         bodies.set_verts(list(plots.rectangles(scenario, x[k])))
-        ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions, float(t[k]))
+        ell, seg = obstacles_at(scenario.ellipse_array(), scenario.line_array(), scenario.motions, float(t[k]))
         for j, artist in obstacles:
             if j < q:
                 artist.set_center(tuple(ell[j, :2]))

@@ -3,7 +3,7 @@
 ``run`` is what ``runner.run`` hands a scenario with moving obstacles to. ``verify`` checks a
 finished run without the barrier functions: the true clearance (``geometry``) of every body's
 protective rectangle against every obstacle placed where it is at each record's time
-(``moving.obstacles_at`` semantics, by numpy.interp) and against the walls, a bound between
+(``scenario.obstacles_at`` semantics, by numpy.interp) and against the walls, a bound between
 records from the relative motion, and the L-dot identity of ``moving_model``.
 """
 
@@ -15,10 +15,10 @@ from types import ModuleType
 
 import numpy as np
 
-from . import geometry, layout, moving, moving_kernels
+from . import geometry, layout, moving_kernels
 from .integrate import METHODS, OUTCOMES, IntegrationOptions, Trajectory, check_record_bytes, failure_text, run_growing
 from .layout import Shape
-from .scenario import Scenario
+from .scenario import Scenario, displacement
 
 
 @dataclass(frozen=True)
@@ -45,8 +45,7 @@ def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: boo
 
 
 def motion_vector(scenario: Scenario) -> np.ndarray:
-    motions = scenario.motions or (None,) * (scenario.shape.q + scenario.shape.m)
-    return moving.motion_vector(motions, scenario.motion_control)
+    return scenario.motion_vector()
 
 
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, mo: np.ndarray, *,
@@ -157,7 +156,7 @@ def trajectory_clearance(scenario: Scenario, t: np.ndarray, X: np.ndarray, chunk
         corners = geometry.body_rectangles(xx, g.lengths, g.half_length, g.half_width)       # (T, nb, 4, 2)
         cols, labels = [], []
         for k, mo in enumerate(motions):
-            d = moving.displacement(mo, tt)[:, None, None, :]
+            d = displacement(mo, tt)[:, None, None, :]
             if k < q:
                 cols.append(geometry.rectangle_ellipse_clearance_many(corners - d, ell[k, :2], ell[k, 2:]))
                 labels.append((geometry.KIND_ELLIPSE, k))

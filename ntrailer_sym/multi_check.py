@@ -4,9 +4,9 @@ At random admissible joint states of random scenes (obstacles shared, trains oft
 together), the generated module is compared with an independent composition of the joint L:
 each train's L_a from SymPy (``model.build_system``, lambdified) plus the inter-train terms
 (F_a + F_b) rho / D_ij with D_ij = d_ij^2 / 2 and d_ij the true rectangle distance from
-``multi_geometry`` (numpy, shapely-checked in the tests). Checked: L (1e-9), every inter-train
-barrier D_ij (1e-9), the gradient against SymPy's per-train gradients plus central differences of
-the geometric inter-train part (1e-5), the gradient against central differences of the
+``geometry.rectangle_rectangle_clearance_many`` (numpy, shapely-checked in the tests). Checked:
+L (1e-9), every inter-train barrier D_ij (1e-9), the gradient against SymPy's per-train gradients
+plus central differences of the geometric inter-train part (1e-5), the gradient against central differences of the
 generated L (1e-5), and L-dot = sum_a (-delta1_a v_a^2 - delta2_a omega_a^2) (1e-9).
 """
 
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import check, geometry, layout, model, multi_geometry, multi_kernels
+from . import check, geometry, layout, model, multi_kernels
 from .layout import Shape
 
 
@@ -76,7 +76,7 @@ class _Scene:
         return 0.5 * ((xa[0] - tx) ** 2 + (xa[1] - ty) ** 2)
 
     def pair_distances(self, x: np.ndarray, a: int, b: int) -> np.ndarray:
-        return multi_geometry.rectangle_rectangle_clearance_many(self.corners(x, a)[:, None], self.corners(x, b)[None])
+        return geometry.rectangle_rectangle_clearance_many(self.corners(x, a)[:, None], self.corners(x, b)[None])
 
     def pair_part(self, x: np.ndarray) -> float:
         total = 0.0

@@ -15,10 +15,15 @@ import numpy as np
 from matplotlib.collections import PolyCollection
 
 from . import plots
-from .multi import MultiScenario, rectangles
 from .multi_run import MultiTrajectory, ldot_identity
+from .scenario import Scenario
 
 COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive")
+
+
+def _per_train(scenario: Scenario) -> list[Scenario]:
+    """Each train as a one-train scene with the shared obstacles and workspace."""
+    return [scenario.train_scenario(k) for k in range(len(scenario.trains))]
 
 
 def _snapshot_records(traj: MultiTrajectory, count: int = 8) -> np.ndarray:
@@ -26,23 +31,23 @@ def _snapshot_records(traj: MultiTrajectory, count: int = 8) -> np.ndarray:
     return np.unique(np.clip(np.searchsorted(traj.t, times), 0, len(traj.t) - 1))
 
 
-def trajectory_figure(scenario: MultiScenario, traj: MultiTrajectory, *, snapshots: int = 8):  # noqa: ANN201
-    first = scenario.trains[0]
+def trajectory_figure(scenario: Scenario, traj: MultiTrajectory, *, snapshots: int = 8):  # noqa: ANN201
+    first = scenario.train_scenario(0)
     eta1, eta2 = first.workspace
     fig = plots._figure(6.4 + 3.4, 6.4 * eta2 / eta1 + 1.3)
     ax = fig.add_subplot()
     plots.draw_scene(ax, first)
     idx = _snapshot_records(traj, snapshots)
-    for a, train in enumerate(scenario.trains):
+    for a, train in enumerate(_per_train(scenario)):
         colour = COLOURS[a % len(COLOURS)]
         xa = traj.part(scenario, a)
-        ax.plot(xa[:, 0], xa[:, 1], color=colour, lw=1.0, label=f"{scenario.train_names[a]}: tractor path")
+        ax.plot(xa[:, 0], xa[:, 1], color=colour, lw=1.0, label=f"{scenario.trains[a].name}: tractor path")
         tx, ty = train.target
         ax.plot([tx], [ty], marker="*", ms=12, color=colour, ls="none")
         for k in idx[:-1]:
-            ax.add_collection(PolyCollection(list(rectangles(train, xa[k])), facecolors="none", edgecolors=colour,
+            ax.add_collection(PolyCollection(list(train.robot.rectangles(xa[k])), facecolors="none", edgecolors=colour,
                                              linewidths=0.7, alpha=0.6))
-        ax.add_collection(PolyCollection(list(rectangles(train, xa[-1])), facecolors=colour, edgecolors="black",
+        ax.add_collection(PolyCollection(list(train.robot.rectangles(xa[-1])), facecolors=colour, edgecolors="black",
                                          linewidths=0.6, alpha=0.8))
     ax.set_title(f"{scenario.name}: {len(scenario.trains)} trains, outcome {traj.outcome} at t = {traj.t_end:.1f} s\n"
                  f"bodies drawn at {len(idx) - 1} equal time steps (same times for every train), and at the end",
@@ -51,14 +56,14 @@ def trajectory_figure(scenario: MultiScenario, traj: MultiTrajectory, *, snapsho
     return fig
 
 
-def velocities_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: ANN201
+def velocities_figure(scenario: Scenario, traj: MultiTrajectory):  # noqa: ANN201
     fig = plots._figure(7.0, 4.2)
     top, bottom = fig.subplots(2, 1, sharex=True)
     for a in range(len(scenario.trains)):
         xa = traj.part(scenario, a)
         colour = COLOURS[a % len(COLOURS)]
-        top.plot(traj.t, xa[:, -2], color=colour, lw=1.1, label=scenario.train_names[a])
-        bottom.plot(traj.t, xa[:, -1], color=colour, lw=1.1, label=scenario.train_names[a])
+        top.plot(traj.t, xa[:, -2], color=colour, lw=1.1, label=scenario.trains[a].name)
+        bottom.plot(traj.t, xa[:, -1], color=colour, lw=1.1, label=scenario.trains[a].name)
     top.set_ylabel("$v$ (units/s)")
     bottom.set_ylabel(r"$\omega$ (rad/s)")
     bottom.set_xlabel("time $t$ (s)")
@@ -69,7 +74,7 @@ def velocities_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: 
     return fig
 
 
-def lyapunov_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: ANN201
+def lyapunov_figure(scenario: Scenario, traj: MultiTrajectory):  # noqa: ANN201
     fig = plots._figure(7.0, 5.2)
     top, bottom = fig.subplots(2, 1, sharex=True)
     top.plot(traj.t, traj.lyapunov, color=plots.L_COLOUR, lw=1.3, label="joint $L$")
@@ -87,21 +92,21 @@ def lyapunov_figure(scenario: MultiScenario, traj: MultiTrajectory):  # noqa: AN
     return fig
 
 
-def write_figures(scenario: MultiScenario, traj: MultiTrajectory, out_dir: Path, fmt: str = "png", *,
+def write_figures(scenario: Scenario, traj: MultiTrajectory, out_dir: Path, fmt: str = "png", *,
                   dpi: int = 130) -> list[Path]:
     makers = {"trajectory": trajectory_figure, "velocities": velocities_figure, "lyapunov": lyapunov_figure}
     return plots.save_figures(makers, scenario, traj, out_dir, fmt, dpi=dpi)
 
 
-def write_animation(scenario: MultiScenario, traj: MultiTrajectory, path: Path, *, progress: bool = True,
+def write_animation(scenario: Scenario, traj: MultiTrajectory, path: Path, *, progress: bool = True,
                     fps: int = 20, max_frames: int = 240, dpi: int = 80) -> Path:
-    fig, ax, clock = plots.animation_canvas(scenario.trains[0])
+    fig, ax, clock = plots.animation_canvas(scenario.train_scenario(0))
     idx = _snapshot_records(traj, min(max_frames, len(traj.t)))
     artists = []
-    for a, train in enumerate(scenario.trains):
+    for a, train in enumerate(_per_train(scenario)):
         colour = COLOURS[a % len(COLOURS)]
         (trail,) = ax.plot([], [], color=colour, lw=1.0)
-        bodies = PolyCollection(list(rectangles(train, traj.part(scenario, a)[0])), facecolors=colour,
+        bodies = PolyCollection(list(train.robot.rectangles(traj.part(scenario, a)[0])), facecolors=colour,
                                 edgecolors="black", linewidths=0.5, alpha=0.75)
         ax.add_collection(bodies)
         artists.append((trail, bodies))
@@ -111,7 +116,7 @@ def write_animation(scenario: MultiScenario, traj: MultiTrajectory, path: Path, 
         for a, (trail, bodies) in enumerate(artists):
             xa = traj.part(scenario, a)
             trail.set_data(xa[: k + 1, 0], xa[: k + 1, 1])
-            bodies.set_verts(list(rectangles(scenario.trains[a], xa[k])))
+            bodies.set_verts(list(scenario.trains[a].robot.rectangles(xa[k])))
         clock.set_text(f"t = {traj.t[k]:6.1f} s")
 
     return plots.write_frames(fig, path, idx, draw, fps=fps, progress=progress, desc=f"animating {scenario.name}",

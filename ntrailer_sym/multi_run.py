@@ -2,7 +2,7 @@
 
 Verification never looks at a barrier value: every body of every train against every obstacle and
 the walls (``geometry.trajectory_clearance``), and every body of one train against every body of
-another (``multi_geometry``), at every record, with a bound between records from the corner
+another (``geometry.rectangle_rectangle_clearance_many``), at every record, with a bound between records from the corner
 movements of both trains.
 """
 
@@ -15,9 +15,14 @@ from types import ModuleType
 
 import numpy as np
 
-from . import geometry, layout, multi_geometry, multi_kernels
+from . import geometry, layout, multi_kernels
 from .integrate import METHODS, OUTCOMES, IntegrationOptions, check_record_bytes, failure_text, run_growing
-from .multi import MultiScenario, rectangles
+from .scenario import Scenario
+
+
+def _per_train(scenario: Scenario) -> list[Scenario]:
+    """Each train as a one-train scene with the shared obstacles and workspace."""
+    return [scenario.train_scenario(k) for k in range(len(scenario.trains))]
 
 
 @dataclass(frozen=True)
@@ -36,7 +41,7 @@ class MultiTrajectory:
     wall_time: float
     compile_time: float
 
-    def part(self, scenario: MultiScenario, a: int) -> np.ndarray:
+    def part(self, scenario: Scenario, a: int) -> np.ndarray:
         off = scenario.state_offsets()
         return self.x[:, off[a]: off[a + 1]]
 
@@ -47,26 +52,27 @@ class MultiTrajectory:
                             t_end=np.array(self.t_end))
 
 
-def kernels_for(scenario: MultiScenario, *, quiet: bool = False) -> ModuleType:
-    return multi_kernels.load(scenario.shapes, scenario.q, scenario.m, scenario.mdt, quiet=quiet)
+def kernels_for(scenario: Scenario, *, quiet: bool = False) -> ModuleType:
+    v = scenario.variant
+    return multi_kernels.load(v.trains, v.q, v.m, v.mdt, quiet=quiet)
 
 
-def barrier_name(scenario: MultiScenario, module: ModuleType, index: int) -> str:
-    for a, train in enumerate(scenario.trains):
+def barrier_name(scenario: Scenario, module: ModuleType, index: int) -> str:
+    for a, train in enumerate(_per_train(scenario)):
         lo, hi = module.BARRIER_OFFSETS[a], module.BARRIER_OFFSETS[a + 1]
         if lo <= index < hi:
-            return f"{scenario.train_names[a]}: {layout.barrier_name(train.shape, index - lo)}"
+            return f"{scenario.trains[a].name}: {layout.barrier_name(train.shape, index - lo)}"
     for (a, b), base in zip(module.PAIRS, module.PAIR_BARRIER_OFFSETS):
-        nb = scenario.trains[b].shape.bodies
-        size = scenario.trains[a].shape.bodies * nb
+        nb = scenario.train_scenario(b).shape.bodies
+        size = scenario.train_scenario(a).shape.bodies * nb
         if base <= index < base + size:
             i, j = divmod(index - base, nb)
-            return (f"{scenario.train_names[a]} {layout.body_label(i)} vs {scenario.train_names[b]} "
+            return (f"{scenario.trains[a].name} {layout.body_label(i)} vs {scenario.trains[b].name} "
                     f"{layout.body_label(j)}: rectangle distance")
     return "no single barrier"
 
 
-def integrate(module: ModuleType, scenario: MultiScenario, options: IntegrationOptions | None = None
+def integrate(module: ModuleType, scenario: Scenario, options: IntegrationOptions | None = None
               ) -> MultiTrajectory:
     options = options or scenario.integration
     x0 = np.ascontiguousarray(scenario.initial_state())
@@ -98,33 +104,34 @@ def integrate(module: ModuleType, scenario: MultiScenario, options: IntegrationO
                            float(counters[5]), failure, wall, compile_time)
 
 
-def ldot_identity(scenario: MultiScenario, traj: MultiTrajectory) -> np.ndarray:
+def ldot_identity(scenario: Scenario, traj: MultiTrajectory) -> np.ndarray:
     total = np.zeros(len(traj.t))
-    for a, train in enumerate(scenario.trains):
+    for a, train in enumerate(_per_train(scenario)):
         xa = traj.part(scenario, a)
         total += -train.control.delta1 * xa[:, -2] ** 2 - train.control.delta2 * xa[:, -1] ** 2
     return total
 
 
-def train_outcomes(scenario: MultiScenario, traj: MultiTrajectory) -> list[dict]:
+def train_outcomes(scenario: Scenario, traj: MultiTrajectory) -> list[dict]:
     rows = []
     opts = scenario.integration
-    for a, train in enumerate(scenario.trains):
+    for a, train in enumerate(_per_train(scenario)):
         final = traj.part(scenario, a)[-1]
         dist = math.hypot(final[0] - train.target[0], final[1] - train.target[1])
         slow = abs(final[-2]) < opts.v_tol and abs(final[-1]) < opts.w_tol
         status = "arrived" if slow and dist <= train.target_radius else ("stopped" if slow else "moving")
-        rows.append({"train": scenario.train_names[a], "n": train.robot.trailers, "status": status,
+        rows.append({"train": scenario.trains[a].name, "n": train.robot.trailers, "status": status,
                      "final_distance": dist, "final_v": float(final[-2]), "final_omega": float(final[-1])})
     return rows
 
 
-def summarize(scenario: MultiScenario, traj: MultiTrajectory) -> dict:
+def summarize(scenario: Scenario, traj: MultiTrajectory) -> dict:
     ident = ldot_identity(scenario, traj)
     dev = np.abs(traj.lyapunov_dot - ident) / np.maximum(1.0, np.abs(ident))
     return {
         "scenario": scenario.name, "source": scenario.source, "trains": train_outcomes(scenario, traj),
-        "shape": {"trains": list(scenario.shapes), "q": scenario.q, "m": scenario.m, "mdt": scenario.mdt},
+        "shape": {"trains": list(scenario.variant.trains), "q": scenario.variant.q, "m": scenario.variant.m,
+                  "mdt": scenario.mdt},
         "outcome": traj.outcome, "failure": traj.failure, "time": traj.t_end,
         "time_to_converge": traj.t_end if traj.outcome == "converged" else None,
         "min_barrier": float(np.min(traj.min_barrier)), "L_start": float(traj.lyapunov[0]),
@@ -145,12 +152,12 @@ def one_line(summary: dict) -> str:
 
 @dataclass(frozen=True)
 class MultiResult:
-    scenario: MultiScenario
+    scenario: Scenario
     trajectory: MultiTrajectory
     summary: dict
 
 
-def run(scenario: MultiScenario, *, options: IntegrationOptions | None = None,
+def run(scenario: Scenario, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> MultiResult:
     module = module or kernels_for(scenario)
     traj = integrate(module, scenario, options)
@@ -162,29 +169,29 @@ def _corner_motion(corners: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(corners, axis=0), axis=-1).reshape(corners.shape[0] - 1, -1).max(axis=1)
 
 
-def verify(scenario: MultiScenario, traj: MultiTrajectory) -> dict:
+def verify(scenario: Scenario, traj: MultiTrajectory) -> dict:
     """Per train and for the run: obstacles, walls and other trains by independent geometry."""
     per_record = np.full(len(traj.t), np.inf)
     motion = np.zeros(max(len(traj.t) - 1, 0))
     rects = []
     worst = {"value": np.inf}
-    for a, train in enumerate(scenario.trains):
+    for a, train in enumerate(_per_train(scenario)):
         xa = traj.part(scenario, a)
         rb = train.robot
         g = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
         tc = geometry.trajectory_clearance(xa, g, train.ellipse_array(), train.line_array(), *train.workspace)
         if tc.minimum < worst["value"]:
             worst = {"value": float(tc.minimum), "t": float(traj.t[tc.record]),
-                     "what": f"{scenario.train_names[a]} {layout.body_label(tc.body)} vs {tc.kind} {tc.index + 1}"}
+                     "what": f"{scenario.trains[a].name} {layout.body_label(tc.body)} vs {tc.kind} {tc.index + 1}"}
         per_record = np.minimum(per_record, tc.per_record)
-        corners = rectangles(train, xa)
+        corners = train.robot.rectangles(xa)
         rects.append(corners)
         if len(traj.t) > 1:
             motion = np.maximum(motion, _corner_motion(corners))
     pair_min = np.inf
     for a in range(len(rects)):
         for b in range(a + 1, len(rects)):
-            c = multi_geometry.rectangle_rectangle_clearance_many(rects[a][:, :, None], rects[b][:, None, :])
+            c = geometry.rectangle_rectangle_clearance_many(rects[a][:, :, None], rects[b][:, None, :])
             flat = c.reshape(len(traj.t), -1)
             rec = flat.min(axis=1)
             per_record = np.minimum(per_record, rec)
@@ -194,8 +201,8 @@ def verify(scenario: MultiScenario, traj: MultiTrajectory) -> dict:
             if rec[k] < worst["value"]:
                 i, j = divmod(int(np.argmin(flat[k])), rects[b].shape[1])
                 worst = {"value": float(rec[k]), "t": float(traj.t[k]),
-                         "what": f"{scenario.train_names[a]} {layout.body_label(i)} vs "
-                                 f"{scenario.train_names[b]} {layout.body_label(j)}"}
+                         "what": f"{scenario.trains[a].name} {layout.body_label(i)} vs "
+                                 f"{scenario.trains[b].name} {layout.body_label(j)}"}
     # between records both bodies of a pair (or a body and a static obstacle) move: twice the largest corner motion
     between = 0.5 * (per_record[:-1] + per_record[1:] - 2.0 * motion) if len(motion) else per_record.copy()
     opts = scenario.integration
@@ -220,7 +227,7 @@ def verify(scenario: MultiScenario, traj: MultiTrajectory) -> dict:
     return row
 
 
-def quick_options(scenario: MultiScenario) -> IntegrationOptions:
+def quick_options(scenario: Scenario) -> IntegrationOptions:
     return replace(scenario.integration, t_final=scenario.integration.dt)
 
 
@@ -236,9 +243,9 @@ def _row(row: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     """``python -m ntrailer_sym.multi_run`` (``make trains``): run, verify and draw the bundled
     several-trains scenarios (scenarios/trains/*.toml); one table row each, exit 1 if a check fails."""
-    from . import bundled, multi, multi_plots
+    from . import bundled, multi_plots, scenario
 
-    kind = bundled.BundledKind("multi_run", "trains", multi.load_multi, kernels_for, run,
+    kind = bundled.BundledKind("multi_run", "trains", scenario.load, kernels_for, run,
                                lambda r: verify(r.scenario, r.trajectory), multi_plots, _row)
     return bundled.main(kind, main.__doc__, argv)
 

@@ -31,11 +31,10 @@ def bundled_moving_shapes(scenario_dir: Path = SCENARIO_DIR / "moving") -> list[
 
 
 def bundled_train_shapes(scenario_dir: Path = SCENARIO_DIR / "trains") -> list[tuple[tuple[int, ...], int, int, str]]:
-    """Shapes of the several-trains scenarios (modules in generated/trains/)."""
-    from . import multi
-
-    found = map(multi.load_multi, sorted(scenario_dir.glob("*.toml")))
-    return sorted({(ms.shapes, ms.q, ms.m, ms.mdt) for ms in found})
+    """Shapes of the static several-trains scenarios (modules in generated/trains/; the timed joint
+    modules of trains among moving obstacles are not generated here)."""
+    found = (v for v in (scenario.load(p).variant for p in sorted(scenario_dir.glob("*.toml"))) if not v.timed)
+    return sorted({(v.trains, v.q, v.m, v.mdt) for v in found})
 
 
 def main(argv: list[str] | None = None) -> int:

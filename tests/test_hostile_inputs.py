@@ -63,11 +63,11 @@ def run_main(argv: list[str], capsys) -> tuple[int, list[str], float]:
 def test_the_corpus_covers_every_field_and_class():
     assert len(FILE_CASES) >= 100 and len(COMMAND_CASES) >= 20
     expects = " ".join(expect for _, _, expect in FILE_CASES)
-    for table, (required, optional) in scenario._TABLES.items():
+    for table, (required, optional) in scenario.TABLES.items():
         for key in required | optional:
             where = f"{table}[0].{key}" if table in ("ellipses", "lines") else f"{table}.{key}"
             assert where in expects, f"no hostile case for {where}"
-    for key in scenario._TOP:
+    for key in scenario.TOP:
         assert key in expects, f"no hostile case for {key}"
     for kind in ("not UTF-8", "nested too deeply", "too large", "not valid TOML", "outside the workspace"):
         assert kind in expects, kind

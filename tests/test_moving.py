@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import cli, geometry, moving, moving_codegen, moving_kernels, moving_run, runner, scenario
+from ntrailer_sym import cli, geometry, moving_codegen, moving_kernels, moving_run, runner, scenario
 from ntrailer_sym.integrate import Trajectory
 
 DATA = Path(__file__).parent / "data"
@@ -63,17 +63,17 @@ def test_waypoint_motions_load_and_pass_through_their_waypoints(small_doc, times
     sc = scenario.parse(doc, "file.toml", check=False)
     mo = sc.motions[0]
     centre = np.array(sc.ellipses[0].centre)
-    assert np.allclose(moving.displacement(mo, 0.0), 0.0)
+    assert np.allclose(scenario.displacement(mo, 0.0), 0.0)
     for t, x, y in points:
-        assert np.allclose(centre + moving.displacement(mo, t), [x, y], atol=1e-9)
+        assert np.allclose(centre + scenario.displacement(mo, t), [x, y], atol=1e-9)
     last = np.array(points[-1][1:])
-    assert np.allclose(centre + moving.displacement(mo, points[-1][0] + 7.0), last)  # held after the last
-    assert np.allclose(moving.velocity(mo, points[-1][0] + 7.0), 0.0)
+    assert np.allclose(centre + scenario.displacement(mo, points[-1][0] + 7.0), last)  # held after the last
+    assert np.allclose(scenario.velocity(mo, points[-1][0] + 7.0), 0.0)
     # between two waypoints the velocity is the chord's slope
     a, b = ([0.0, *centre], points[0]) if len(points) == 1 else (points[0], points[1])
     mid = 0.5 * (a[0] + b[0])
     slope = (np.array(b[1:]) - np.array(a[1:])) / (b[0] - a[0])
-    assert np.allclose(moving.velocity(mo, mid), slope, rtol=1e-9, atol=1e-9)
+    assert np.allclose(scenario.velocity(mo, mid), slope, rtol=1e-9, atol=1e-9)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -100,8 +100,8 @@ def test_constant_velocity_moves_linearly_for_ever(small_doc, vx, vy, t):
     doc = copy.deepcopy(small_doc)
     doc["ellipses"][0]["motion"] = {"velocity": [vx, vy]}
     mo = scenario.parse(doc, "file.toml", check=False).motions[0]
-    assert np.allclose(moving.displacement(mo, t), [vx * t, vy * t], rtol=1e-12, atol=1e-9)
-    assert np.allclose(moving.velocity(mo, t), [vx, vy])
+    assert np.allclose(scenario.displacement(mo, t), [vx * t, vy * t], rtol=1e-12, atol=1e-9)
+    assert np.allclose(scenario.velocity(mo, t), [vx, vy])
 
 
 @pytest.mark.parametrize("motion, field, reason", [
@@ -143,13 +143,13 @@ def test_static_scenarios_are_not_moving():
 # ----------------------------------------------------------------------------- kernels
 def test_kernel_motion_matches_numpy_interp(small_module):
     rng = np.random.default_rng(3)
-    motions = (moving.Motion.constant_velocity(1.5, -0.5),
-               moving.Motion.through((10.0, -25.0), [(4.0, 12.0, -20.0), (9.0, 3.0, -1.0), (15.0, 0.0, 0.0)]))
-    mo = moving.motion_vector(motions, moving.MotionControl())
+    motions = (scenario.Motion.constant_velocity(1.5, -0.5),
+               scenario.Motion.through((10.0, -25.0), [(4.0, 12.0, -20.0), (9.0, 3.0, -1.0), (15.0, 0.0, 0.0)]))
+    mo = scenario.motion_vector(motions, scenario.MotionControl())
     times = np.concatenate([rng.uniform(0, 25, 200), [0.0, 1.0, 4.0, 9.0, 15.0, 15.5, 100.0]])
     for t in times:
         got = small_module.motion(float(t), mo)
-        want = np.hstack([[moving.displacement(m, t) for m in motions], [moving.velocity(m, t) for m in motions]])
+        want = np.hstack([[scenario.displacement(m, t) for m in motions], [scenario.velocity(m, t) for m in motions]])
         assert np.allclose(got, want, rtol=0, atol=1e-12), t
 
 
@@ -180,7 +180,7 @@ def test_static_obstacles_give_the_static_kernels_values(small_module):
 
     static = kernels.load(1, 1, 1, "exact", quiet=True)
     sc = scenario.load(SMALL)
-    mo = moving.motion_vector((None, None), moving.MotionControl(kappa=1.0, eps=0.5))
+    mo = scenario.motion_vector((None, None), scenario.MotionControl(kappa=1.0, eps=0.5))
     x, p = sc.initial_state(), sc.params()
     x[-2], x[-1] = 1.3, 0.2
     got = small_module.evaluate(x, 3.0, p, mo)
@@ -192,12 +192,12 @@ def test_static_obstacles_give_the_static_kernels_values(small_module):
 
 # ----------------------------------------------------------------------------- runs
 def _moving_clearance_by_loop(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Reference: per record, move the obstacles (moving.obstacles_at) and ask geometry.clearance_report."""
+    """Reference: per record, move the obstacles (scenario.obstacles_at) and ask geometry.clearance_report."""
     rb = sc.robot
     g = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     out = np.empty(len(t))
     for k in range(len(t)):
-        ell, seg = moving.obstacles_at(sc.ellipse_array(), sc.line_array(), sc.motions, float(t[k]))
+        ell, seg = scenario.obstacles_at(sc.ellipse_array(), sc.line_array(), sc.motions, float(t[k]))
         out[k] = geometry.clearance_report(X[k], g, ell, seg, *sc.workspace).minimum
     return out
 

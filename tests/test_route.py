@@ -278,7 +278,7 @@ def test_plans_are_remembered_per_map_and_a_changed_map_is_planned_afresh():
     route._MEMO.clear()
     first = route.plan(sc, 3.0)
     assert len(first.waypoints) > 1  # the ellipse is in the way
-    gains = replace(sc, control=replace(sc.control, delta1=2.0 * sc.control.delta1))
+    gains = sc.with_changes({"convergence.delta1": 2.0 * sc.control.delta1})
     assert route.plan(gains, 3.0) is first and route.feasibility(gains) is route.feasibility(sc)
     moved = scene(ellipses=[((20.0, -20.0), (12.0, 8.0))])
     remembered = route.plan(moved, 3.0)

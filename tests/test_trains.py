@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from ntrailer_sym import cli, geometry, multi, multi_codegen, multi_geometry, multi_kernels, multi_run
+from ntrailer_sym import cli, geometry, multi_codegen, multi_kernels, multi_run, scenario
 from ntrailer_sym.scenario import ScenarioError
 
 DATA = Path(__file__).parent / "data"
@@ -26,7 +26,7 @@ PROJECT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def small_doc() -> dict:
-    return multi.read_toml(SMALL)
+    return scenario.read_toml(SMALL)
 
 
 _pose = st.tuples(st.floats(-8, 8), st.floats(-8, 8), st.floats(-4, 4))
@@ -38,7 +38,7 @@ _size = st.tuples(st.floats(0.3, 4.0), st.floats(0.3, 3.0))
 def test_rectangle_distance_matches_shapely(p1, p2, s1, s2):
     c1 = geometry.body_rectangles(np.array([*p1, 0.0, 0.0]), [1.0], [s1[0]], s1[1])[0]
     c2 = geometry.body_rectangles(np.array([*p2, 0.0, 0.0]), [1.0], [s2[0]], s2[1])[0]
-    d = float(multi_geometry.rectangle_rectangle_clearance_many(c1, c2))
+    d = float(geometry.rectangle_rectangle_clearance_many(c1, c2))
     a, b = Polygon(c1), Polygon(c2)
     if a.distance(b) > 1e-9:
         assert d == pytest.approx(a.distance(b), rel=1e-9, abs=1e-12)
@@ -48,7 +48,7 @@ def test_rectangle_distance_matches_shapely(p1, p2, s1, s2):
 
 def expect_error(doc: dict, field: str, reason: str) -> None:
     with pytest.raises(ScenarioError) as info:
-        multi.parse_multi(doc, "file.toml")
+        scenario.parse(doc, "file.toml")
     msg = str(info.value)
     assert "\n" not in msg and msg.startswith(f"file.toml: {field}: "), msg
     assert reason in msg, msg
@@ -63,7 +63,6 @@ def expect_error(doc: dict, field: str, reason: str) -> None:
     (lambda d: d["workspace"].update(eta1="wide"), "workspace.eta1", "must be a number"),
     (lambda d: d["interaction"].update(weight=0.0), "interaction.weight", "positive"),
     (lambda d: d["trains"][1]["start"].update(position=[-19.0, 3.0]), "trains[1].start.position", "overlaps"),
-    (lambda d: d["ellipses"][0].update(motion={"velocity": [1.0, 0.0]}), "ellipses", "not supported"),
 ])
 def test_bad_fields_are_named(small_doc, mutate, field, reason):
     doc = copy.deepcopy(small_doc)
@@ -107,17 +106,18 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
     assert summary["outcome"] == "converged"
     assert [t["status"] for t in summary["trains"]] == ["arrived", "arrived"]
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
-    ms = multi.load_multi(SMALL)
+    ms = scenario.load(SMALL)
     with np.load(tmp_path / "trajectory.npz") as z:
         t, X, L, ldot = z["t"], z["x"], z["lyapunov"], z["lyapunov_dot"]
     off = ms.state_offsets()
     # train vs train at every record: true rectangle distances, every body pair
-    ra = multi.rectangles(ms.trains[0], X[:, off[0]: off[1]])
-    rb = multi.rectangles(ms.trains[1], X[:, off[1]: off[2]])
-    d = multi_geometry.rectangle_rectangle_clearance_many(ra[:, :, None], rb[:, None, :]).reshape(len(t), -1).min(1)
+    ra = ms.trains[0].robot.rectangles(X[:, off[0]: off[1]])
+    rb = ms.trains[1].robot.rectangles(X[:, off[1]: off[2]])
+    d = geometry.rectangle_rectangle_clearance_many(ra[:, :, None], rb[:, None, :]).reshape(len(t), -1).min(1)
     assert np.all(d > 0.0) and d.min() < 8.0  # apart, and they did pass close to each other
     # and each train vs the obstacles and walls
-    for a, train in enumerate(ms.trains):
+    for a in range(len(ms.trains)):
+        train = ms.train_scenario(a)
         rbt = train.robot
         g = geometry.RobotGeometry.of(rbt.lengths, rbt.half_lengths, rbt.half_width)
         tc = geometry.trajectory_clearance(X[:, off[a]: off[a + 1]], g, train.ellipse_array(), train.line_array(),
@@ -134,7 +134,7 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["swap", "bays"])
 def test_bundled_scenarios_converge_collision_free(name):
-    ms = multi.load_multi(PROJECT / "scenarios" / "trains" / f"{name}.toml")
+    ms = scenario.load(PROJECT / "scenarios" / "trains" / f"{name}.toml")
     result = multi_run.run(ms)
     row = multi_run.verify(ms, result.trajectory)
     assert row["ok"], row
@@ -147,7 +147,7 @@ def test_a_run_in_many_small_record_chunks_is_bit_identical(monkeypatch):
 
     from ntrailer_sym import integrate
 
-    ms = multi.load_multi(SMALL)
+    ms = scenario.load(SMALL)
     options = replace(ms.integration, t_final=8.0)
     whole = multi_run.run(ms, options=options).trajectory
     monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)

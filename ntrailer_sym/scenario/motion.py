@@ -27,10 +27,15 @@ from typing import Any
 
 import numpy as np
 
+from .reader import Reader, unknown_key_reason
+
 # runtime vector: [kappa, eps, then one header (start, count, extrapolate) per obstacle, then knots]
 MOTION_HEADER = 2
 MOTION_KEYS = {"velocity", "waypoints", "note"}
+CONTROL_KEYS = {"compensation", "eps"}
 MAX_WAYPOINTS = 10_000  # bounded memory and kernel scan length for hostile files
+MAX_MOTION_VALUE = 1e6  # |velocity|, |waypoint coordinate| (the loader's length bound)
+MAX_MOTION_TIME = 1e7  # s, the integrator's t_final bound
 
 
 @dataclass(frozen=True)
@@ -72,93 +77,82 @@ class MotionControl:
     eps: float = 0.5
 
 
-class MotionError(ValueError):
-    """(field, reason) of a bad motion table; the scenario loader adds the file name."""
-
-    def __init__(self, where: str, reason: str) -> None:
-        super().__init__(f"{where}: {reason}")
-        self.where, self.reason = where, reason
-
-
-MAX_MOTION_VALUE = 1e6  # |velocity|, |waypoint coordinate| (the loader's length bound)
-MAX_MOTION_TIME = 1e7  # s, the integrator's t_final bound
-
-
-def _number(value: Any, where: str, limit: float = MAX_MOTION_VALUE) -> float:
+def _number(r: Reader, value: Any, where: str, limit: float = MAX_MOTION_VALUE) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MotionError(where, f"must be a number, got {type(value).__name__} {str(value)[:40]}")
+        raise r.fail(where, f"must be a number, got {type(value).__name__} {str(value)[:40]}")
     try:
         value = float(value)
     except OverflowError:
-        raise MotionError(where, f"must be at most {limit:g} in size") from None
+        raise r.fail(where, f"must be at most {limit:g} in size") from None
     if not math.isfinite(value):
-        raise MotionError(where, "must be finite")
+        raise r.fail(where, "must be finite")
     if abs(value) > limit:
-        raise MotionError(where, f"must be at most {limit:g} in size, got {value:g}")
+        raise r.fail(where, f"must be at most {limit:g} in size, got {value:g}")
     return value
 
 
-def parse_motion(data: Any, where: str, reference: tuple[float, float]) -> Motion:
+def parse_motion(r: Reader, data: Any, where: str, reference: tuple[float, float]) -> Motion:
     """Validate one ``motion`` table (``where`` names it, e.g. ``ellipses[0].motion``)."""
     if not isinstance(data, dict):
-        raise MotionError(where, f"must be a table, got {type(data).__name__}")
-    unknown = sorted(set(data) - MOTION_KEYS)
+        raise r.fail(where, f"must be a table, got {type(data).__name__}")
+    unknown = sorted((k for k in data if k not in MOTION_KEYS), key=str)
     if unknown:
-        raise MotionError(f"{where}.{unknown[0]}", "unknown key")
+        raise r.fail(f"{where}.{unknown[0]}", unknown_key_reason(unknown[0], MOTION_KEYS))
     given = [k for k in ("velocity", "waypoints") if k in data]
     if len(given) != 1:
-        raise MotionError(where, "give exactly one of velocity or waypoints")
+        raise r.fail(where, "give exactly one of velocity or waypoints")
     if "note" in data and not isinstance(data["note"], str):
-        raise MotionError(f"{where}.note", "must be a string")
+        raise r.fail(f"{where}.note", "must be a string")
     if given[0] == "velocity":
         v = data["velocity"]
         if not isinstance(v, list) or len(v) != 2:
-            raise MotionError(f"{where}.velocity", "must be a list of 2 numbers [vx, vy]")
-        return Motion.constant_velocity(_number(v[0], f"{where}.velocity[0]"), _number(v[1], f"{where}.velocity[1]"))
+            raise r.fail(f"{where}.velocity", "must be a list of 2 numbers [vx, vy]")
+        return Motion.constant_velocity(_number(r, v[0], f"{where}.velocity[0]"),
+                                        _number(r, v[1], f"{where}.velocity[1]"))
     raw = data["waypoints"]
     if not isinstance(raw, list) or not raw:
-        raise MotionError(f"{where}.waypoints", "must be a non-empty list of [t, x, y]")
+        raise r.fail(f"{where}.waypoints", "must be a non-empty list of [t, x, y]")
     if len(raw) > MAX_WAYPOINTS:
-        raise MotionError(f"{where}.waypoints", f"at most {MAX_WAYPOINTS} waypoints, got {len(raw)}")
+        raise r.fail(f"{where}.waypoints", f"at most {MAX_WAYPOINTS} waypoints, got {len(raw)}")
     points: list[tuple[float, float, float]] = []
     previous = 0.0
     for k, w in enumerate(raw):
         at = f"{where}.waypoints[{k}]"
         if not isinstance(w, list) or len(w) != 3:
-            raise MotionError(at, "must be a list of 3 numbers [t, x, y]")
-        t, x, y = (_number(c, f"{at}[{i}]", MAX_MOTION_TIME if i == 0 else MAX_MOTION_VALUE)
+            raise r.fail(at, "must be a list of 3 numbers [t, x, y]")
+        t, x, y = (_number(r, c, f"{at}[{i}]", MAX_MOTION_TIME if i == 0 else MAX_MOTION_VALUE)
                    for i, c in enumerate(w))
         if not t > previous:
-            raise MotionError(f"{at}[0]", f"time {t:g} must be after {previous:g} "
-                                          "(times strictly increase, the path starts at t = 0)")
+            raise r.fail(f"{at}[0]", f"time {t:g} must be after {previous:g} "
+                                     "(times strictly increase, the path starts at t = 0)")
         last = points[-1][1:] if points else reference
         if not math.isfinite(math.hypot(x - last[0], y - last[1]) / (t - previous)):
-            raise MotionError(at, "implies an infinite speed (waypoints too close in time)")
+            raise r.fail(at, "implies an infinite speed (waypoints too close in time)")
         points.append((t, x, y))
         previous = t
     return Motion.through(reference, points)
 
 
-def parse_control(data: Any, where: str = "moving") -> MotionControl:
+def parse_control(r: Reader, data: Any, where: str = "moving") -> MotionControl:
     """The optional ``[moving]`` table: ``compensation`` (kappa in [0, 1]) and ``eps`` (> 0)."""
     if not isinstance(data, dict):
-        raise MotionError(where, f"must be a table, got {type(data).__name__}")
-    unknown = sorted(set(data) - {"compensation", "eps"})
+        raise r.fail(where, f"must be a table, got {type(data).__name__}")
+    unknown = sorted((k for k in data if k not in CONTROL_KEYS), key=str)
     if unknown:
-        raise MotionError(f"{where}.{unknown[0]}", "unknown key")
+        raise r.fail(f"{where}.{unknown[0]}", unknown_key_reason(unknown[0], CONTROL_KEYS))
     default = MotionControl()
-    kappa = _number(data.get("compensation", default.kappa), f"{where}.compensation")
+    kappa = _number(r, data.get("compensation", default.kappa), f"{where}.compensation")
     if not 0.0 <= kappa <= 1.0:
-        raise MotionError(f"{where}.compensation", f"must be in [0, 1], got {kappa:g}")
-    eps = _number(data.get("eps", default.eps), f"{where}.eps")
+        raise r.fail(f"{where}.compensation", f"must be in [0, 1], got {kappa:g}")
+    eps = _number(r, data.get("eps", default.eps), f"{where}.eps")
     if not eps > 0.0:
-        raise MotionError(f"{where}.eps", f"must be positive, got {eps:g}")
+        raise r.fail(f"{where}.eps", f"must be positive, got {eps:g}")
     return MotionControl(kappa, eps)
 
 
 # ----------------------------------------------------------------------------- runtime data
 def motion_vector(motions: tuple[Motion | None, ...], control: MotionControl) -> np.ndarray:
-    """Flat float64 vector read by the moving kernels (``templates_moving._motion``).
+    """Flat float64 vector read by the timed kernels.
 
     [kappa, eps, (start, count, extrapolate) per obstacle (ellipses then segments), knots
     (t, dx, dy) ...]; a static obstacle has count 0.

@@ -1,0 +1,215 @@
+"""Checks of a loaded scene by independent geometry: every start admissible, every target
+reachable, the starts of different trains apart, the first step possible.
+
+Each refusal is one ``ScenarioError`` line naming the field to change. Starts and targets are
+tested with the actual rectangles (``geometry``), not with the barrier functions, which are
+checked again when the run starts.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .. import geometry, layout
+from ..integrate import integrate
+from ..layout import Shape
+from .reader import ScenarioError, display_path
+
+if TYPE_CHECKING:
+    from .scene import Scenario
+
+TARGET_HEADINGS = 180  # target test: the tractor's rectangle at headings k * 1 deg, k < 180 (symmetric)
+
+
+def check_scene(scenario: Scenario) -> None:
+    """Every train's start and target (fields ``trains[k].`` when there are several), then the
+    starts of different trains apart."""
+    several = len(scenario.trains) > 1
+    for k in range(len(scenario.trains)):
+        train = scenario.train_scenario(k)
+        prefix = f"trains[{k}]." if several else ""
+        check_start(train, prefix)
+        check_target(train, prefix)
+    if several:
+        check_starts_apart(scenario)
+
+
+def check_start(scenario: Scenario, prefix: str = "") -> None:
+    """Refuse a start (of a one-train scene) outside the admissible domain, naming what is
+    violated: the limits directly, the obstacles and walls by their true clearance."""
+    src = f"{display_path(scenario.source)}: {prefix}"
+    lim = scenario.limits
+    if abs(scenario.start_velocity) >= lim.v_max:
+        raise ScenarioError(f"{src}start.v: |v| = {abs(scenario.start_velocity):g} "
+                            f"must be below v_max = {lim.v_max:g}")
+    if abs(scenario.start_omega) >= scenario.omega_max:
+        raise ScenarioError(f"{src}start.omega: |omega| must be below v_max tan(phi_max)/l0 = {scenario.omega_max:g}")
+    angles = scenario.start_angles
+    for i in range(1, len(angles)):
+        if abs(angles[i] - angles[i - 1]) >= lim.theta_max:
+            raise ScenarioError(
+                f"{src}start.angles_deg[{i}]: hitch {i} bends {math.degrees(abs(angles[i] - angles[i - 1])):g} deg, "
+                f"at or beyond theta_max = {math.degrees(lim.theta_max):g} deg")
+    rb = scenario.robot
+    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    eta1, eta2 = scenario.workspace
+    x0 = scenario.initial_state()
+    # Only obstacles whose bounding box meets some body's bounding box can touch it (the
+    # others are at a positive distance), so the exact clearances are computed for those
+    # alone: bounded time with up to MAX_ELLIPSES + MAX_LINES obstacles.
+    cx, cy, th = geometry.body_centres(x0, rb.lengths)
+    ac, as_ = np.abs(np.cos(th)), np.abs(np.sin(th))
+    ex = rb.half_lengths * ac + rb.half_width * as_
+    ey = rb.half_lengths * as_ + rb.half_width * ac
+    ell_keep, lin_keep = _obstacles_near(scenario, np.column_stack([cx - ex, cx + ex, cy - ey, cy + ey]))
+    report = geometry.clearance_report(x0, robot, scenario.ellipse_array()[ell_keep],
+                                       scenario.line_array()[lin_keep], eta1, eta2)
+    if report.clear:
+        return
+    if report.kind == geometry.KIND_ELLIPSE:
+        report = replace(report, index=int(ell_keep[report.index]))
+    elif report.kind == geometry.KIND_LINE:
+        report = replace(report, index=int(lin_keep[report.index]))
+    who = layout.body_label(report.body)
+    if report.kind == geometry.KIND_WORKSPACE:
+        raise ScenarioError(f"{src}start.position: {who} (with clearances) lies outside the workspace "
+                            f"|x| < {eta1:g}, |y| < {eta2:g}")
+    if report.kind == geometry.KIND_ELLIPSE:
+        raise ScenarioError(f"{src}start.position: {who} (with clearances) overlaps ellipses[{report.index}]")
+    raise ScenarioError(f"{src}start.position: {who} (with clearances) touches lines[{report.index}]")
+
+
+def _obstacles_near(scenario: Scenario, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ellipses and segments whose bounding boxes meet any of ``boxes``
+    (rows xmin, xmax, ymin, ymax); every other obstacle is at a positive distance from them."""
+    def near(obstacle_boxes: np.ndarray) -> np.ndarray:
+        if obstacle_boxes.shape[0] == 0:
+            return np.zeros(0, dtype=int)
+        o, b = obstacle_boxes[:, None, :], boxes[None, :, :]
+        meets = ((o[..., 0] <= b[..., 1]) & (b[..., 0] <= o[..., 1])
+                 & (o[..., 2] <= b[..., 3]) & (b[..., 2] <= o[..., 3]))
+        return np.flatnonzero(meets.any(axis=1))
+
+    ell, lin = scenario.ellipse_array(), scenario.line_array()
+    ell_boxes = np.column_stack([ell[:, 0] - ell[:, 2], ell[:, 0] + ell[:, 2], ell[:, 1] - ell[:, 3],
+                                 ell[:, 1] + ell[:, 3]])
+    lin_boxes = np.column_stack([np.minimum(lin[:, 0], lin[:, 2]), np.maximum(lin[:, 0], lin[:, 2]),
+                                 np.minimum(lin[:, 1], lin[:, 3]), np.maximum(lin[:, 1], lin[:, 3])])
+    return near(ell_boxes), near(lin_boxes)
+
+
+def check_target(scenario: Scenario, prefix: str = "") -> None:
+    """Refuse a target (of a one-train scene) the tractor cannot reach collision-free.
+
+    Rule: the tractor's protective rectangle, centred at the target centre, must be clear of
+    every ellipse, every segment and the walls (true clearance > 0) for at least one heading
+    among k * 1 deg, k = 0..179 (a rectangle is symmetric under a half turn, so these cover
+    every heading at 1 deg spacing). Otherwise the run could only stall or leave the domain.
+    The reason names what blocks the best heading.
+    """
+    rb = scenario.robot
+    tractor = geometry.RobotGeometry.of(rb.lengths[:1], rb.half_lengths[:1], rb.half_width)
+    headings = np.arange(TARGET_HEADINGS) * (math.pi / TARGET_HEADINGS)
+    states = np.zeros((TARGET_HEADINGS, 5))
+    states[:, 0], states[:, 1], states[:, 2] = scenario.target[0], scenario.target[1], headings
+    eta1, eta2 = scenario.workspace
+    # at any heading the rectangle lies in the disk of radius hypot(A, B) around the target:
+    # obstacles whose bounding box misses that disk's box cannot touch it
+    reach = math.hypot(rb.half_lengths[0], rb.half_width)
+    tx, ty = scenario.target
+    ell_keep, lin_keep = _obstacles_near(scenario, np.array([[tx - reach, tx + reach, ty - reach, ty + reach]]))
+    ell, lin = scenario.ellipse_array()[ell_keep], scenario.line_array()[lin_keep]
+    per_heading = geometry.trajectory_clearance(states, tractor, ell, lin, eta1, eta2).per_record
+    best = int(np.argmax(per_heading))
+    if per_heading[best] > 0.0:
+        return
+    report = geometry.clearance_report(states[best], tractor, ell, lin, eta1, eta2)
+    if report.kind in (geometry.KIND_ELLIPSE, geometry.KIND_LINE):
+        keep = ell_keep if report.kind == geometry.KIND_ELLIPSE else lin_keep
+        report = replace(report, index=int(keep[report.index]))
+    what = {geometry.KIND_WORKSPACE: "crosses the workspace boundary",
+            geometry.KIND_ELLIPSE: f"overlaps ellipses[{report.index}]",
+            geometry.KIND_LINE: f"touches lines[{report.index}]"}[report.kind]
+    raise ScenarioError(
+        f"{display_path(scenario.source)}: {prefix}target.position: unreachable: the tractor's rectangle (with "
+        f"clearances) centred at the target {what} at every heading (tested every {180 / TARGET_HEADINGS:g} deg)")
+
+
+def check_starts_apart(scenario: Scenario) -> None:
+    """Refuse starts where a body of one train overlaps or touches a body of another."""
+    rects = [train.robot.rectangles(train.initial_state()) for train in scenario.trains]
+    for a in range(len(rects)):
+        for b in range(a + 1, len(rects)):
+            c = geometry.rectangle_rectangle_clearance_many(rects[a][:, None], rects[b][None, :])
+            if np.min(c) <= 0.0:
+                i, j = np.unravel_index(int(np.argmin(c)), c.shape)
+                raise ScenarioError(
+                    f"{display_path(scenario.source)}: trains[{b}].start.position: {layout.body_label(int(j))} "
+                    f"(with clearances) overlaps {layout.body_label(int(i))} of trains[{a}]")
+
+
+def barrier_weights(scenario: Scenario) -> np.ndarray:
+    """The weight of every barrier term of a one-train scene in the kernels' order
+    (``layout.barrier_name``)."""
+    ct, shape = scenario.control, scenario.shape
+    per_body = []
+    for i in range(shape.bodies):
+        for l in range(shape.q):
+            per_body += [ct.xi[i, 0, l], ct.xi[i, 1, l], ct.xi_star[i, 0, l], ct.xi_star[i, 1, l]]
+        for k in range(shape.m):
+            per_body += [ct.varsigma[i, 0, k], ct.varsigma[i, 1, k], ct.varsigma_star[i, 0, k],
+                         ct.varsigma_star[i, 1, k]]
+        for j in range(4):
+            per_body += [ct.chi[i, j], ct.chi_star[i, j]]
+    return np.array([*ct.alpha, *per_body], dtype=float)
+
+
+def barrier_cause(shape: Shape, index: int) -> tuple[str, str]:
+    """(scenario field, what) a barrier index stands for, in the file's own terms."""
+    if index == 0:
+        return "start.v", "the speed limit v_max"
+    if index == 1:
+        return "start.omega", "the turn-rate limit v_max tan(phi_max)/l0"
+    if index < 2 + shape.n:
+        return f"start.angles_deg[{index - 1}]", f"the bending limit theta_max of hitch {index - 1}"
+    body, local = divmod(index - 2 - shape.n, layout.barriers_per_body(shape))
+    who = layout.body_label(body)
+    if local < 4 * shape.q:
+        return "start.position", f"the {who} is too close to ellipses[{local // 4}]"
+    local -= 4 * shape.q
+    if local < 4 * shape.m:
+        return "start.position", f"the {who} is too close to lines[{local // 4}]"
+    return "start.position", f"the {who} is too close to the workspace walls"
+
+
+def check_first_step(scenario: Scenario, module: Any) -> None:
+    """Refuse a start (of a one-train static scene) from which the guarded integrator cannot
+    take a single step.
+
+    A start that is clear but very close to an obstacle (say 1e-6) has a tiny barrier there,
+    so its term w / barrier dominates L and the controllers' first accelerations are enormous
+    (|sigma1| ~ 1e14 at 1e-6 from an ellipse in Scenario 1): every step down to dt_min then
+    overshoots the speed or turn-rate limit, and the run would end ``left-domain`` at t = 0
+    blaming S1 or S2. The real cause is the barrier whose term w / value dominates L at the
+    start; it is named, with the field to change.
+    """
+    opts = replace(scenario.integration, t_final=scenario.integration.dt, max_steps=256)
+    x0, p = scenario.initial_state(), scenario.params()
+    traj = integrate(module, x0, p, target=scenario.target, target_radius=scenario.target_radius, options=opts)
+    if traj.outcome != "left-domain" or traj.steps_accepted > 0:
+        return
+    values = np.asarray(module.barriers(x0, p), dtype=float)
+    with np.errstate(all="ignore"):
+        share = np.where(values > 0.0, barrier_weights(scenario) / values, np.inf)
+    index = int(np.argmax(np.nan_to_num(share, nan=np.inf)))
+    field, what = barrier_cause(scenario.shape, index)
+    _, _, sigma1, sigma2, _, _ = module.evaluate(x0, p)
+    raise ScenarioError(
+        f"{display_path(scenario.source)}: {field}: the run cannot leave the start: {what} (its barrier is "
+        f"{values[index]:.3g}, so its term dominates L and the first accelerations |sigma1| = {abs(sigma1):.3g}, "
+        f"|sigma2| = {abs(sigma2):.3g} fail every step down to "
+        f"dt_min = {scenario.integration.dt_min:g})")
