@@ -201,6 +201,8 @@ def test_wheel_ships_modules_and_scenarios_inside_the_package(wheel):
         assert f"ntrailer_sym/generated/{module.name}" in names
     for scenario in sorted((ROOT / "scenarios").rglob("*.toml")):
         assert f"ntrailer_sym/scenarios/{scenario.relative_to(ROOT / 'scenarios').as_posix()}" in names
+    for source in sorted((ROOT / "ntrailer_sym").rglob("*.py")):  # every subpackage (e.g. scenario/) is listed
+        assert f"ntrailer_sym/{source.relative_to(ROOT / 'ntrailer_sym').as_posix()}" in names, source
 
 
 def _snapshot(root: Path) -> dict[str, tuple[int, int]]:

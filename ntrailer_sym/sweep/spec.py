@@ -456,6 +456,8 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
                              f"{_short(str(err), 200)}") from None
     if base_scenario.is_moving:  # the sweep's clearance column uses static geometry
         raise r.fail("base", "scenarios with moving obstacles cannot be swept (docs/moving_obstacles.md)")
+    if len(base_scenario.trains) > 1:  # the sweep's runs and columns are one train's
+        raise r.fail("base", "scenarios with several trains cannot be swept (docs/trains.md)")
 
     axes, factors = _parse_axes(r, data.get("axes", []), base_doc)
     return SweepSpec(str(spec_path), base_path, base_doc, axes, workers=workers, clearance=clearance,

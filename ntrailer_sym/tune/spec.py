@@ -230,9 +230,11 @@ def _read_scenario(r: _Reader, value: Any, where: str, anchor: Path) -> tuple[Pa
 
 def _validated(r: _Reader, doc: dict, source: Path, where: str) -> None:
     try:
-        scenario.parse(copy.deepcopy(doc), str(source))
+        sc = scenario.parse(copy.deepcopy(doc), str(source))
     except ScenarioError as err:
         raise r.fail(where, f"the scenario with the spec's overrides is invalid: {err}") from None
+    if len(sc.trains) > 1:  # the tuned runs and their scores are one train's
+        raise r.fail(where, "scenarios with several trains cannot be tuned (docs/trains.md)")
 
 
 def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
