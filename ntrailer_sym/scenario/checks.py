@@ -17,6 +17,7 @@ import numpy as np
 from .. import geometry, layout
 from ..integrate import integrate
 from ..layout import Shape
+from .motion import obstacles_at
 from .reader import ScenarioError, display_path
 
 if TYPE_CHECKING:
@@ -65,7 +66,8 @@ def check_start(scenario: Scenario, prefix: str = "") -> None:
     ac, as_ = np.abs(np.cos(th)), np.abs(np.sin(th))
     ex = rb.half_lengths * ac + rb.half_width * as_
     ey = rb.half_lengths * as_ + rb.half_width * ac
-    ell_keep, lin_keep = _obstacles_near(scenario, np.column_stack([cx - ex, cx + ex, cy - ey, cy + ey]))
+    ell_keep, lin_keep = _obstacles_near(scenario.ellipse_array(), scenario.line_array(),
+                                         np.column_stack([cx - ex, cx + ex, cy - ey, cy + ey]))
     report = geometry.clearance_report(x0, robot, scenario.ellipse_array()[ell_keep],
                                        scenario.line_array()[lin_keep], eta1, eta2)
     if report.clear:
@@ -83,9 +85,9 @@ def check_start(scenario: Scenario, prefix: str = "") -> None:
     raise ScenarioError(f"{src}start.position: {who} (with clearances) touches lines[{report.index}]")
 
 
-def _obstacles_near(scenario: Scenario, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Indices of the ellipses and segments whose bounding boxes meet any of ``boxes``
-    (rows xmin, xmax, ymin, ymax); every other obstacle is at a positive distance from them."""
+def _obstacles_near(ell: np.ndarray, lin: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the ellipse rows ``ell`` and segment rows ``lin`` whose bounding boxes meet any
+    of ``boxes`` (rows xmin, xmax, ymin, ymax); every other obstacle is at a positive distance."""
     def near(obstacle_boxes: np.ndarray) -> np.ndarray:
         if obstacle_boxes.shape[0] == 0:
             return np.zeros(0, dtype=int)
@@ -94,7 +96,6 @@ def _obstacles_near(scenario: Scenario, boxes: np.ndarray) -> tuple[np.ndarray, 
                  & (o[..., 2] <= b[..., 3]) & (b[..., 2] <= o[..., 3]))
         return np.flatnonzero(meets.any(axis=1))
 
-    ell, lin = scenario.ellipse_array(), scenario.line_array()
     ell_boxes = np.column_stack([ell[:, 0] - ell[:, 2], ell[:, 0] + ell[:, 2], ell[:, 1] - ell[:, 3],
                                  ell[:, 1] + ell[:, 3]])
     lin_boxes = np.column_stack([np.minimum(lin[:, 0], lin[:, 2]), np.maximum(lin[:, 0], lin[:, 2]),
@@ -108,9 +109,29 @@ def check_target(scenario: Scenario, prefix: str = "") -> None:
     Rule: the tractor's protective rectangle, centred at the target centre, must be clear of
     every ellipse, every segment and the walls (true clearance > 0) for at least one heading
     among k * 1 deg, k = 0..179 (a rectangle is symmetric under a half turn, so these cover
-    every heading at 1 deg spacing). Otherwise the run could only stall or leave the domain.
-    The reason names what blocks the best heading.
+    every heading at 1 deg spacing), with the obstacles where they are at t = 0 and again
+    where those moving along waypoints come to rest for ever (those at a constant velocity
+    move on). Otherwise the run could only stall or leave the domain. The reason names what
+    blocks the best heading.
     """
+    ell, lin = scenario.ellipse_array(), scenario.line_array()
+    q = len(ell)
+    _target_clear(scenario, prefix, ell, lin, np.arange(q), np.arange(len(lin)), "")
+    motions = scenario.motions
+    parked = [mo.times[-1] for mo in motions if mo is not None and not mo.extrapolate]
+    if parked:
+        t_rest = max(parked)
+        ell_t, lin_t = obstacles_at(ell, lin, motions, t_rest)
+        stays = [k for k, mo in enumerate(motions) if mo is None or not mo.extrapolate]
+        e_idx = np.array([k for k in stays if k < q], dtype=int)
+        l_idx = np.array([k - q for k in stays if k >= q], dtype=int)
+        _target_clear(scenario, prefix, ell_t[e_idx], lin_t[l_idx], e_idx, l_idx,
+                      f" once the obstacles moving along waypoints have stopped (t >= {t_rest:g} s)")
+
+
+def _target_clear(scenario: Scenario, prefix: str, ell_all: np.ndarray, lin_all: np.ndarray, ell_index: np.ndarray,
+                  lin_index: np.ndarray, when: str) -> None:
+    """The target test among the rows given (``*_index``: their indices in the file)."""
     rb = scenario.robot
     tractor = geometry.RobotGeometry.of(rb.lengths[:1], rb.half_lengths[:1], rb.half_width)
     headings = np.arange(TARGET_HEADINGS) * (math.pi / TARGET_HEADINGS)
@@ -121,22 +142,23 @@ def check_target(scenario: Scenario, prefix: str = "") -> None:
     # obstacles whose bounding box misses that disk's box cannot touch it
     reach = math.hypot(rb.half_lengths[0], rb.half_width)
     tx, ty = scenario.target
-    ell_keep, lin_keep = _obstacles_near(scenario, np.array([[tx - reach, tx + reach, ty - reach, ty + reach]]))
-    ell, lin = scenario.ellipse_array()[ell_keep], scenario.line_array()[lin_keep]
+    ell_keep, lin_keep = _obstacles_near(ell_all, lin_all, np.array([[tx - reach, tx + reach, ty - reach, ty + reach]]))
+    ell, lin = ell_all[ell_keep], lin_all[lin_keep]
     per_heading = geometry.trajectory_clearance(states, tractor, ell, lin, eta1, eta2).per_record
     best = int(np.argmax(per_heading))
     if per_heading[best] > 0.0:
         return
     report = geometry.clearance_report(states[best], tractor, ell, lin, eta1, eta2)
     if report.kind in (geometry.KIND_ELLIPSE, geometry.KIND_LINE):
-        keep = ell_keep if report.kind == geometry.KIND_ELLIPSE else lin_keep
-        report = replace(report, index=int(keep[report.index]))
+        keep, index = (ell_keep, ell_index) if report.kind == geometry.KIND_ELLIPSE else (lin_keep, lin_index)
+        report = replace(report, index=int(index[keep[report.index]]))
     what = {geometry.KIND_WORKSPACE: "crosses the workspace boundary",
             geometry.KIND_ELLIPSE: f"overlaps ellipses[{report.index}]",
             geometry.KIND_LINE: f"touches lines[{report.index}]"}[report.kind]
     raise ScenarioError(
         f"{display_path(scenario.source)}: {prefix}target.position: unreachable: the tractor's rectangle (with "
-        f"clearances) centred at the target {what} at every heading (tested every {180 / TARGET_HEADINGS:g} deg)")
+        f"clearances) centred at the target {what} at every heading{when} (tested every "
+        f"{180 / TARGET_HEADINGS:g} deg)")
 
 
 def check_starts_apart(scenario: Scenario) -> None:
