@@ -1,5 +1,6 @@
-"""Property tests of the scenario loader: mutated valid files never raise anything but a
-one-line ScenarioError, and whatever is accepted is a valid Scenario within the documented limits."""
+"""Property tests of the scenario loader: mutated valid files of every kind (one train or several,
+static or moving obstacles), and mutated changes through ``with_changes``, never raise anything but
+a one-line ScenarioError, and whatever is accepted is a valid Scenario within the documented limits."""
 
 from __future__ import annotations
 
@@ -18,7 +19,9 @@ from hypothesis import strategies as st
 from ntrailer_sym import integrate, layout, scenario
 from ntrailer_sym.kernels import PROJECT_ROOT
 
-SOURCES = [PROJECT_ROOT / "scenarios" / f"scenario{i}.toml" for i in (1, 2)]
+SOURCES = [*(PROJECT_ROOT / "scenarios" / f"scenario{i}.toml" for i in (1, 2)),
+           PROJECT_ROOT / "tests" / "data" / "moving_small.toml", PROJECT_ROOT / "tests" / "data" / "trains_small.toml",
+           PROJECT_ROOT / "scenarios" / "trains" / "crossing_moving.toml"]
 DOCS = [tomllib.loads(p.read_text()) for p in SOURCES]
 TEXTS = [p.read_bytes() for p in SOURCES]
 
@@ -83,17 +86,22 @@ def mutated_documents(draw):  # noqa: ANN001, ANN202
 
 
 def _assert_valid(sc: scenario.Scenario) -> None:
-    shape = sc.shape
-    assert shape.n <= scenario.MAX_TRAILERS and shape.q <= scenario.MAX_ELLIPSES and shape.m <= scenario.MAX_LINES
+    v = sc.variant
+    assert 1 <= len(v.trains) <= scenario.MAX_TRAINS and max(v.trains) <= scenario.MAX_TRAILERS
+    assert v.q <= scenario.MAX_ELLIPSES and v.m <= scenario.MAX_LINES
     p = sc.params()
-    assert p.shape == (layout.param_size(shape),) and np.all(np.isfinite(p))
+    sizes = [layout.param_size(layout.Shape(n, v.q, v.m)) for n in v.trains]
+    assert p.shape == (sum(sizes) + (len(sizes) > 1),) and np.all(np.isfinite(p))
     x0 = sc.initial_state()
-    assert x0.shape == (shape.state_size,) and np.all(np.isfinite(x0))
+    assert x0.shape == (v.state_size,) and np.all(np.isfinite(x0))
     eta1, eta2 = sc.workspace
-    assert abs(sc.start_position[0]) <= eta1 and abs(sc.target[1]) <= eta2
+    for train in sc.trains:
+        assert abs(train.start_position[0]) <= eta1 and abs(train.target[1]) <= eta2
+        assert np.all(train.control.alpha > 0) and train.control.alpha.dtype == np.float64
+        assert 0.0 < train.limits.theta_max < math.pi
     assert sc.integration.records_bound <= integrate.MAX_RECORDS
     assert sc.integration.dt_min <= sc.integration.dt <= sc.integration.t_final <= integrate.MAX_T_FINAL
-    assert np.all(sc.control.alpha > 0) and sc.control.alpha.dtype == np.float64
+    assert np.all(np.isfinite(sc.motion_vector()))
 
 
 def _check(load) -> None:  # noqa: ANN001
@@ -133,3 +141,33 @@ def test_junk_bytes_give_a_scenario_or_one_line(which, edits):
                 raise scenario.ScenarioError(str(err).replace(str(path), "fuzz.toml")) from None
 
         _check(load)
+
+
+def _dotted(path: tuple) -> str:
+    out = ""
+    for step in path:
+        out += f"[{step}]" if isinstance(step, int) else (f".{step}" if out else str(step))
+    return out
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, len(DOCS) - 1), st.data())
+def test_mutated_changes_give_a_scenario_or_one_line(which, data):
+    """``with_changes`` with any field path of the file (or a near miss) and any value: the
+    loader's answer, never a traceback."""
+    sc = SCENES[which]
+    keys = [_dotted(path) for path in PATHS[which] if all(isinstance(k, (str, int)) for k in path)]
+    key = data.draw(st.one_of(st.sampled_from(keys), st.text(max_size=12),
+                              st.sampled_from(keys).map(lambda k: k[:-1] + "x"), st.just("trains[0].start.position")))
+    changes = {key: data.draw(value)}
+
+    def change() -> scenario.Scenario:
+        try:
+            return sc.with_changes(changes)
+        except scenario.ScenarioError as err:
+            raise scenario.ScenarioError(str(err).replace(sc.source, "fuzz.toml", 1)) from None
+
+    _check(change)
+
+
+SCENES = [scenario.parse(copy.deepcopy(doc), str(path)) for doc, path in zip(DOCS, SOURCES)]

@@ -137,12 +137,12 @@ def plain(value: Any) -> Any:
     return value
 
 
-_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
+_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[[0-9]+\])*)")
 
 
 def dotted_path(key: str) -> list[str | int] | None:
     """'trains[1].target.position' -> ['trains', 1, 'target', 'position']; None if malformed."""
-    if not isinstance(key, str) or not key:
+    if not isinstance(key, str) or not key or len(key) > 200:
         return None
     path: list[str | int] = []
     for part in key.split("."):
@@ -150,7 +150,7 @@ def dotted_path(key: str) -> list[str | int] | None:
         if not match:
             return None
         path.append(match.group(1))
-        path += [int(i) for i in re.findall(r"\[(\d+)\]", match.group(2))]
+        path += [int(i) for i in re.findall(r"\[([0-9]+)\]", match.group(2))]
     return path
 
 

@@ -170,7 +170,8 @@ class Scenario:
         for key, value in changes.items():
             path = dotted_path(key)
             if path is None:
-                raise ScenarioError(f"{display_path(self.source)}: {key!s:.60}: not a field path "
+                shown = key if isinstance(key, str) and key.isprintable() and len(key) <= 60 else show(key)
+                raise ScenarioError(f"{display_path(self.source)}: {shown}: not a field path "
                                     "(e.g. start.position, trains[1].target.radius, ellipses[0].centre)")
             if len(self.trains) > 1 and path[0] in tables.TRAIN_TABLES:
                 raise ScenarioError(f"{display_path(self.source)}: {key}: this scene has {len(self.trains)} trains: "
