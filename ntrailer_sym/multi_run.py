@@ -9,8 +9,10 @@ movements of both trains.
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
@@ -244,8 +246,21 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m ntrailer_sym.multi_run`` (``make trains``): run, verify and draw the bundled
     several-trains scenarios (scenarios/trains/*.toml); one table row each, exit 1 if a check fails."""
     from . import bundled, multi_plots, scenario
+    from .kernels import PROJECT_ROOT
 
-    kind = bundled.BundledKind("multi_run", "trains", scenario.load, kernels_for, run,
+    def load_static(path: Path) -> Scenario:
+        sc = scenario.load(path)
+        if sc.is_moving:  # these kernels would run the obstacles as if they stood still
+            raise scenario.ScenarioError(f"{scenario.display_path(path)}: ellipses: several trains among moving "
+                                         "obstacles need the joint timed kernels, which this runner does not use")
+        return sc
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--scenarios" not in argv:  # the bundled static ones
+        static = [p for p in sorted((PROJECT_ROOT / "scenarios" / "trains").glob("*.toml"))
+                  if not scenario.load(p).is_moving]
+        argv += ["--scenarios", *map(str, static)]
+    kind = bundled.BundledKind("multi_run", "trains", load_static, kernels_for, run,
                                lambda r: verify(r.scenario, r.trajectory), multi_plots, _row)
     return bundled.main(kind, main.__doc__, argv)
 
