@@ -290,3 +290,19 @@ def test_a_target_where_a_waypoint_obstacle_comes_to_rest_is_refused():
     doc["ellipses"][0]["motion"] = {"velocity": [0.0, 1.0]}  # passes over the target and moves on: accepted
     doc["ellipses"][0]["centre"] = [doc["target"]["position"][0], doc["target"]["position"][1] - 20.0]
     scenario.parse(doc, "case.toml", check=False)
+
+
+@pytest.mark.parametrize("offset, refused", [(0.0, True), (1.0, True), (3.3, True), (3.5, False), (9.0, False)])
+def test_targets_two_tractors_cannot_both_stand_on_are_refused(offset, refused):
+    """Each tractor's rectangle (with clearances, 5.6 x 3.4 here) holds a disk of radius 1.7 at its
+    centre at every heading, so targets closer than 3.4 can never hold both; 3.5 apart, side by
+    side and parallel, they can."""
+    doc = _doc("several trains")
+    doc["trains"][1]["target"]["position"] = [25.0, 3.0 + offset]  # trains[0] aims at (25, 3)
+    if not refused:
+        scenario.parse(doc, "case.toml")
+        return
+    with pytest.raises(scenario.ScenarioError) as info:
+        scenario.parse(doc, "case.toml")
+    assert str(info.value).startswith("case.toml: trains[1].target.position: unreachable together with the target "
+                                      "of trains[0]: ")

@@ -24,11 +24,12 @@ if TYPE_CHECKING:
     from .scene import Scenario
 
 TARGET_HEADINGS = 180  # target test: the tractor's rectangle at headings k * 1 deg, k < 180 (symmetric)
+TARGET_PAIR_STEP_DEG = 3  # targets of two trains: every pair of headings 3 deg apart
 
 
 def check_scene(scenario: Scenario) -> None:
     """Every train's start and target (fields ``trains[k].`` when there are several), then the
-    starts of different trains apart."""
+    starts and the targets of different trains apart."""
     several = len(scenario.trains) > 1
     for k in range(len(scenario.trains)):
         train = scenario.train_scenario(k)
@@ -37,6 +38,7 @@ def check_scene(scenario: Scenario) -> None:
         check_target(train, prefix)
     if several:
         check_starts_apart(scenario)
+        check_targets_apart(scenario)
 
 
 def check_start(scenario: Scenario, prefix: str = "") -> None:
@@ -172,6 +174,31 @@ def check_starts_apart(scenario: Scenario) -> None:
                 raise ScenarioError(
                     f"{display_path(scenario.source)}: trains[{b}].start.position: {layout.body_label(int(j))} "
                     f"(with clearances) overlaps {layout.body_label(int(i))} of trains[{a}]")
+
+
+def check_targets_apart(scenario: Scenario) -> None:
+    """Refuse two targets so close that the two tractors cannot both stand on them: their
+    rectangles (with clearances) overlap at every pair of headings, every 3 deg (symmetric
+    under a half turn, so 0..177 deg each)."""
+    headings = np.radians(np.arange(0, 180, TARGET_PAIR_STEP_DEG))
+    tractors = []
+    for train in scenario.trains:
+        rb = train.robot
+        states = np.zeros((len(headings), 5))
+        states[:, 0], states[:, 1], states[:, 2] = train.target[0], train.target[1], headings
+        corners = geometry.body_rectangles(states, rb.lengths[:1], rb.half_lengths[:1], rb.half_width)[:, 0]
+        tractors.append((corners, math.hypot(rb.half_lengths[0], rb.half_width)))
+    for a in range(len(tractors)):
+        for b in range(a + 1, len(tractors)):
+            (ca, ra), (cb, rb_) = tractors[a], tractors[b]
+            ta, tb = scenario.trains[a].target, scenario.trains[b].target
+            if math.hypot(ta[0] - tb[0], ta[1] - tb[1]) > ra + rb_:
+                continue  # the disks around the targets that hold every heading are apart
+            if np.max(geometry.rectangle_rectangle_clearance_many(ca[:, None], cb[None, :])) <= 0.0:
+                raise ScenarioError(
+                    f"{display_path(scenario.source)}: trains[{b}].target.position: unreachable together with the "
+                    f"target of trains[{a}]: the two tractors' rectangles (with clearances) overlap at every pair "
+                    f"of headings (tested every {TARGET_PAIR_STEP_DEG:g} deg)")
 
 
 def barrier_weights(scenario: Scenario) -> np.ndarray:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import layout
+from .. import layout, variant
 
 
 class ScenarioError(ValueError):
@@ -27,7 +27,7 @@ class ScenarioError(ValueError):
 # ----------------------------------------------------------------------------- documented limits
 # Sizes are checked before anything of that size is built (docs/scenario_format.md, "Limits").
 MAX_TRAILERS = layout.MAX_TRAILERS  # generation + numba's first compile of a new shape stay under ~1 min
-MAX_TRAINS = 8  # = variant.MAX_TRAINS: the joint L has (trains choose 2) pair blocks
+MAX_TRAINS = variant.MAX_TRAINS  # the joint L has (trains choose 2) pair blocks
 MAX_ELLIPSES = 1000  # obstacles are runtime data: the cost per step grows as (n+1)(q+m)
 MAX_LINES = 1000
 MAX_FILE_BYTES = 256 * 1024  # tomllib parses ~0.7 MiB/s here (less under load): refused within a second

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from .. import variant
 from ..integrate import METHODS, IntegrationOptions, OptionError
 from ..layout import STATE_COORDINATES
 from .model import Control, Ellipse, Limits, Robot, Segment
@@ -31,7 +32,7 @@ from .reader import (
 
 # = model.MDT_MODES (a test keeps them equal): not imported from model, so that loading and
 # refusing a file never waits for SymPy's import (about a second, several under load)
-MDT_MODES = ("exact", "paper")
+MDT_MODES = variant.MDT_MODES
 
 TABLES: dict[str, tuple[set[str], set[str]]] = {
     # table: (required keys, optional keys)
