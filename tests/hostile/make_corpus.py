@@ -326,6 +326,46 @@ def mutation_cases() -> list[tuple[str, Mutation, str]]:
     return cases
 
 
+TRAINS_BASE = HERE.parent.parent / "scenarios" / "trains" / "crossing_moving.toml"  # several trains, moving
+
+
+def trains_mutation_cases() -> list[tuple[str, Mutation, str]]:
+    """(name, mutation of the several-trains base, expected text): the same one line for every kind of file."""
+    def nine(doc: dict) -> None:
+        doc["trains"] = [copy.deepcopy(doc["trains"][0]) for _ in range(9)]
+
+    def second_on_first(doc: dict) -> None:
+        doc["trains"][1]["start"] = copy.deepcopy(doc["trains"][0]["start"])
+
+    def same_targets(doc: dict) -> None:
+        doc["trains"][1]["target"] = copy.deepcopy(doc["trains"][0]["target"])
+
+    return [
+        ("trains-9", nine, "trains: at most 8 trains"),
+        ("trains-empty", _set("trains", []), "trains: must be a non-empty array"),
+        ("trains-row-not-table", _set("trains.1", 5), "trains[1]: must be a table"),
+        ("trains-missing-table", _delete("trains.0.convergence"), "trains[0].convergence: missing table"),
+        ("trains-unknown-key", _set("trains.1.colour", 1), "trains[1].colour: unknown key"),
+        ("trains-typo", _set("trains.1.convergence.detla1", 1.0), 'trains[1].convergence.detla1: unknown key (did you'),
+        ("trains-name-int", _set("trains.0.name", 3), "trains[0].name: must be a string"),
+        ("trains-robot-n-1e9", _set("trains.1.robot.trailers", 10**9), "trains[1].robot.trailers"),
+        ("trains-angles-short", _set("trains.0.start.angles_deg", [0.0]), "trains[0].start.angles_deg"),
+        ("trains-xi-ragged", _set("trains.0.control.xi", [[[0.5]], [[0.5]]]), "trains[0].control.xi"),
+        ("trains-theta-180", _set("trains.1.limits.theta_max_deg", 180.0), "trains[1].limits.theta_max_deg"),
+        ("trains-starts-overlap", second_on_first, "trains[1].start.position"),
+        ("trains-targets-together", same_targets, "trains[1].target.position: unreachable together"),
+        ("trains-target-on-parked-ellipse", _set("trains.1.target.position", [5.0, -23.0]),
+         "trains[1].target.position: unreachable"),
+        ("trains-robot-at-top", _set("robot", {"trailers": 1}), "robot: unknown key at the top"),
+        ("trains-interaction-inf", _set("interaction.weight", math.inf), "interaction.weight"),
+        ("trains-interaction-typo", _set("interaction", {"wieght": 0.1}), 'interaction.wieght: unknown key (did'),
+        ("trains-motion-1e308", _set("ellipses.0.motion", {"velocity": [1e308, 0.0]}),
+         "ellipses[0].motion.velocity[0]"),
+        ("trains-moving-typo", _set("moving.esp", 0.5), 'moving.esp: unknown key (did you mean "eps"?)'),
+        ("trains-workspace-missing", _delete("workspace"), "workspace: missing table"),
+    ]
+
+
 def raw_cases() -> list[tuple[str, bytes, str]]:
     """(file name, raw bytes, expected text) for encoding and parser classes."""
     text = BASE.read_text()
@@ -402,6 +442,10 @@ def file_cases() -> list[tuple[str, bytes, str]]:
         mutate(doc)
         safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
         cases.append((f"m{k:03d}-{safe}.toml", dumps(doc).encode("utf-8"), expect))
+    for k, (name, mutate, expect) in enumerate(trains_mutation_cases()):
+        doc = tomllib.loads(TRAINS_BASE.read_text())
+        mutate(doc)
+        cases.append((f"t{k:03d}-{name}.toml", dumps(doc).encode("utf-8"), expect))
     return cases + raw_cases()
 
 
