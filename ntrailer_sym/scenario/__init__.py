@@ -10,68 +10,17 @@ one parser per table), ``motion`` (moving obstacles), ``model`` (the frozen part
 ``scene`` (the Scenario and the loader), ``checks`` (starts, targets, first step).
 """
 
-from .checks import (
-    TARGET_HEADINGS,
-    TARGET_PAIR_STEP_DEG,
-    barrier_cause,
-    barrier_weights,
-    check_first_step,
-    check_scene,
-    check_start,
-    check_starts_apart,
-    check_target,
-    check_targets_apart,
-)
+from .checks import barrier_weights, check_first_step, check_scene, check_start, check_target
 from .model import Control, Ellipse, Limits, Robot, Segment, Train
-from .motion import (
-    MAX_WAYPOINTS,
-    MOTION_HEADER,
-    Motion,
-    MotionControl,
-    displacement,
-    motion_vector,
-    obstacles_at,
-    velocity,
-)
-from .reader import (
-    DEFAULT_INTERACTION,
-    MAX_ANGLE_DEG,
-    MAX_ELLIPSES,
-    MAX_FILE_BYTES,
-    MAX_LENGTH,
-    MAX_LINES,
-    MAX_PHI_DEG,
-    MAX_THETA_DEG,
-    MAX_TOL,
-    MAX_TRAILERS,
-    MAX_TRAINS,
-    MAX_WEIGHT,
-    MIN_LENGTH,
-    MIN_WEIGHT,
-    ScenarioError,
-    display_path,
-    read_toml,
-)
+from .motion import MOTION_HEADER, Motion, MotionControl, displacement, motion_vector, obstacles_at, velocity
+from .reader import MAX_ELLIPSES, MAX_LINES, MAX_TRAILERS, MAX_TRAINS, ScenarioError, display_path, read_toml
 from .scene import Scenario, load, override_integration, parse
-from .tables import (
-    MDT_MODES,
-    REQUIRED_TOP,
-    REQUIRED_TRAINS_TOP,
-    SHARED,
-    TABLES,
-    TOP,
-    TRAIN_TABLES,
-    TRAINS_TOP,
-    integration_options,
-)
+from .tables import MDT_MODES, TABLES, TOP, TRAINS_TOP
 
 __all__ = [
-    "Control", "DEFAULT_INTERACTION", "Ellipse", "Limits", "MAX_ANGLE_DEG", "MAX_ELLIPSES", "MAX_FILE_BYTES",
-    "MAX_LENGTH", "MAX_LINES", "MAX_PHI_DEG", "MAX_THETA_DEG", "MAX_TOL", "MAX_TRAILERS", "MAX_TRAINS",
-    "MAX_WAYPOINTS", "MAX_WEIGHT", "MDT_MODES", "MIN_LENGTH", "MIN_WEIGHT", "MOTION_HEADER", "Motion",
-    "MotionControl", "REQUIRED_TOP", "REQUIRED_TRAINS_TOP", "Robot", "SHARED", "Scenario", "ScenarioError",
-    "Segment", "TABLES", "TARGET_HEADINGS", "TARGET_PAIR_STEP_DEG", "TOP", "TRAINS_TOP", "TRAIN_TABLES", "Train",
-    "barrier_cause", "barrier_weights", "check_first_step", "check_scene", "check_start", "check_starts_apart",
-    "check_target", "check_targets_apart", "displacement", "display_path", "integration_options", "load",
-    "motion_vector", "obstacles_at", "override_integration", "parse", "read_toml", "velocity",
+    "Control", "Ellipse", "Limits", "MAX_ELLIPSES", "MAX_LINES", "MAX_TRAILERS", "MAX_TRAINS",
+    "MDT_MODES", "MOTION_HEADER", "Motion", "MotionControl", "Robot", "Scenario", "ScenarioError", "Segment", "TABLES",
+    "TOP", "TRAINS_TOP", "Train", "barrier_weights", "check_first_step", "check_scene", "check_start", "check_target",
+    "display_path", "displacement", "load", "motion_vector", "obstacles_at", "override_integration", "parse",
+    "read_toml", "velocity",
 ]
