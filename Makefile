@@ -1,9 +1,10 @@
 # ntrailer_sym: common tasks.  Defaults: N=4 trailers, Q=6 ellipses, M=5 segments, MDT=exact.
 #
-# Everything runs in the project's own virtual environment .venv/ (ignored by git): `make setup`
-# (and `make demo`) create it with $(BOOTSTRAP_PYTHON) and install the project into it; every other
-# target uses $(PYTHON) = .venv/bin/python and sets the environment up first if it is missing or older
-# than pyproject.toml.  To use another environment instead: make test PYTHON=/path/to/python
+# Everything runs in the project's own virtual environment .venv/ (ignored by git), created with
+# $(BOOTSTRAP_PYTHON).  `make demo` and the targets that only run things install the project with its
+# core dependencies (pip install -e .); `make setup`, `make test`, `make lint` and `make bench` add the
+# test and cluster extras ($(EXTRAS)).  Each target sets the environment up first if it is missing or
+# older than pyproject.toml.  To use another environment instead: make test PYTHON=/path/to/python
 # (then nothing is created or installed).
 BOOTSTRAP_PYTHON ?= python3
 VENV ?= .venv
@@ -20,8 +21,11 @@ SEEDS ?= 3
 NTRAILER ?= $(PYTHON) -m ntrailer_sym.cli
 
 VENV_STAMP := $(VENV)/.ntrailer-installed
-# targets that run Python depend on the venv only while PYTHON is the venv's own python
-ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
+CORE_STAMP := $(VENV)/.ntrailer-core
+# targets that run Python depend on the venv only while PYTHON is the venv's own python:
+# ENV_READY = the core dependencies, TEST_READY = with the test and cluster extras
+ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(CORE_STAMP))
+TEST_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
 
 .PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios fields moving moving-animate trains clean
 
@@ -29,14 +33,28 @@ $(VENV_STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --upgrade pip
 	$(VENV)/bin/python -m pip install -e '.[$(EXTRAS)]'
+	touch $@ $(CORE_STAMP)
+
+$(CORE_STAMP): pyproject.toml
+	@echo "demo: installing ntrailer_sym and its core dependencies into $(VENV)/ (a minute or two the first time) ..."
+	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install -q --upgrade pip
+	$(VENV)/bin/python -m pip install -q -e .
 	touch $@
 
-setup:            ## create .venv/ and install the project with its test tools (editable)
+setup:            ## create .venv/ and install the project with its test and cluster extras (editable)
 	rm -f $(VENV_STAMP)
 	$(MAKE) --no-print-directory $(VENV_STAMP)
 
-demo: setup       ## set up and run the bundled Scenario 1 with figures into out/demo
+demo: $(ENV_READY)  ## install what running needs, run Scenario 1 with figures into out/demo
+	@echo "demo: running $(SCENARIO) (the first run compiles its kernels: about 20-60 s) ..."
 	$(NTRAILER) run $(SCENARIO) --out out/demo --plot
+	@echo "demo: done. Outputs in out/demo/: trajectory.png, velocities.png, controllers.png, lyapunov.png (figures),"
+	@echo "      summary.json (outcome, times, clearances), trajectory.npz (every record; ntrailer_sym.Trajectory.load)."
+	@echo "      Open a figure:  xdg-open out/demo/trajectory.png   (macOS: open out/demo/trajectory.png)"
+	@echo "      Run it again:   .venv/bin/ntrailer run $(SCENARIO) --out out/demo --plot"
+	@echo "      Your own scenario: cp $(SCENARIO) mine.toml, edit it, then .venv/bin/ntrailer run mine.toml --out out/mine --plot"
+	@echo "      (or 'source .venv/bin/activate' once, then plain 'ntrailer ...'; see README.md)"
 
 gen: $(ENV_READY)  ## generate kernels into generated/: make gen N=12 [Q=6 M=5 MDT=exact]
 	$(NTRAILER) gen --n $(N) --q $(Q) --m $(M) --mdt $(MDT)
@@ -44,22 +62,22 @@ gen: $(ENV_READY)  ## generate kernels into generated/: make gen N=12 [Q=6 M=5 M
 gen-all: $(ENV_READY)  ## regenerate every committed module in generated/
 	$(PYTHON) -m ntrailer_sym.regenerate
 
-test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -m pytest -q -n 2
+test: $(TEST_READY)  ## the default test suite (what CI runs): .venv/bin/python -m pytest -q -n 2
 	$(PYTHON) -m pytest -q -n 2
 
-test-slow: $(ENV_READY)  ## full scenario runs and other long tests
+test-slow: $(TEST_READY)  ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
 
-mutation-check: $(ENV_READY)  ## three model mutations, each must fail a default-suite test (minutes; not in CI)
+mutation-check: $(TEST_READY)  ## three model mutations, each must fail a default-suite test (minutes; not in CI)
 	PYTHON=$(PYTHON) tests/mutation_check.sh
 
 check: $(ENV_READY)  ## derivation check at random states: make check N=2 [CHECK_Q=1 CHECK_M=1]
 	$(NTRAILER) check --n $(N) --q $(CHECK_Q) --m $(CHECK_M) --mdt $(MDT)
 
-lint: $(ENV_READY)
+lint: $(TEST_READY)
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
 
-bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
+bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
 	$(PYTHON) bench/tune_bench.py

@@ -1,3 +1,53 @@
-"""ntrailer_sym: symbolic-to-numba code generation for the LbCS of a standard n-trailer robot."""
+"""ntrailer_sym: symbolic-to-numba code generation for the LbCS of a standard n-trailer robot.
+
+The public API (docs/api.md)::
+
+    import ntrailer_sym
+    sc = ntrailer_sym.load("scenarios/scenario1.toml")   # a validated, frozen Scenario
+    result = ntrailer_sym.run(sc)                        # RunResult: .trajectory, .summary
+    result.trajectory.t, result.trajectory.x             # ntrailer_sym.Trajectory
+
+``import ntrailer_sym`` stays cheap: SymPy, numba and numpy are imported only when a function
+below is called or a class is first looked up.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+__all__ = ["load", "run", "Scenario", "Trajectory", "RunResult", "ScenarioError"]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .integrate import Trajectory
+    from .runner import RunResult
+    from .scenario import Scenario, ScenarioError
+
+
+def load(path: str) -> Scenario:
+    """Read and validate a scenario file: ``scenario.load``. Bad input raises ``ScenarioError``
+    whose message is the CLI's one line ``FILE: FIELD: REASON``."""
+    from .scenario import load as load_file
+
+    return load_file(path)
+
+
+def run(scenario: Scenario, **kwargs: Any) -> RunResult:
+    """Run a scenario as ``ntrailer run`` does (escape strategy unless ``[escape] enabled = false``):
+    ``runner.run``. Keyword arguments: ``options`` (an ``IntegrationOptions``), ``module``
+    (a kernel module from ``runner.kernels_for``). Kernels for a new shape are generated on demand."""
+    from .runner import run as run_scenario
+
+    return run_scenario(scenario, **kwargs)
+
+
+_LAZY = {"Scenario": "scenario", "ScenarioError": "scenario", "Trajectory": "integrate", "RunResult": "runner"}
+
+
+def __getattr__(name: str) -> Any:
+    """The classes of ``__all__``, imported on first use (PEP 562)."""
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

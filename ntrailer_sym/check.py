@@ -11,6 +11,7 @@ At random admissible states (every barrier > 0) of random but plausible scenes:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,7 +91,10 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, seed: int = 0,
-              directory: Path | None = None) -> CheckReport:
+              directory: Path | None = None, progress: Callable[[str], None] | None = None) -> CheckReport:
+    """``progress``: called with a short line before each stage that can take a while (the CLI
+    prints them), so a long wait says what it is doing."""
+    say = progress or (lambda _line: None)
     if isinstance(states, bool) or not isinstance(states, int) or states < 1:
         raise ValueError(f"states must be an integer >= 1 (a check of no states checks nothing), got {states!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -98,9 +102,13 @@ def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, s
     start = time.perf_counter()
     shape = Shape(n, q, m)
     module = kernels.load(n, q, m, mdt, directory=directory)
+    say(f"building SymPy's L(x) and its exact derivative for n={n} q={q} m={m} ...")
     system = model.build_system(n, q, m, mdt)
+    say("lambdifying SymPy's L, gradient and closed loop, independent of the generated code "
+        "(the slow part: tens of seconds at n=2 on a 2-core machine, longer as n grows) ...")
     sym_lg = model.lambdify_system(system, [system.lyapunov, *system.gradient])
     sym_rhs = model.lambdify_system(system, list(model.closed_loop_rhs(system)))
+    say(f"comparing at {states} random admissible states (the first call compiles the kernels if not cached) ...")
     rng = np.random.default_rng(seed)
     worst = dict(L=0.0, grad=0.0, rhs=0.0, fd=0.0, ldot=0.0)
     dl = layout.field(shape, "delta")

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 from . import __version__
@@ -123,31 +125,58 @@ def cmd_run(args: argparse.Namespace) -> int:
     module = runner.kernels_for(sc)
     if not sc.is_moving:  # the first-step test uses the static integrator
         scenario.check_first_step(sc, module)
-    try:  # made now, after every check, so that refused input leaves nothing behind
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot create: {err.strerror or err}") from None
-    result = runner.run(sc, module=module)
+    with _staged(args.out) as staged:  # made now, after every check: refused input leaves nothing behind
+        result = runner.run(sc, module=module)
+        try:
+            written = list(runner.write_outputs(result, staged))
+            if args.plot or args.animate:
+                from . import plots
+                figures = plots
+                if sc.is_moving:  # obstacles drawn where they are in time
+                    from . import moving_plots as figures
+                if args.plot:
+                    written += figures.write_figures(sc, result.trajectory, staged, fmt=args.format)
+                if args.animate:
+                    written.append(figures.write_animation(sc, result.trajectory,
+                                                           staged / plots.animation_filename()))
+        except OSError as err:
+            raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
+    return _report_run(args, out, runner.one_line(result.summary), result.summary, written)
+
+
+@contextlib.contextmanager
+def _staged(out_text: str) -> Iterator[Path]:
+    """``staging.staged_folder``: the run's files go into a hidden folder next to ``--out``,
+    renamed into place only once all are written (Ctrl-C leaves ``--out`` as it was)."""
+    from . import staging
+    from .scenario import display_path
+
     try:
-        npz, js = runner.write_outputs(result, out)
-        written = [npz, js]
-        if args.plot or args.animate:
-            from . import plots
-            figures = plots
-            if sc.is_moving:  # obstacles drawn where they are in time
-                from . import moving_plots as figures
-            if args.plot:
-                written += figures.write_figures(sc, result.trajectory, out, fmt=args.format)
-            if args.animate:
-                written.append(figures.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+        with staging.staged_folder(Path(out_text)) as staged:
+            yield staged
     except OSError as err:
-        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
-    print(runner.one_line(result.summary))
+        raise InputError(f"{display_path(out_text)}: --out: cannot write: {err.strerror or err}") from None
+    except KeyboardInterrupt:
+        print(f"ntrailer run: interrupted before its outputs were complete; {display_path(out_text)} is as it "
+              "was (nothing partial written)", file=sys.stderr)
+        raise
+
+
+def _report_run(args: argparse.Namespace, out: Path, line: str, summary: dict, staged_files: list[Path]) -> int:
+    """The one result line (with what the exit code is), where the files went, -v's details."""
+    converged = summary["outcome"] == "converged"
+    code = 0 if converged or not args.strict else 1
+    if not converged:
+        line += f" [exit {code}" + ("" if args.strict else "; --strict exits 1 unless converged") + "]"
+    print(line)
+    written = [out / p.name for p in staged_files]
     if args.verbose:
-        print(json.dumps(result.summary, indent=2))
+        print(json.dumps(summary, indent=2))
         for path in written:
             print(f"wrote {path}")
-    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+    names = ", ".join(p.name for p in written)
+    print(f"ntrailer: outputs in {out}{os.sep}: {names}", file=sys.stderr)
+    return code
 
 
 def _run_trains(args: argparse.Namespace) -> int:
@@ -173,21 +202,18 @@ def _run_trains(args: argparse.Namespace) -> int:
         check_record_bytes(options, ms.initial_state().size + 4)
     except OptionError as err:
         raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
-    result = multi_run.run(ms, options=options)
-    try:
-        written = list(runner.write_outputs(result, out))
-    except OSError as err:
-        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
-    if args.plot:
-        written += multi_plots.write_figures(ms, result.trajectory, out, fmt=args.format)
-    if args.animate:
-        written.append(multi_plots.write_animation(ms, result.trajectory, out / plots.animation_filename()))
-    print(multi_run.one_line(result.summary))
-    if args.verbose:
-        print(json.dumps(result.summary, indent=2))
-        for path in written:
-            print(f"wrote {path}")
-    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+    with _staged(args.out) as staged:
+        result = multi_run.run(ms, options=options)
+        try:
+            written = list(runner.write_outputs(result, staged))
+            if args.plot:
+                written += multi_plots.write_figures(ms, result.trajectory, staged, fmt=args.format)
+            if args.animate:
+                written.append(multi_plots.write_animation(ms, result.trajectory,
+                                                           staged / plots.animation_filename()))
+        except OSError as err:
+            raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
+    return _report_run(args, out, multi_run.one_line(result.summary), result.summary, written)
 
 
 def _trains(text: str) -> tuple[int, ...]:
@@ -234,7 +260,10 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.moving:
         return _check_moving(args)
 
-    report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
+    def say(line: str) -> None:
+        print(f"check: {line}", file=sys.stderr, flush=True)
+
+    report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed, progress=say)
     print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
           f"{report.seconds:.1f} s")
     print(f"  L            generated vs SymPy          max rel error {report.max_rel_L:.2e}  (tol 1e-9)")
@@ -280,7 +309,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("sweep: give SPEC.toml and --out DIR, or --summary DIR")
     path = sweep.run_sweep(Path(args.spec), Path(args.out), workers=args.workers, executor=args.executor,
                            scheduler=args.scheduler, progress=not args.no_progress)
-    print(f"results: {path}")
+    print(f"results: {path} (plots: ntrailer sweep --summary {args.out}; rerun the same command to resume)")
     return 0
 
 
@@ -331,7 +360,10 @@ def cmd_tune(args: argparse.Namespace) -> int:
         h = m["holdout"]
         print(f"held-out scenes ({h['scenes']}): defaults reach {h['defaults']['reached']}, "
               f"tuned reach {h['tuned']['reached']}")
-    print(f"outputs: {Path(args.out) / 'best.toml'}, {Path(args.out) / 'trials.csv'}, figures in {args.out}")
+    for warning in m.get("edge_warnings", []):
+        print(f"tune: warning: {warning}", file=sys.stderr)
+    print(f"outputs: {Path(args.out) / 'best.toml'} (run it: ntrailer run {Path(args.out) / 'best.toml'} --out DIR), "
+          f"{Path(args.out) / 'trials.csv'}, figures in {args.out}")
     return 0
 
 

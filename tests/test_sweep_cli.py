@@ -77,7 +77,7 @@ def swept(gen_dir, tmp_path_factory):
 
 def test_sweep_through_the_cli_writes_one_row_per_run(swept):
     work, spec, out, proc = swept
-    assert proc.stdout.strip() == f"results: {out / 'results.csv'}"
+    assert proc.stdout.strip().startswith(f"results: {out / 'results.csv'} (plots: ntrailer sweep --summary")
     table = rows(out)
     assert len(table) == 4 and len({r["run_id"] for r in table}) == 4
     points = {(float(r["convergence.delta1"]), float(r["start.position[1]"])) for r in table}

@@ -155,6 +155,9 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
         try:
             if initial < total:
                 with guard.interruptible():  # generate and compile before the bar: its rate is the runs'
+                    if progress:
+                        print(f"sweep: {total - initial} of {total} runs to do; loading the kernels first (a shape "
+                              "with no cached module compiles for about 20-60 s) ...", file=sys.stderr, flush=True)
                     prepare_kernels(spec, quiet=not progress)
                 bar = Progress(total, initial, progress)
                 todo = (run for run in spec.runs() if run.run_id not in table.done)
@@ -184,5 +187,6 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
                 print(f"sweep interrupted: {done} of {total} runs in {out_dir / RESULTS_CSV}; "
                       "run the same command again to resume", file=sys.stderr)
             elif progress:
-                print(f"sweep: {emitted} runs in {wall:.1f} s ({done} of {total} done)", file=sys.stderr)
+                print(f"sweep: {emitted} runs in {wall:.1f} s ({done} of {total} done); results in "
+                      f"{out_dir / RESULTS_CSV}", file=sys.stderr)
     return out_dir / RESULTS_CSV

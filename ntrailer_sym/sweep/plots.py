@@ -101,20 +101,28 @@ def success_map(rows: list[dict], x_axis: str | None, y_axis: str | None, path: 
     return path
 
 
-def time_histogram(times: list[float], total: int, path: Path, *, dpi: int = 110) -> Path:
-    """Histogram of the time to converge of the converged runs (``total``: all runs)."""
+def histogram_figure(times: list[float], total: int):  # noqa: ANN201 - a matplotlib Figure
+    """The figure of ``time_histogram``; its y axis counts runs, so its ticks are whole numbers."""
+    from matplotlib.ticker import MaxNLocator
+
     plt = _pyplot()
-    ttc = times
     fig, ax = plt.subplots(figsize=(6, 4))
-    if ttc:
-        ax.hist(ttc, bins=int(np.clip(np.sqrt(len(ttc)), 5, 40)), color="#2a788e", edgecolor="white")
+    if times:
+        ax.hist(times, bins=int(np.clip(np.sqrt(len(times)), 5, 40)), color="#2a788e", edgecolor="white")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("time to converge (s)")
         ax.set_ylabel("runs")
-        ax.set_title(f"time to converge, {len(ttc)} converged of {total} runs", fontsize=10)
+        ax.set_title(f"time to converge, {len(times)} converged of {total} runs", fontsize=10)
     else:
         ax.text(0.5, 0.5, "no converged runs", ha="center", va="center", transform=ax.transAxes)
         ax.set_axis_off()
     fig.tight_layout()
+    return fig
+
+
+def time_histogram(times: list[float], total: int, path: Path, *, dpi: int = 110) -> Path:
+    """Histogram of the time to converge of the converged runs (``total``: all runs)."""
+    fig = histogram_figure(times, total)
     fig.savefig(path, dpi=dpi)
-    plt.close(fig)
+    _pyplot().close(fig)
     return path

@@ -358,12 +358,40 @@ def holdout_check(spec: TuneSpec, trial: Any, out_dir: Path, fp: str, contexts_f
 
 
 # ============================================================================ all outputs
+EDGE_FRACTION = 0.02  # of a range's width (log width for log ranges): "at the edge"
+
+
+def edge_warnings(spec: TuneSpec, params: dict[str, Any]) -> list[str]:
+    """One line per numeric parameter whose best value lies at an edge of its search range:
+    the optimum may lie outside the range searched."""
+    lines = []
+    for p in spec.params:
+        value = params.get(p.name)
+        if p.kind == "categorical" or not isinstance(value, int | float) or p.low is None or p.high is None:
+            continue
+        if p.log and p.low > 0 and value > 0:
+            lo, hi, v = math.log(p.low), math.log(p.high), math.log(value)
+        else:
+            lo, hi, v = float(p.low), float(p.high), float(value)
+        width = hi - lo
+        if width <= 0:
+            continue
+        near = "lower" if v - lo <= EDGE_FRACTION * width else "upper" if hi - v <= EDGE_FRACTION * width else ""
+        if near:
+            lines.append(f"best {p.name} = {_fmt(value)} lies at the {near} edge of its search range "
+                         f"[{_fmt(p.low)}, {_fmt(p.high)}]: the optimum may lie beyond it (widen the range "
+                         "in the spec and run it into another --out: a study keeps its search space)")
+    return lines
+
+
 def write_manifest(out_dir: Path, data: dict) -> None:
     _atomic_write(out_dir / MANIFEST, json.dumps(data, indent=2, default=str) + "\n")
 
 
 def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_target: int, contexts_for: Any,
-                  generated_dir: str | None) -> dict:
+                  generated_dir: str | None, holdout: bool = True) -> dict:
+    """Every output rebuilt from the storage; ``holdout=False`` skips the held-out runs (after
+    Ctrl-C: they are runs, and the study is not finished)."""
     from .study import counts, fingerprint
 
     done, running, waiting = counts(study, study._storage)
@@ -374,7 +402,7 @@ def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_targ
     imp, imp_note = importances(study, spec)
     files += write_figures(spec, study, out_dir, imp, imp_note)
     fp = fingerprint(spec)
-    holdout = holdout_check(spec, best, out_dir, fp, contexts_for, generated_dir)
+    holdout = holdout_check(spec, best, out_dir, fp, contexts_for, generated_dir) if holdout else None
     if holdout is not None:
         files += [out_dir / HOLDOUT_CSV, out_dir / HOLDOUT_JSON]
     manifest = {
@@ -390,6 +418,7 @@ def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_targ
             "trial": best.number, "values": best.values, "params": best.params,
             **{k: trial_result(best).get(k) for k in ("reached", "scenes", "mean_time", "min_clearance")}},
         "importances": imp, "importances_note": imp_note, "holdout": holdout,
+        "edge_warnings": [] if best is None else edge_warnings(spec, best.params),
         "files": [str(f) for f in files], "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
     return manifest

@@ -220,18 +220,19 @@ def _alive(pid: int) -> bool:
 _HOST = socket.gethostname()
 
 
-def reclaim_dead_trials(study: Any, storage: Any) -> int:
+def reclaim_dead_trials(study: Any, storage: Any, *, own: bool = False) -> int:
     """Fail (and re-enqueue, via the storage's retry callback) RUNNING trials whose process
     is gone: by pid for this machine, by heartbeat age for others (Optuna's
     ``fail_stale_trials``).  Returns how many it failed by pid.  Reads only the RUNNING
-    trials' ids and owners (one SQL query on an RDB storage)."""
+    trials' ids and owners (one SQL query on an RDB storage).  ``own``: also this process's
+    (its trial in flight when Ctrl-C stopped it), so the next call runs it first."""
     optuna = _optuna()
     from optuna.trial import TrialState
 
     count = 0
     for trial_id, owner in _running_trial_owners(study, storage):
         host, _, pid = owner.rpartition(":")
-        if host != _HOST or not pid.isdigit() or _alive(int(pid)):
+        if host != _HOST or not pid.isdigit() or (_alive(int(pid)) and not (own and int(pid) == os.getpid())):
             continue
         try:
             if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
@@ -360,14 +361,16 @@ class _Heartbeat:
 
 # ============================================================================ workers
 def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path, contexts: list[dict],
-                seed: int, report: Callable[[tuple], None], storage: Any = None) -> int:
+                seed: int, report: Callable[[tuple], None], storage: Any = None, interrupts: Any = None) -> int:
     """Run trials until the study holds ``n_target`` done or in-flight trials.
 
     The sampler works on this process's in-memory copy of the study (``local.LocalStudy``),
     synchronised from the storage before every ask; WAITING trials (enqueued points, retries)
     are taken with Optuna's own ask on the storage.  ``storage``: run_tune's storage object
     for ``url`` (in a forked worker: its engine disposed just before the fork, so the worker
-    opens connections of its own), which saves opening another (~15-35 ms a worker)."""
+    opens connections of its own), which saves opening another (~15-35 ms a worker).
+    ``interrupts``: the caller's ``Interrupts`` guard (one worker in the calling process):
+    Ctrl-C then interrupts a trial's runs at once but never a storage write."""
     from .local import LocalStudy
 
     if storage is None:
@@ -379,7 +382,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
     beat = _Heartbeat(storage)
     gc.freeze()  # what this process holds so far (kernels, modules) is not garbage: skip it in collections
     try:
-        ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, local, owner, beat)
+        ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, local, owner, beat, interrupts)
     finally:
         beat.close()
         gc.unfreeze()
@@ -388,12 +391,15 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path
 
 
 def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict], report: Callable[[tuple], None],
-                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat) -> int:
+                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat, interrupts: Any = None) -> int:
     from optuna.trial import TrialState
 
+    runs = interrupts.interruptible if interrupts is not None else contextlib.nullcontext
     ran = 0
     reclaimed = -math.inf
     while True:
+        if interrupts is not None:
+            interrupts.check()
         mem_trial = None
         with file_lock(lock):
             if time.monotonic() - reclaimed >= RECLAIM_INTERVAL:
@@ -419,7 +425,8 @@ def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict],
         beat.trial_id = trial_id
         values, attrs = None, {}
         try:
-            result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
+            with runs():  # Ctrl-C here leaves the trial RUNNING: released by run_tune, run again on resume
+                result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
             values = result.values(spec)
             attrs = {RESULT_ATTR: {"reached": result.reached, "scenes": result.scenes,
                                    "mean_time": result.mean_time, "min_clearance": result.min_clearance,
@@ -582,47 +589,73 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     contexts = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
     t_compile = time.perf_counter()
     if done0 < n_target:
+        if progress:
+            print(f"tune {spec.name}: {done0} of {n_target} trials done; loading the kernels of "
+                  f"{len(spec.scenes)} scene(s) first (a shape with no cached module compiles for about 20-60 s) ...",
+                  file=sys.stderr, flush=True)
         prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
     t_compile = time.perf_counter() - t_compile
     bar = Progress(spec, n_target, done0, best_summary(study, spec), progress and done0 < n_target)
     storage.remove_session()
     ran = 0
+    interrupted = False
     t_trials, cpu_trials = time.perf_counter(), time.process_time()
-    try:
-        rounds = 0
-        while True:
-            done, running, _ = counts(study, storage)
-            if done >= n_target:
-                break
-            if done + running >= n_target:  # in flight elsewhere, or dead and not yet reclaimed
-                time.sleep(0.5)
-                with file_lock(lock):
-                    reclaim_dead_trials(study, storage)
-                continue
-            if rounds == MAX_ROUNDS:  # workers keep dying: leave the study incomplete
-                break
-            want = n_target - done - running
-            k = max(1, min(n_workers, want))
-            seeds = [process_seed(spec, trials_before, rounds * 1000 + w) for w in range(k)]
-            rounds += 1
-            if k == 1:
-                ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update, storage)
-            else:
-                ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds, storage)
-    finally:
-        bar.close()
-    t_trials = time.perf_counter() - t_trials
-    cpu_trials = time.process_time() - cpu_trials  # this process only (all of it with --workers 1)
     from . import report
+    from ._sweep import Interrupts
 
-    manifest = report.write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=ev.contexts,
-                                    generated_dir=str(gdir) if gdir else None)
-    done, running, _ = counts(study, storage)
-    manifest.update(trials_this_call=ran, wall_time_this_call=time.perf_counter() - t_start,
-                    trial_time_this_call=t_trials, trial_cpu_this_call=cpu_trials,
-                    compile_time_this_call=t_compile, workers=n_workers)
-    report.write_manifest(out_dir, manifest)
-    storage.remove_session()
+    # Ctrl-C interrupts a trial's runs (or the forked workers) at once, never a storage write;
+    # afterwards the outputs are rebuilt from the storage, which a second Ctrl-C cannot stop
+    with Interrupts() as guard:
+        try:
+            rounds = 0
+            while True:
+                guard.check()
+                done, running, _ = counts(study, storage)
+                if done >= n_target:
+                    break
+                if done + running >= n_target:  # in flight elsewhere, or dead and not yet reclaimed
+                    time.sleep(0.5)
+                    with file_lock(lock):
+                        reclaim_dead_trials(study, storage)
+                    continue
+                if rounds == MAX_ROUNDS:  # workers keep dying: leave the study incomplete
+                    break
+                want = n_target - done - running
+                k = max(1, min(n_workers, want))
+                seeds = [process_seed(spec, trials_before, rounds * 1000 + w) for w in range(k)]
+                rounds += 1
+                if k == 1:
+                    ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update, storage,
+                                       interrupts=guard)
+                else:
+                    with guard.interruptible(check_on_exit=False):
+                        ran += _run_forked(spec, url, n_target, lock, contexts, bar, seeds, storage)
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+        t_trials = time.perf_counter() - t_trials
+        cpu_trials = time.process_time() - cpu_trials  # this process only (all of it with --workers 1)
+        if interrupted:  # this process's trial in flight: failed and re-enqueued, run first on resume
+            storage.remove_session()
+            with file_lock(lock):
+                reclaim_dead_trials(study, storage, own=True)
+        manifest = report.write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=ev.contexts,
+                                        generated_dir=str(gdir) if gdir else None, holdout=not interrupted)
+        done, running, _ = counts(study, storage)
+        manifest.update(trials_this_call=ran, wall_time_this_call=time.perf_counter() - t_start,
+                        trial_time_this_call=t_trials, trial_cpu_this_call=cpu_trials,
+                        compile_time_this_call=t_compile, workers=n_workers)
+        if interrupted:
+            manifest["status"] = "interrupted"
+        report.write_manifest(out_dir, manifest)
+        storage.remove_session()
+    if interrupted:
+        print(f"tune interrupted: {done} of {n_target} trials finished, kept in {url}; outputs rebuilt from it "
+              f"in {out_dir}{os.sep} ({', '.join(Path(f).name for f in manifest['files'])}"
+              f"{'; held-out check skipped' if spec.holdout else ''}); run the same command again to resume "
+              "(a trial cut short runs again first)", file=sys.stderr)
+        raise KeyboardInterrupt
     return manifest
 
 
