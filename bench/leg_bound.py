@@ -5,7 +5,7 @@ barrier value and the largest recorded |v|.
     python3 bench/leg_bound.py SCENARIO.toml [delta1=10] [kappa=0.8] [escape=0]
 
 ``delta1=`` overrides the file's delta1, ``kappa=`` the bound's fraction, ``escape=0`` runs
-the paper's pure LbCS (README, "Leg length bound").
+the paper's pure LbCS (docs/escape.md, "Leg length bound").
 """
 
 from __future__ import annotations

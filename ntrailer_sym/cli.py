@@ -392,7 +392,7 @@ def cmd_fields(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .scenario import MAX_ELLIPSES, MAX_LINES, MAX_TRAILERS
 
-    n_type = _count(MAX_TRAILERS, why=" (the supported maximum, see README)")
+    n_type = _count(MAX_TRAILERS, why=" (the supported maximum, see docs/bad_input.md)")
     q_type, m_type = _count(MAX_ELLIPSES), _count(MAX_LINES)
     parser = _Parser(
         prog="ntrailer",
@@ -436,7 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "Scenarios with moving obstacles use the time-dependent kernels "
                                      "(docs/moving_obstacles.md); a file with [[trains]] runs several trains "
                                      "(docs/trains.md).")
-    run.add_argument("scenario", help="scenario TOML file (schema in README)")
+    run.add_argument("scenario", help="scenario TOML file (format: docs/scenario_format.md)")
     run.add_argument("--out", required=True, help="output folder")
     run.add_argument("--plot", action="store_true", help="write the figures (trajectory, v/w, sigma, L/L-dot)")
     run.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
@@ -485,10 +485,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=cmd_sweep)
 
     scn = sub.add_parser("scenarios", help="show or copy the bundled scenario files",
-                         description="Print the folder holding the bundled scenarios (the paper's three and the "
-                                     "example sweep spec), inside the installed package or the source checkout; "
-                                     "--copy DIR copies them into DIR (keeping sweeps/ beside them, so the spec's "
-                                     "relative base path still works) and refuses to overwrite a file.")
+                         description="Print the folder holding the bundled scenario files (inside the installed "
+                                     "package or the source checkout) and list them: the paper's three scenarios, "
+                                     "Table 1 as printed, and the examples in sweeps/, tune/, moving/ and trains/. "
+                                     "--copy DIR copies them all into DIR, keeping those sub-folders so that the "
+                                     "specs' relative paths still work, and refuses to overwrite a file.")
     scn.add_argument("--copy", metavar="DIR", help="copy the bundled scenario files into DIR")
     scn.set_defaults(func=cmd_scenarios)
 
@@ -497,7 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "the target on as many scenes as possible, then the shortest mean time. The "
                                     "study is kept in DIR/study.db (or --storage): rerunning continues it. Writes "
                                     "best.toml, trials.csv and figures into DIR.")
-    tu.add_argument("spec", help="tune spec TOML (schema in README)")
+    tu.add_argument("spec", help="tune spec TOML (format: docs/tuning.md)")
     tu.add_argument("--out", required=True, help="output folder (holds the study unless --storage)")
     tu.add_argument("--trials", type=int, help="finished trials the study should hold (default: the spec's, else 50)")
     tu.add_argument("--workers", type=int, help="parallel worker processes on this machine (default 1)")

@@ -1,4 +1,4 @@
-"""``ntrailer tune``: Optuna studies over scenario parameters (README, "Tuning").
+"""``ntrailer tune``: Optuna studies over scenario parameters (docs/tuning.md).
 
 - ``spec``: the spec file (scenes, search space, objective, study options) -> TuneSpec
 - ``evaluate``: one trial = every scene run once, scored lexicographically

@@ -1,7 +1,7 @@
 """Tune specs: the scenes, the search space, the objective and the study options.
 
 Parsed as data with tomllib, never evaluated; anything wrong is a ``TuneError``
-'SPEC: FIELD: REASON' (the sweeps' one-line form).  Format (README, "Tuning")::
+'SPEC: FIELD: REASON' (the sweeps' one-line form).  Format (docs/tuning.md)::
 
     name = "scenario1"                   # study name (default: the spec file's stem)
     [scenes]
