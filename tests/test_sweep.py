@@ -568,3 +568,19 @@ def test_execute_is_generic_lazy_and_reports_failures(executor):
     assert all(results[k] == k * k for k in range(20) if k != 7)
     assert results[7] in ("failed: ValueError: seven",)
     assert max(ahead) <= 3  # never more than the window in flight
+
+
+def test_time_histogram_counts_whole_runs():
+    """The y axis counts runs: with 4 runs its ticks must not read 1.75 (matplotlib's default)."""
+    import matplotlib.pyplot as plt
+
+    from ntrailer_sym.sweep.plots import histogram_figure
+
+    for times in ([10.0, 11.0, 11.5, 30.0], [float(t) for t in range(7)], [5.0] * 3):
+        fig = histogram_figure(times, total=10)
+        ax = fig.axes[0]
+        low, high = ax.get_ylim()
+        ticks = [t for t in ax.get_yticks() if low <= t <= high]
+        assert len(ticks) >= 2 and all(float(t).is_integer() for t in ticks), ticks
+        assert max(p.get_height() for p in ax.patches) <= high
+        plt.close(fig)

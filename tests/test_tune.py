@@ -509,3 +509,23 @@ def test_two_processes_share_one_sqlite_study(tmp_path, tiny_kernels):
     for k in range(2):
         m = json.loads((tmp_path / f"out{k}" / report.MANIFEST).read_text())
         assert m["storage"] == url and m["trials_done"] == 12
+
+
+# ============================================================================ edge warnings
+def test_a_best_value_at_an_edge_of_its_range_is_warned_about():
+    from ntrailer_sym.tune.report import edge_warnings
+
+    spec = parse('[[params]]\nfield = "convergence.delta1"\nlow = 1.0\nhigh = 10.0\n'
+                 '[[params]]\nname = "varsigma"\nfields = ["control.varsigma", "control.varsigma_star"]\n'
+                 'low = 0.002\nhigh = 1.0\nlog = true\n'
+                 '[[params]]\nfield = "mdt"\nchoices = ["exact", "paper"]\n')
+    # linear range [1, 10]: 2% of 9 is 0.18 from either end; log range: 2% of log(500) ~ 0.124 in log
+    cases = {(5.0, 0.03): [], (1.1, 0.03): ["convergence.delta1 lower"], (9.9, 0.03): ["convergence.delta1 upper"],
+             (5.0, 0.999): ["varsigma upper"], (5.0, 0.0022): ["varsigma lower"], (5.0, 0.0024): [],
+             (1.0, 1.0): ["convergence.delta1 lower", "varsigma upper"]}
+    for (d1, vs), expected in cases.items():
+        lines = edge_warnings(spec, {"convergence.delta1": d1, "varsigma": vs, "mdt": "paper"})
+        got = [f"{line.split()[1]} {line.split(' edge')[0].split()[-1]}" for line in lines]
+        assert got == expected, (d1, vs, lines)
+    (line,) = edge_warnings(spec, {"convergence.delta1": 5.0, "varsigma": 0.999, "mdt": "exact"})
+    assert "[0.002, 1]" in line and "= 0.999 " in line
