@@ -53,7 +53,8 @@ demo: $(ENV_READY)  ## install what running needs, run Scenario 1 with figures i
 	@echo "      summary.json (outcome, times, clearances), trajectory.npz (every record; ntrailer_sym.Trajectory.load)."
 	@echo "      Open a figure:  xdg-open out/demo/trajectory.png   (macOS: open out/demo/trajectory.png)"
 	@echo "      Run it again:   .venv/bin/ntrailer run $(SCENARIO) --out out/demo --plot"
-	@echo "      Your own scenario: cp $(SCENARIO) mine.toml, edit it, then .venv/bin/ntrailer run mine.toml --out out/mine --plot"
+	@echo "      Your own scenario: .venv/bin/ntrailer scenarios --copy mine, edit mine/scenario1.toml, then"
+	@echo "                         .venv/bin/ntrailer run mine/scenario1.toml --out out/mine --plot"
 	@echo "      (or 'source .venv/bin/activate' once, then plain 'ntrailer ...'; see README.md)"
 
 gen: $(ENV_READY)  ## generate kernels into generated/: make gen N=12 [Q=6 M=5 MDT=exact]

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 import tomllib
@@ -255,7 +256,7 @@ def table(rows: list[dict]) -> str:
 
 
 def write_doc_figure(scenario: Scenario, trajectory: Trajectory, path: Path) -> Path:
-    """Small trajectory PNG for the README (docs/<scenario>.png)."""
+    """Small trajectory PNG for docs/results.md (docs/<scenario>.png)."""
     from . import plots
 
     fig = plots.trajectory_figure(scenario, trajectory)
@@ -306,7 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="do not write figures")
     p.add_argument("--format", choices=("png", "svg", "pdf"), default="png", help="figure format (default png)")
     p.add_argument("--animate", action="store_true", help="also write an animation per scenario")
-    p.add_argument("--docs", metavar="DIR", help="also write small trajectory PNGs DIR/<name>.png (README figures)")
+    p.add_argument("--docs", metavar="DIR",
+                   help="also write small trajectory PNGs DIR/<name>.png (the figures of docs/results.md)")
     p.add_argument("--json", metavar="FILE", help="also write every verification row to FILE")
     return p
 
@@ -332,6 +334,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table(rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+    names = sorted({str(r["scenario"]).split(" ")[0] for r in rows})
+    print(f"reproduce: outputs in {out}{os.sep}<scenario>/ and {out}{os.sep}<scenario>/escape/ for "
+          f"{', '.join(names)} (trajectory.npz, summary.json, verification.json"
+          f"{'' if args.no_plots else ', figures'})" + (f"; figures for docs/results.md in {docs}" if docs else ""),
+          file=sys.stderr)
     return 0 if all(r["ok"] for r in rows) else 1
 
 
