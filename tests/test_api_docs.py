@@ -19,10 +19,11 @@ EXAMPLES = re.findall(r"^```python\n(.*?)^```", API, flags=re.S | re.M)
 
 def test_import_is_cheap_and_the_public_names_resolve():
     code = ("import sys, ntrailer_sym; heavy = [m for m in ('numpy', 'sympy', 'numba') if m in sys.modules]; "
-            "print(heavy); print(ntrailer_sym.Trajectory.__module__, ntrailer_sym.Scenario.__module__)")
+            "print(heavy); import ntrailer_sym.integrate as i, ntrailer_sym.scenario as s; "
+            "print(ntrailer_sym.Trajectory is i.Trajectory, ntrailer_sym.Scenario is s.Scenario)")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.splitlines() == ["[]", "ntrailer_sym.integrate ntrailer_sym.scenario"]
+    assert proc.stdout.splitlines() == ["[]", "True True"]
 
 
 @pytest.mark.parametrize("index", range(len(EXAMPLES)))
