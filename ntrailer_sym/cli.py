@@ -357,6 +357,19 @@ def cmd_fields(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_import(args: argparse.Namespace) -> int:
+    from .maps import importer
+
+    imp = importer.build(args.map, args.robot, tuple(args.start), tuple(args.target), scale=args.scale,
+                         tolerance=args.tolerance, bounds=tuple(args.bounds) if args.bounds else None)
+    path = importer.write(imp, args.out)
+    cx, cy = imp.frame.centre
+    print(f"wrote {path}: {imp.segments} segments (from {imp.sides_before} polygon sides), obstacles grown by at "
+          f"most {imp.tolerance:g}; workspace |X| <= {imp.workspace[0]:g}, |Y| <= {imp.workspace[1]:g}; "
+          f"X = {args.scale:g} (x - {cx:g}), Y = {'-' if imp.frame.flip else ''}{args.scale:g} (y - {cy:g})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .scenario import MAX_ELLIPSES, MAX_LINES, MAX_TRAILERS
 
@@ -489,6 +502,30 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
     fl.add_argument("--no-progress", action="store_true", help="no progress counter")
     fl.set_defaults(func=cmd_fields)
+
+    im = sub.add_parser("import", help="turn a polygon or grid map into a scenario",
+                        description="Read an SVG, GeoJSON (.geojson/.json), WKT, MovingAI .map or black-and-white "
+                                    "PNG map and write a scenario: the map's obstacles as line segments, grown by "
+                                    "at most --tolerance and simplified (never shrunk: they contain the map's "
+                                    "obstacles), the workspace from the map's extent, the robot and every "
+                                    "parameter from --robot, start and target in map coordinates (docs/maps.md).")
+    im.add_argument("map", help="map file (.svg, .geojson, .json, .wkt, .map, .png)")
+    im.add_argument("--robot", required=True, help="scenario TOML giving robot, limits, control, convergence, "
+                                                   "integration (and escape); its obstacles are ignored")
+    im.add_argument("--start", nargs=3, type=_number, required=True, metavar=("X", "Y", "HEADING_DEG"),
+                    help="start of the tractor in map coordinates; heading counter-clockwise from the picture's "
+                         "rightward direction (every trailer in line)")
+    im.add_argument("--target", nargs=2, type=_number, required=True, metavar=("X", "Y"),
+                    help="target in map coordinates")
+    im.add_argument("--scale", type=_number, default=1.0, help="scenario units per map unit (default 1)")
+    im.add_argument("--tolerance", type=_number,
+                    help="largest growth of an obstacle, scenario units (default: one cell for grids, else 0.2%% "
+                         "of the workspace diagonal; 0: exact sides)")
+    im.add_argument("--bounds", nargs=4, type=_number, metavar=("XMIN", "YMIN", "XMAX", "YMAX"),
+                    help="map extent in map coordinates (default: the SVG viewBox, the whole grid, the GeoJSON "
+                         "bbox, else the obstacles' bounding box)")
+    im.add_argument("--out", required=True, help="scenario TOML to write")
+    im.set_defaults(func=cmd_import)
     return parser
 
 

@@ -13,7 +13,7 @@ from types import ModuleType
 
 import numpy as np
 
-from . import kernels, steering
+from . import kernels, metrics, steering
 from .check import ldot_deviation
 from .integrate import IntegrationOptions, Trajectory, integrate
 from .scenario import Scenario
@@ -99,6 +99,8 @@ def summarize(scenario: Scenario, traj: Trajectory, escape: dict | None = None) 
         "escape": escape,
         "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind, "weight": e.weight}
                    for e in traj.events],
+        **metrics.run_metrics(scenario, traj, planning_time=(escape or {}).get("planning_time", 0.0),
+                              simulation_time=traj.wall_time),  # the planners' numbers (docs/maps.md)
     }
 
 
