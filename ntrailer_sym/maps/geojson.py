@@ -84,7 +84,8 @@ def read(path: str) -> MapShapes:
                 raise fail(path, f"{where}.coordinates", "must be an array")
             polys = [coords] if kind == "Polygon" else coords
             for j, rings in enumerate(polys):
-                label = f"{where}.coordinates" + (f"[{j}]" if kind == "MultiPolygon" else "")
+                label = ("coordinates" if where == "(document)" else f"{where}.coordinates") + (
+                    f"[{j}]" if kind == "MultiPolygon" else "")
                 if not isinstance(rings, list) or not rings:
                     raise fail(path, label, "a polygon must be a non-empty array of rings")
                 parsed = [_ring(r, path, f"{label}[{k}]") for k, r in enumerate(rings)]

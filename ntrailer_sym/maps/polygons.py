@@ -97,12 +97,12 @@ def ring_polygon(source: str, where: str, points: list[tuple[float, float]],
         if len(distinct) < 3:
             raise fail(source, what, f"not a polygon: {len(distinct)} distinct point(s), at least 3 needed")
     poly = Polygon(rings[0], rings[1:])
-    if poly.area <= 0.0:
-        raise fail(source, where, "not a polygon: it encloses no area (all points on one line)")
     if not poly.is_valid:
         reason = explain_validity(poly)
         what = "self-intersecting" if "Self-intersection" in reason or "Ring Self" in reason else "invalid"
         raise fail(source, where, f"{what} polygon ({reason[:80]})")
+    if poly.area <= 0.0:
+        raise fail(source, where, "not a polygon: it encloses no area (all points on one line)")
     return poly
 
 
