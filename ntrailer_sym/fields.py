@@ -237,9 +237,11 @@ def occupied_fraction(sc: Scenario) -> float:
 
 
 # ----------------------------------------------------------------------------- evaluation
+PLANNER_ROW_FIELDS = ("curvature_max", "curvature_mean", "clearance_mean", "cusps", "hitch_angle_max_deg",
+                      "simulation_time")  # the rest of metrics.METRIC_KEYS is in the rows already (docs/maps.md)
 ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "outcome", "reached", "collision",
               "min_clearance", "time_to_target", "path_length", "compute_time", "planning_time", "first_planning_time",
-              "legs", "replans", "rollouts", "path_expansions", "tree_legs", "note")
+              "legs", "replans", "rollouts", "path_expansions", "tree_legs", *PLANNER_ROW_FIELDS, "note")
 
 
 def evaluate(spec: SceneSpec) -> list[dict]:
@@ -249,6 +251,13 @@ def evaluate(spec: SceneSpec) -> list[dict]:
     except ValueError as err:  # a generator that cannot place a valid start: reported, not hidden
         return [{"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed,
                  "strategy": s, "outcome": "invalid-scene", "note": str(err)} for s in ("pure", "escape")]
+    return evaluate_scene(sc, {"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level,
+                               "seed": spec.seed})
+
+
+def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
+    """Pure LbCS and the escape strategy on a valid scenario: two rows starting with ``labels``
+    (scene, family, n, level, seed), shared with ``ntrailer fields --maps``."""
     module = runner.kernels_for(sc, quiet=True)
     density = occupied_fraction(sc)
     rb = sc.robot
@@ -260,8 +269,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
         try:
             result = runner.run(case, module=module)
         except Exception as err:  # noqa: BLE001 - a failing run is a row, not a lost benchmark
-            rows.append({"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level,
-                         "seed": spec.seed, "density": round(density, 4), "strategy": strategy, "outcome": "error",
+            rows.append({**labels, "density": round(density, 4), "strategy": strategy, "outcome": "error",
                          "reached": False, "note": f"{type(err).__name__}: {err}"[:120]})
             continue
         compute = time.perf_counter() - started
@@ -271,8 +279,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
         esc = s.get("escape") or {}
         search = esc.get("search") or {}
         rows.append({
-            "scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed,
-            "density": round(density, 4), "strategy": strategy, "outcome": s["outcome"],
+            **labels, "density": round(density, 4), "strategy": strategy, "outcome": s["outcome"],
             "reached": s["outcome"] == "converged", "collision": bool(not clear > 0.0),
             "min_clearance": round(float(clear), 4), "time_to_target": s["time_to_converge"],
             "path_length": round(s["path_length"], 2), "compute_time": round(compute, 4),
@@ -281,7 +288,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
             "replans": esc.get("replans", 0), "rollouts": search.get("rollouts", 0),
             "path_expansions": (search.get("path") or {}).get("expansions", 0),
             "tree_legs": (search.get("tree") or {}).get("legs", 0),
-            "note": esc.get("no_route", "") or s["failure"][:80],
+            "note": esc.get("no_route", "") or s["failure"][:80], **{k: s.get(k) for k in PLANNER_ROW_FIELDS},
         })
     return rows
 
@@ -373,7 +380,24 @@ def aggregate(rows: list[dict]) -> list[dict]:
             "max_first_plan_ms": max((1e3 * m["first_planning_time"] for m in valid), default=None)
             if strategy == "escape" else None,
             "median_planning_ms": _median([1e3 * m["planning_time"] for m in valid]) if strategy == "escape" else None,
+            **planner_medians(valid),
         })
+    return out
+
+
+def planner_medians(members: list[dict]) -> dict:
+    """The planners' numbers of a group (docs/maps.md): medians over the runs that reached the
+    target (curvature, clearance, cusps), the largest hitch angle over every run, the median
+    simulation time over every run."""
+    def values(key: str, rows: list[dict]) -> list:
+        return [m[key] for m in rows if m.get(key) is not None]
+
+    reached = [m for m in members if m.get("reached")]
+    out = {f"median_{k}": _median(values(k, reached)) for k in ("curvature_max", "curvature_mean",
+                                                                 "clearance_mean", "cusps")}
+    hitch = values("hitch_angle_max_deg", members)
+    out["max_hitch_angle_deg"] = max(hitch) if hitch else None
+    out["median_simulation_time"] = _median(values("simulation_time", members))
     return out
 
 
@@ -390,7 +414,9 @@ TABLE_COLUMNS = (("family", ""), ("n", ""), ("strategy", ""), ("scenes", ""), ("
                  ("success_rate_feasible", ".1%"), ("median_time_to_target", ".1f"), ("time_ratio_median", ".3f"),
                  ("time_ratio_max", ".3f"), ("median_path_length", ".1f"), ("median_compute_time", ".2f"),
                  ("max_compute_time", ".2f"), ("searched", ""), ("median_first_plan_ms", ".1f"),
-                 ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"))
+                 ("max_first_plan_ms", ".1f"), ("median_planning_ms", ".1f"), ("median_curvature_max", ".3f"),
+                 ("median_curvature_mean", ".3f"), ("median_clearance_mean", ".2f"), ("median_cusps", ".0f"),
+                 ("max_hitch_angle_deg", ".1f"), ("median_simulation_time", ".2f"))
 
 
 def markdown(summary: list[dict]) -> str:
@@ -457,6 +483,13 @@ def run_benchmark(out: Path, *, families: Iterable[str] = FAMILIES, trailers: It
             print(f"\rfields: {k + 1}/{len(spec_list)} scenes", end="", flush=True)
     if progress:
         print()
+    summary, table = write_tables(out, rows)
+    return {"rows": rows, "summary": summary, "table": table, "seconds": time.perf_counter() - started,
+            "scenes": len(spec_list)}
+
+
+def write_tables(out: Path, rows: list[dict]) -> tuple[list[dict], str]:
+    """rows.csv, summary.csv, summary.md and success_vs_density.png of finished rows (sorted here)."""
     rows.sort(key=lambda r: (r["family"], r["n"], r["level"], r["seed"], r["strategy"]))
     summary = aggregate(rows)
     write_csv(out / "rows.csv", rows, ROW_FIELDS)
@@ -464,5 +497,4 @@ def run_benchmark(out: Path, *, families: Iterable[str] = FAMILIES, trailers: It
     table = markdown(summary)
     (out / "summary.md").write_text(table + "\n")
     density_figure(rows, out / "success_vs_density.png")
-    return {"rows": rows, "summary": summary, "table": table, "seconds": time.perf_counter() - started,
-            "scenes": len(spec_list)}
+    return summary, table

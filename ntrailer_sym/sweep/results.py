@@ -32,10 +32,13 @@ LOCK_WAIT = 15.0  # seconds to wait for a folder lock held by a dying sweep
 FSYNC_INTERVAL = 0.5  # s: rows are flushed at once and fsynced at most this often (and at the end)
 PARQUET_TIMEOUT = 120.0  # s for the Parquet conversion of a table
 
+#: the planners' numbers of ``metrics.METRIC_KEYS`` not already among the columns (docs/maps.md)
+PLANNER_COLUMNS = ("success", "curvature_max", "curvature_mean", "clearance_mean", "cusps", "hitch_angle_max_deg",
+                   "planning_time")
 #: result columns of one run, after the key column(s) and the parameter columns, in this order
 RESULT_COLUMNS = ("outcome", "time_to_converge", "final_distance", "min_barrier", "min_clearance",
                   "path_length", "steps_accepted", "steps_rejected", "sim_time", "integrate_time",
-                  "wall_time", "message")
+                  *PLANNER_COLUMNS, "wall_time", "message")
 STRING_COLUMNS = ("run_id", "outcome", "message")  # typed as strings in the Parquet copy
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from .. import geometry, kernels, runner, scenario
 from ..scenario import ScenarioError
 from .paths import apply_assignments, parse_path
-from .results import RESULT_COLUMNS
+from .results import PLANNER_COLUMNS, RESULT_COLUMNS
 
 _MESSAGE_LIMIT = 400
 _CTX: dict[str, Any] = {}  # per process: the sweep context (base document, options)
@@ -123,7 +123,7 @@ def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
                    final_distance=s["final_distance"], min_barrier=s["min_barrier"], min_clearance=smallest,
                    path_length=s["path_length"], steps_accepted=s["steps_accepted"],
                    steps_rejected=s["steps_rejected"], sim_time=s["time"], integrate_time=s["wall_time"],
-                   message=s.get("failure") or "")
+                   message=s.get("failure") or "", **{k: s.get(k) for k in PLANNER_COLUMNS})
         for key in ("time_to_converge", "final_distance", "min_barrier", "min_clearance", "path_length", "sim_time"):
             value = row[key]
             if value is not None and not math.isfinite(value):
