@@ -338,6 +338,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
 def cmd_fields(args: argparse.Namespace) -> int:
     from . import fields
 
+    if args.maps is not None:  # maps drawn by others, with their start/target pairs (docs/maps.md)
+        from .maps import benchmark
+        if args.workers is not None and args.workers < 1:
+            raise InputError("fields: --workers must be >= 1")
+        result = benchmark.run_maps(Path(args.maps), output_folder(args.out), workers=args.workers,
+                                    progress=not args.no_progress)
+        print(result["table"])
+        print(f"{result['scenes']} start/target pairs x 2 strategies in {result['seconds']:.0f} s; wrote {args.out}/"
+              "rows.csv, summary.csv, summary.md, success_vs_density.png")
+        return 0
     args.families = args.families or list(fields.FAMILIES)
     args.trailers = args.trailers or list(fields.TRAILERS)
     unknown = sorted(set(args.families) - set(fields.FAMILIES))
@@ -501,6 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
     fl.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
     fl.add_argument("--no-progress", action="store_true", help="no progress counter")
+    fl.add_argument("--maps", metavar="DIR",
+                    help="instead of random scenes: every map in DIR with its start/target pairs (a TOML per map "
+                         "with map = FILE and [[pairs]]; docs/maps.md), e.g. the bundled scenarios/maps")
     fl.set_defaults(func=cmd_fields)
 
     im = sub.add_parser("import", help="turn a polygon or grid map into a scenario",

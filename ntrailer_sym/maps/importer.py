@@ -19,7 +19,7 @@ import numpy as np
 import shapely
 
 from .. import geometry, layout
-from ..scenario import MAX_LINES, ScenarioError, display_path, parse, read_toml
+from ..scenario import MAX_LINES, Scenario, ScenarioError, display_path, parse, read_toml
 from . import geojson, grid, svg, wkt
 from .polygons import Frame, MapShapes, default_tolerance, fail, grow_simplify, obstacle_union, segments
 from .toml_text import dumps
@@ -39,6 +39,7 @@ class Imported:
     tolerance: float
     frame: Frame
     workspace: tuple[float, float]
+    scenario: Scenario
 
 
 def read_map(path: str) -> MapShapes:
@@ -122,7 +123,7 @@ def build(map_path: str, robot_path: str, start: tuple[float, float, float], tar
               f"(y - {frame.centre[1]:g}) for map coordinates (x, y).\n"
               f"Obstacles: {len(seg)} segments from {sides_before} polygon sides, grown by at most {tol:g} "
               "(they contain the map's obstacles; docs/maps.md).")
-    return Imported(doc, dumps(doc, header), len(seg), sides_before, tol, frame, workspace)
+    return Imported(doc, dumps(doc, header), len(seg), sides_before, tol, frame, workspace, sc)
 
 
 def _check_inside(sc, grown: shapely.Geometry, originals: list, labels: tuple[str, ...], src: str) -> None:  # noqa: ANN001

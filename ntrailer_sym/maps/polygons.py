@@ -7,7 +7,8 @@ contains O by construction (the buffer's margin makes that last union a no-op al
 everywhere) and lies within t of O, so a collision-free run on the imported map is
 collision-free on the original, and no free space farther than t from an obstacle is lost.
 The result is clipped to the workspace (what lies outside it is out of reach anyway), and
-sides lying on the workspace walls are dropped (the walls are barriers already).
+sides lying on the workspace walls are dropped (the walls are barriers already). Where the
+exact outline (collinear vertices merged, no growth) has no more sides, it is used instead.
 """
 
 from __future__ import annotations
@@ -130,13 +131,14 @@ def grow_simplify(obstacles: shapely.Geometry, tolerance: float, workspace: tupl
     (see the module docstring), clipped to the workspace box."""
     eta1, eta2 = workspace
     ws = box(-eta1, -eta2, eta1, eta2)
-    if tolerance > 0.0:
-        d = tolerance / 3.0
-        grown = obstacles.buffer(d, join_style="mitre", mitre_limit=2.0)
-        grown = shapely.union(grown.simplify(d, preserve_topology=True), obstacles)
-    else:
-        grown = obstacles.simplify(0.0, preserve_topology=True)
-    return shapely.make_valid(grown.intersection(ws))
+    exact = shapely.make_valid(obstacles.simplify(0.0, preserve_topology=True).intersection(ws))
+    if tolerance <= 0.0:
+        return exact
+    d = tolerance / 3.0
+    grown = obstacles.buffer(d, join_style="mitre", mitre_limit=2.0)
+    grown = shapely.make_valid(shapely.union(grown.simplify(d, preserve_topology=True), obstacles).intersection(ws))
+    # the grown outline only pays where it has fewer sides (a grid's exact outline has no growth)
+    return exact if len(segments(exact, workspace)) <= len(segments(grown, workspace)) else grown
 
 
 def _rings(geom: shapely.Geometry) -> list[np.ndarray]:
