@@ -13,6 +13,7 @@ from . import __version__
 
 EXIT_BAD_INPUT = 2
 MAX_CHECK_STATES = 10_000
+BUNDLED_SUFFIXES = (".toml", ".svg", ".map", ".geojson")  # scenario files and the maps beside them (docs/maps.md)
 
 
 class InputError(Exception):
@@ -290,7 +291,7 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     from . import resources
 
     source = resources.scenarios_dir()
-    files = sorted(p.relative_to(source) for p in source.rglob("*.toml"))
+    files = sorted(p.relative_to(source) for p in source.rglob("*") if p.suffix in BUNDLED_SUFFIXES)
     if args.copy is None:
         print(source)
         for rel in files:

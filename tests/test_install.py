@@ -155,7 +155,8 @@ def test_scenarios_command_lists_and_copies_without_overwriting(tmp_path, capsys
     assert cli.main(["scenarios"]) == 0
     listing = capsys.readouterr().out.splitlines()
     assert Path(listing[0]) == resources.scenarios_dir() == ROOT / "scenarios"
-    bundled = sorted(p.relative_to(ROOT / "scenarios").as_posix() for p in (ROOT / "scenarios").rglob("*.toml"))
+    bundled = sorted(p.relative_to(ROOT / "scenarios").as_posix() for p in (ROOT / "scenarios").rglob("*")
+                     if p.suffix in cli.BUNDLED_SUFFIXES)
     assert sorted(line.strip() for line in listing[1:]) == bundled
     dest = tmp_path / "copies"
     assert cli.main(["scenarios", "--copy", str(dest)]) == 0
@@ -199,7 +200,8 @@ def test_wheel_ships_modules_and_scenarios_inside_the_package(wheel):
     assert not any(name.startswith("generated/") for name in names)
     for module in COMMITTED:
         assert f"ntrailer_sym/generated/{module.name}" in names
-    for scenario in sorted((ROOT / "scenarios").rglob("*.toml")):
+    for scenario in sorted(p for p in (ROOT / "scenarios").rglob("*") if p.suffix in (".toml", ".svg", ".map",
+                                                                                      ".geojson")):
         assert f"ntrailer_sym/scenarios/{scenario.relative_to(ROOT / 'scenarios').as_posix()}" in names
 
 

@@ -274,3 +274,17 @@ def test_oversized_map_is_refused_unread(tmp_path, capsys):
     code, err = _cli(capsys, str(path), "--robot", ROBOT0, "--start", "1", "1", "0", "--target", "2", "2",
                      "--out", str(tmp_path / "o.toml"))
     assert code == 2 and "too large" in err
+
+
+def test_black_and_white_png_reads_as_the_same_grid(tmp_path):
+    from matplotlib import image as mpimg
+
+    rows = (DATA / "small.map").read_text().splitlines()[4:]
+    pixels = np.array([[0.0 if ch in "@OTW" else 1.0 for ch in row] for row in rows])
+    png = tmp_path / "small.png"
+    mpimg.imsave(png, np.dstack([pixels] * 3))  # black blocked, white free, row 0 at the top
+    args = ((4.0, 0.6, 0.0), (14.5, 9.0))
+    from_png = importer.build(str(png), ROBOT0, *args, scale=4.0, tolerance=0.0).document
+    from_map = importer.build(str(DATA / "small.map"), ROBOT0, *args, scale=4.0, tolerance=0.0).document
+    assert from_png["workspace"] == from_map["workspace"]
+    assert sorted(map(str, from_png["lines"])) == sorted(map(str, from_map["lines"]))
