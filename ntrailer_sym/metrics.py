@@ -3,7 +3,7 @@
 A pure function of the scenario, the trajectory and the compute times, so that summary.json,
 sweep rows and the fields tables report the same definitions. Clearances come from
 ``geometry`` (true distances of the protective rectangles, independent of the barrier
-functions); the rest from the recorded states alone.
+functions; ``clearance`` prunes the pairs that cannot be nearest); the rest from the recorded states alone.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from . import geometry
+from . import clearance, geometry
 from .integrate import Trajectory
 from .scenario import Scenario
 
@@ -59,8 +59,8 @@ def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotG
         idx = np.zeros(1, dtype=int)
     else:
         idx = np.minimum(np.searchsorted(t, np.linspace(t[0], t[-1], MEAN_CLEARANCE_SAMPLES)), len(t) - 1)
-    per = geometry.trajectory_clearance(traj.x[idx], robot, scenario.ellipse_array(), scenario.line_array(),
-                                        *scenario.workspace).per_record
+    per = clearance.trajectory_clearance(traj.x[idx], robot, scenario.ellipse_array(), scenario.line_array(),
+                                         *scenario.workspace).per_record
     return float(np.mean(per))
 
 

@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from . import geometry, layout, resources, runner
+from .clearance import trajectory_clearance as pruned_clearance
 from .integrate import Trajectory
 from .scenario import Scenario, ScenarioError, load
 
@@ -107,8 +108,8 @@ def robot_geometry(scenario: Scenario) -> geometry.RobotGeometry:
 
 def clearance(scenario: Scenario, trajectory: Trajectory) -> geometry.TrajectoryClearance:
     """True clearance of every body rectangle against every obstacle and the walls, per record."""
-    return geometry.trajectory_clearance(trajectory.x, robot_geometry(scenario), scenario.ellipse_array(),
-                                         scenario.line_array(), *scenario.workspace)
+    return pruned_clearance(trajectory.x, robot_geometry(scenario), scenario.ellipse_array(),  # = geometry's, pruned
+                            scenario.line_array(), *scenario.workspace)
 
 
 def record_motion(scenario: Scenario, trajectory: Trajectory, chunk: int = 4096) -> np.ndarray:

@@ -195,12 +195,18 @@ def test_start_inside_an_obstacle_and_too_many_segments_are_refused(tmp_path, ca
     code, err = _cli(capsys, str(big), "--robot", ROBOT0, "--start", "5", "10", "90", "--target", "100", "100",
                      "--out", out)
     assert code == 2 and "target.position: the target lies inside" in err
-    rows = ["".join("@" if (r + c) % 2 == 0 and r % 4 and c % 4 else "." for c in range(200)) for r in range(120)]
-    checker = tmp_path / "checker.map"
-    checker.write_text("type octile\nheight 120\nwidth 200\nmap\n" + "\n".join(rows) + "\n")
-    code, err = _cli(capsys, str(checker), "--robot", ROBOT0, "--start", "0.5", "0.5", "0", "--target", "199", "119",
-                     "--scale", "10", "--tolerance", "0", "--out", out)
+    def checker(h: int, w: int) -> str:
+        rows = ["".join("@" if (r + c) % 2 == 0 and r % 4 and c % 4 else "." for c in range(w)) for r in range(h)]
+        path = tmp_path / f"checker{h}.map"
+        path.write_text(f"type octile\nheight {h}\nwidth {w}\nmap\n" + "\n".join(rows) + "\n")
+        return str(path)
+
+    code, err = _cli(capsys, checker(60, 100), "--robot", ROBOT0, "--start", "0.5", "0.5", "0", "--target", "99",
+                     "59", "--scale", "10", "--tolerance", "0", "--out", out)
     assert code == 2 and "segments after simplifying within tolerance 0" in err and "give a larger --tolerance" in err
+    code, err = _cli(capsys, checker(160, 200), "--robot", ROBOT0, "--start", "0.5", "0.5", "0", "--target", "199",
+                     "159", "--scale", "10", "--out", out)
+    assert code == 2 and "polygon sides, more than the 20000 that are simplified" in err
     assert not (tmp_path / "out.toml").exists()
 
 
@@ -288,3 +294,20 @@ def test_black_and_white_png_reads_as_the_same_grid(tmp_path):
     from_map = importer.build(str(DATA / "small.map"), ROBOT0, *args, scale=4.0, tolerance=0.0).document
     assert from_png["workspace"] == from_map["workspace"]
     assert sorted(map(str, from_png["lines"])) == sorted(map(str, from_map["lines"]))
+
+
+@settings(max_examples=120, deadline=None)
+@given(st.integers(1, 14), st.integers(1, 14), st.floats(0.05, 0.95), st.integers(0, 2**32 - 1))
+def test_traced_grid_is_exactly_the_union_of_the_blocked_squares(h, w, frac, seed):
+    from ntrailer_sym.maps import grid
+
+    mask = np.random.default_rng(seed).random((h, w)) < frac
+    polys = grid.traced(mask)
+    if not mask.any():
+        assert polys == []
+        return
+    squares = shapely.union_all([box(c, r, c + 1, r + 1) for r, c in zip(*np.nonzero(mask))])
+    traced = shapely.MultiPolygon(polys)
+    assert all(p.is_valid for p in polys)
+    assert traced.symmetric_difference(squares).area == pytest.approx(0.0, abs=1e-12)
+    assert traced.area == pytest.approx(float(mask.sum()))

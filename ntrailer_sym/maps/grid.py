@@ -2,8 +2,8 @@
 
 A blocked cell (column c, row r, row 0 at the top) is the square [c, c+1] x [r, r+1] in map
 coordinates (y down, as MovingAI's (x, y) = (column, row)); the obstacles are the union of the
-blocked squares, traced into polygons (holes kept), built from the row runs merged into
-rectangles so the union stays fast. The map's extent is the whole grid.
+blocked squares, traced into polygons (holes kept) by walking the cell edges between blocked
+and free cells, so its cost is linear in the outline's length. The map's extent is the whole grid.
 """
 
 from __future__ import annotations
@@ -13,11 +13,12 @@ import struct
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon, box
+from shapely.geometry import Polygon
 
 from .polygons import MapShapes, fail, read_bytes, read_text
 
 MAX_SIDE = 1024  # cells per side
+MAX_OUTLINE_EDGES = 50_000  # cell edges between blocked and free cells: traced in about a second
 FREE, BLOCKED = ".GS", "@OTW"
 IMAGE_THRESHOLD = 0.5  # grey level (0 black .. 1 white) below which a pixel is blocked
 
@@ -104,35 +105,126 @@ def parse_image(path: str) -> np.ndarray:
     return img < IMAGE_THRESHOLD
 
 
-def traced(mask: np.ndarray) -> shapely.Geometry:
-    """Union of the blocked cells' squares (y down): row runs, merged downwards into rectangles."""
+def outline_rings(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The boundary of the blocked cells as rings: vertex coordinates (x = column, y = row) and
+    each vertex's ring number, collinear vertices merged, rings not repeating their first vertex.
+    Every boundary edge is directed with its blocked cell on the left (in x, y), so outer rings
+    have positive signed area and holes negative; where two blocked cells touch only at a
+    corner the walk turns left, keeping them apart."""
     h, w = mask.shape
-    rects: list[Polygon] = []
-    open_runs: dict[tuple[int, int], int] = {}  # (c0, c1) -> first row
-    for r in range(h + 1):
-        runs = set()
-        if r < h:
-            row = np.concatenate([[False], mask[r], [False]]).astype(np.int8)
-            d = np.diff(row)
-            runs = set(zip(np.flatnonzero(d == 1).tolist(), np.flatnonzero(d == -1).tolist()))
-        for run in list(open_runs):
-            if run not in runs:
-                rects.append(box(run[0], open_runs.pop(run), run[1], r))
-        for run in runs:
-            open_runs.setdefault(run, r)
-    return shapely.union_all(rects) if rects else shapely.GeometryCollection()
+    if h * w == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=int)
+    pad = np.zeros((h + 2, w + 2), dtype=bool)
+    pad[1:-1, 1:-1] = mask
+    starts, ends = [], []
+    # horizontal edges on row line r (between rows r-1 and r), column c..c+1
+    above, below = pad[:-1, 1:-1], pad[1:, 1:-1]
+    r, c = np.nonzero(below & ~above)
+    starts.append(np.column_stack([c, r]))
+    ends.append(np.column_stack([c + 1, r]))
+    r, c = np.nonzero(above & ~below)
+    starts.append(np.column_stack([c + 1, r]))
+    ends.append(np.column_stack([c, r]))
+    # vertical edges on column line c (between columns c-1 and c), row r..r+1
+    left, right = pad[1:-1, :-1], pad[1:-1, 1:]
+    r, c = np.nonzero(left & ~right)
+    starts.append(np.column_stack([c, r]))
+    ends.append(np.column_stack([c, r + 1]))
+    r, c = np.nonzero(right & ~left)
+    starts.append(np.column_stack([c, r + 1]))
+    ends.append(np.column_stack([c, r]))
+    a, b = np.concatenate(starts), np.concatenate(ends)
+    if len(a) == 0:
+        return np.zeros((0, 2)), np.zeros(0, dtype=int)
+    if len(a) > MAX_OUTLINE_EDGES:
+        raise OutlineTooLarge(len(a))
+    key_a = (a[:, 1] * (w + 1) + a[:, 0]).tolist()
+    out_of: dict[int, list[int]] = {}
+    for k, v in enumerate(key_a):
+        out_of.setdefault(v, []).append(k)
+    key_b = (b[:, 1] * (w + 1) + b[:, 0]).tolist()
+    d = (b - a).tolist()
+    used = np.zeros(len(a), dtype=bool)
+    order: list[int] = []
+    ring_of: list[int] = []
+    for first in range(len(a)):
+        if used[first]:
+            continue
+        k = first
+        used[k] = True
+        ring = len(ring_of) and ring_of[-1] + 1
+        order.append(k)
+        ring_of.append(ring)
+        while True:
+            options = [j for j in out_of[key_b[k]] if not used[j]]
+            if not options:
+                break
+            if len(options) > 1:  # a corner shared by two blocked cells: the left turn
+                dx, dy = d[k]
+                options.sort(key=lambda j: -(dx * d[j][1] - dy * d[j][0]))
+            k = options[0]
+            used[k] = True
+            order.append(k)
+            ring_of.append(ring)
+    idx, rid = np.array(order), np.array(ring_of)
+    first_of = np.flatnonzero(np.diff(rid, prepend=-1))  # where each ring starts in ``idx``
+    last_of = np.append(first_of[1:], len(idx)) - 1
+    prev = np.arange(len(idx)) - 1
+    prev[first_of] = last_of
+    dirs = (b - a)[idx]
+    corner = np.any(dirs != dirs[prev], axis=1)  # keep the corners only (collinear vertices merged)
+    return a[idx][corner].astype(float), rid[corner]
+
+
+class OutlineTooLarge(ValueError):
+    def __init__(self, edges: int) -> None:
+        super().__init__(edges)
+        self.edges = edges
+
+
+def traced(mask: np.ndarray) -> list[Polygon]:
+    """The blocked cells' union as polygons with holes (y down, cell (c, r) = [c, c+1] x [r, r+1])."""
+    pts, rid = outline_rings(mask)
+    if len(pts) == 0:
+        return []
+    rings = shapely.linearrings(pts, indices=rid)
+    nxt = np.roll(pts, -1, axis=0)
+    starts = np.flatnonzero(np.diff(rid, prepend=-1))
+    nxt[np.append(starts[1:], len(pts)) - 1] = pts[starts]  # each ring's last vertex closes to its first
+    area = np.add.reduceat(pts[:, 0] * nxt[:, 1] - nxt[:, 0] * pts[:, 1], starts)  # twice the signed area
+    outer, holes = rings[area > 0], rings[area < 0]
+    shells = shapely.polygons(outer)
+    inner: dict[int, list] = {}
+    if len(holes):
+        h_idx, s_idx = shapely.STRtree(shells).query(shapely.polygons(holes), predicate="within")
+        areas = shapely.area(shells)
+        best: dict[int, int] = {}
+        for hi, si in zip(h_idx.tolist(), s_idx.tolist()):
+            if hi not in best or areas[si] < areas[best[hi]]:
+                best[hi] = si
+        for hi, si in best.items():
+            inner.setdefault(si, []).append(holes[hi])
+    polys = shells.copy()
+    for si, hs in inner.items():
+        polys[si] = shapely.polygons(outer[si], hs)
+    out = []
+    for poly, valid in zip(polys.tolist(), shapely.is_valid(polys).tolist()):
+        # a ring through a corner twice (two free cells of one hole meeting there) is split there
+        out.extend([poly] if valid else shapely.get_parts(shapely.make_valid(poly)).tolist())
+    return [p for p in out if isinstance(p, Polygon) and p.area > 0]
 
 
 def _shapes(mask: np.ndarray, source: str) -> MapShapes:
     if not mask.any():
         raise fail(source, "map", "no blocked cell")
-    union = traced(mask)
-    parts = list(union.geoms) if hasattr(union, "geoms") else [union]
+    try:
+        parts = traced(mask)
+    except OutlineTooLarge as err:
+        raise fail(source, "map", f"the blocked cells' outline has more than {MAX_OUTLINE_EDGES} cell edges "
+                                  f"({err.edges}), the supported maximum") from None
     h, w = mask.shape
-    labels = []
-    for p in parts:
-        x0, y0, _, _ = p.bounds
-        labels.append(f"blocked region at column {int(x0)}, row {int(y0)}")
+    corners = shapely.bounds(np.array(parts, dtype=object))[:, :2].astype(int).tolist() if parts else []
+    labels = [f"blocked region at column {x0}, row {y0}" for x0, y0 in corners]
     return MapShapes(source, tuple(parts), tuple(labels), (0.0, 0.0, float(w), float(h)), y_down=True, cell=1.0)
 
 

@@ -21,7 +21,7 @@ import shapely
 from .. import geometry, layout
 from ..scenario import MAX_LINES, Scenario, ScenarioError, display_path, parse, read_toml
 from . import geojson, grid, svg, wkt
-from .polygons import Frame, MapShapes, default_tolerance, fail, grow_simplify, obstacle_union, segments
+from .polygons import MAX_SIDES, Frame, MapShapes, default_tolerance, fail, grow_simplify, obstacle_union, segments
 from .toml_text import dumps
 
 READERS = {".svg": svg.read, ".geojson": geojson.read, ".json": geojson.read, ".wkt": wkt.read,
@@ -94,9 +94,13 @@ def build(map_path: str, robot_path: str, start: tuple[float, float, float], tar
                             "--scale must lie from 1e-6 to 1e6")
     tol = default_tolerance(workspace, None if shapes.cell is None else shapes.cell * scale) \
         if tolerance is None else tolerance
-    originals = [frame.polygon(p) for p in shapes.polygons]
-    union = obstacle_union(tuple(originals))
-    sides_before = sum(len(p.exterior.coords) - 1 + sum(len(r.coords) - 1 for r in p.interiors) for p in originals)
+    sides_before = int(shapely.get_num_coordinates(np.array(shapes.polygons, dtype=object)).sum()) - sum(
+        1 + len(p.interiors) for p in shapes.polygons)  # each ring repeats its first vertex
+    if sides_before > MAX_SIDES:
+        raise ScenarioError(f"{src}: (obstacles): {sides_before} polygon sides, more than the {MAX_SIDES} that are "
+                            f"simplified (to at most {MAX_LINES} segments); simplify the map first")
+    originals = frame.polygons(shapes.polygons)
+    union = obstacle_union(tuple(originals), disjoint=shapes.cell is not None)
     grown = grow_simplify(union, tol, workspace)
     seg = segments(grown, workspace)
     if len(seg) > MAX_LINES:

@@ -26,6 +26,7 @@ from ..scenario import ScenarioError, display_path
 MAX_MAP_BYTES = 4 * 1024 * 1024  # a map file is read whole only below this
 MAX_MAP_POINTS = 200_000  # polygon vertices in one map, counted while parsing
 MAX_POLYGONS = 20_000
+MAX_SIDES = 20_000  # polygon sides before simplification: more are refused before any geometry is built
 
 
 class MapError(ScenarioError):
@@ -120,10 +121,12 @@ class Frame:
         sy = -self.scale if self.flip else self.scale
         return self.scale * (x - self.centre[0]), sy * (y - self.centre[1])
 
-    def polygon(self, poly: Polygon) -> Polygon:
+    def polygons(self, polys: tuple[Polygon, ...]) -> list[Polygon]:
         sy = -self.scale if self.flip else self.scale
         cx, cy = self.centre
-        return shapely.transform(poly, lambda xy: np.column_stack([self.scale * (xy[:, 0] - cx), sy * (xy[:, 1] - cy)]))
+        moved = shapely.transform(np.array(polys, dtype=object),
+                                  lambda xy: np.column_stack([self.scale * (xy[:, 0] - cx), sy * (xy[:, 1] - cy)]))
+        return moved.tolist()
 
 
 def grow_simplify(obstacles: shapely.Geometry, tolerance: float, workspace: tuple[float, float]) -> shapely.Geometry:
@@ -135,7 +138,8 @@ def grow_simplify(obstacles: shapely.Geometry, tolerance: float, workspace: tupl
     if tolerance <= 0.0:
         return exact
     d = tolerance / 3.0
-    grown = obstacles.buffer(d, join_style="mitre", mitre_limit=2.0)
+    parts = shapely.get_parts(obstacles)  # buffered one by one, then united: far faster than at once
+    grown = shapely.union_all(shapely.buffer(parts, d, join_style="mitre", mitre_limit=2.0))
     grown = shapely.make_valid(shapely.union(grown.simplify(d, preserve_topology=True), obstacles).intersection(ws))
     # the grown outline only pays where it has fewer sides (a grid's exact outline has no growth)
     return exact if len(segments(exact, workspace)) <= len(segments(grown, workspace)) else grown
@@ -177,8 +181,12 @@ def segments(geom: shapely.Geometry, workspace: tuple[float, float]) -> np.ndarr
     return seg[~on_wall]
 
 
-def obstacle_union(polygons: tuple[Polygon, ...]) -> shapely.Geometry:
-    return shapely.union_all(list(polygons)) if polygons else MultiPolygon()
+def obstacle_union(polygons: tuple[Polygon, ...], disjoint: bool = False) -> shapely.Geometry:
+    """The union of the obstacles; ``disjoint`` ones (a grid's traced regions, which meet at most
+    at corners) are only collected."""
+    if not polygons:
+        return MultiPolygon()
+    return MultiPolygon(list(polygons)) if disjoint else shapely.union_all(list(polygons))
 
 
 def default_tolerance(workspace: tuple[float, float], cell: float | None) -> float:
