@@ -61,3 +61,22 @@ def test_a_bundled_pair_runs_both_ways_with_the_planner_columns():
         assert (r["curvature_max"] is None) == (r["path_length"] < 1.0)
     table = fields.markdown(fields.aggregate(rows))
     assert "median curvature max" in table and "max hitch angle deg" in table
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("pair_file", ["parking.toml", "warehouse.toml", "campus.toml"])
+def test_an_imported_svg_grid_and_geojson_map_runs_with_ntrailer_run(tmp_path, capsys, pair_file):
+    """The car pair of each bundled map, imported by the command line and run unchanged."""
+    import json
+
+    from ntrailer_sym.scenario import read_toml
+
+    spec = read_toml(MAPS / pair_file)
+    pair = spec["pairs"][0]
+    out = tmp_path / "imported.toml"
+    assert cli.main(["import", str(MAPS / spec["map"]), "--robot", str(MAPS / pair["robot"]),
+                     "--start", *map(str, pair["start"]), "--target", *map(str, pair["target"]),
+                     "--scale", str(spec.get("scale", 1.0)), "--out", str(out)]) == 0
+    assert cli.main(["run", str(out), "--out", str(tmp_path / "run"), "--t-final", "5"]) == 0
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["clearance_min"] > 0.0 and summary["path_length"] > 0.0
