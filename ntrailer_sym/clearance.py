@@ -51,6 +51,7 @@ def trajectory_clearance(X: np.ndarray, robot: geometry.RobotGeometry, ellipses:
         np.column_stack([ell[:, 0] - ell[:, 2], ell[:, 0] + ell[:, 2], ell[:, 1] - ell[:, 3], ell[:, 1] + ell[:, 3]]),
         np.column_stack([np.minimum(seg[:, 0], seg[:, 2]), np.maximum(seg[:, 0], seg[:, 2]),
                          np.minimum(seg[:, 1], seg[:, 3]), np.maximum(seg[:, 1], seg[:, 3])])])
+    q = ell.shape[0]
     per_record = np.empty(X.shape[0])
     for start in range(0, X.shape[0], chunk):
         corners = geometry.body_rectangles(X[start: start + chunk], robot.lengths, robot.half_length,
@@ -68,6 +69,12 @@ def trajectory_clearance(X: np.ndarray, robot: geometry.RobotGeometry, ellipses:
         near = np.flatnonzero(chunk_gap < worst_bound if worst_bound > 0.0 else chunk_gap <= 0.0)
         near = np.union1d(near, [first])
         gap = _gaps(lo, hi, boxes[near])                                           # (t*nb, k)
+        seg_cols = np.flatnonzero(near >= q)
+        if seg_cols.size:  # tighter for slanted segments: centre-to-segment distance less the circumradius
+            centre, radius = flat.mean(axis=1), np.linalg.norm(flat[:, 0] - flat[:, 2], axis=1) / 2
+            s = seg[near[seg_cols] - q]
+            d = geometry.point_segment_distance_many(centre[:, None, :], s[None, :, :2], s[None, :, 2:])
+            gap[:, seg_cols] = np.maximum(gap[:, seg_cols], d - radius[:, None])
         nearest = np.argmin(gap, axis=1)
         best = np.minimum(best, _exact(flat, near[nearest], ell, seg))
         gap[np.arange(t * nb), nearest] = np.inf
@@ -76,6 +83,24 @@ def trajectory_clearance(X: np.ndarray, robot: geometry.RobotGeometry, ellipses:
             np.minimum.at(best, rows, _exact(flat[rows], near[cols], ell, seg))
         per_record[start: start + t] = best.reshape(t, nb).min(axis=1)
     worst = int(np.argmin(per_record))
-    report = geometry.clearance_report(X[worst], robot, ell, seg, eta1, eta2)  # where, with its labels
-    return geometry.TrajectoryClearance(per_record, float(per_record[worst]), worst, report.body, report.kind,
-                                        report.index)
+    body, kind, index = _where(X[worst], robot, ell, seg, eta1, eta2)
+    return geometry.TrajectoryClearance(per_record, float(per_record[worst]), worst, body, kind, index)
+
+
+def _where(x: np.ndarray, robot: geometry.RobotGeometry, ell: np.ndarray, seg: np.ndarray, eta1: float,
+           eta2: float) -> tuple[int, str, int]:
+    """(body, kind, index) of the smallest clearance at one state, in ``geometry``'s labels and
+    column order (ellipses, segments, the four corners' walls), every obstacle evaluated at once."""
+    corners = geometry.body_rectangles(x[None, :], robot.lengths, robot.half_length, robot.half_width)[0]
+    nb, k = corners.shape[0], ell.shape[0] + seg.shape[0]
+    table = np.empty((nb, k + 4))
+    if k:
+        body = np.repeat(np.arange(nb), k)
+        table[:, :k] = _exact(corners[body], np.tile(np.arange(k), nb), ell, seg).reshape(nb, k)
+    table[:, k:] = np.minimum(eta1 - np.abs(corners[..., 0]), eta2 - np.abs(corners[..., 1]))
+    b, col = np.unravel_index(int(np.argmin(table)), table.shape)
+    if col < ell.shape[0]:
+        return int(b), geometry.KIND_ELLIPSE, int(col)
+    if col < k:
+        return int(b), geometry.KIND_LINE, int(col - ell.shape[0])
+    return int(b), geometry.KIND_WORKSPACE, int(col - k)

@@ -111,14 +111,15 @@ def build(map_path: str, robot_path: str, start: tuple[float, float, float], tar
     n = robot["robot"]["trailers"]
     doc: dict = {"name": Path(map_path).stem, "description": f"imported from {Path(map_path).name}",
                  "mdt": robot["mdt"], "robot": robot["robot"],
-                 "start": {"position": [sx, sy], "angles_deg": [float(start[2])] * (n + 1)},
-                 "target": {"position": [tx, ty], "radius": robot["radius"]},
+                 "start": {"position": [sx + 0.0, sy + 0.0], "angles_deg": [float(start[2])] * (n + 1)},
+                 "target": {"position": [tx + 0.0, ty + 0.0], "radius": robot["radius"]},
                  "limits": robot["limits"], "workspace": {"eta1": workspace[0], "eta2": workspace[1]},
                  "control": robot["control"], "convergence": robot["convergence"],
                  "integration": robot["integration"]}
     if "escape" in robot:
         doc["escape"] = robot["escape"]
-    doc["lines"] = [{"from": [float(a), float(b)], "to": [float(c), float(d)]} for a, b, c, d in seg]
+    doc["lines"] = [{"from": [float(a) + 0.0, float(b) + 0.0], "to": [float(c) + 0.0, float(d) + 0.0]}
+                    for a, b, c, d in seg]  # + 0.0: no -0.0 in the file
     sc = parse(doc, map_path)  # start/target against the segments and walls (independent geometry)
     _check_inside(sc, grown, originals, shapes.labels, src)
     header = (f"Imported by `ntrailer import` from {Path(map_path).name} (robot and parameters from "
