@@ -17,6 +17,8 @@ tolerance 0, for a 2-trailer train (``scenarios/maps/robot_n2.toml``) crossing i
     python bench/maps_bench.py [--m 50 200 500 1000] [--write]
 
 ``--write`` replaces the "Maps: scale with the number of segments" section of BENCHMARKS.md.
+Every figure is CPU time of the measuring thread (``time.thread_time``), not wall time: the
+machine's cores are shared with other jobs.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ from ntrailer_sym.maps import importer  # noqa: E402
 COLS, ROWS, CELL, MARGIN = 32, 8, 16.0, 30.0
 ROBOT = ROOT / "scenarios" / "maps" / "robot_n2.toml"
 RECORDS = 20_000
+# CPU time of this thread (numba, shapely and numpy run in it): the cores are shared with other
+# jobs, whose share of them would otherwise be counted, more the longer a measurement lasts
+CLOCK = time.thread_time
 SECTION = "## Maps: scale with the number of segments"
 
 
@@ -70,10 +75,10 @@ def map_document(m: int, seed: int = 0) -> dict:
 def scenario_for(m: int, folder: Path):  # noqa: ANN201
     path = folder / f"squares_m{m}.geojson"
     path.write_text(json.dumps(map_document(m)))
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     imp = importer.build(str(path), str(ROBOT), (MARGIN * 0.7, ROWS * CELL / 2, 0.0),
                          (2 * MARGIN + COLS * CELL - 10.0, ROWS * CELL / 2), tolerance=0.0)
-    took = time.perf_counter() - t0
+    took = CLOCK() - t0
     assert imp.segments == m, (imp.segments, m)
     return imp.scenario, took
 
@@ -97,18 +102,18 @@ def rhs_per_call(module, x: np.ndarray, p: np.ndarray) -> float:  # noqa: ANN001
     loop(x, p, 1)
     times = []
     for _ in range(7):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         loop(x, p, 300)
-        times.append((time.perf_counter() - t0) / 300)
+        times.append((CLOCK() - t0) / 300)
     return float(np.median(times))
 
 
 def best_of(fn, repeats: int = 3) -> float:  # noqa: ANN001
     best = math.inf
     for k in range(repeats):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         fn(k)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, CLOCK() - t0)
     return best
 
 
@@ -117,33 +122,34 @@ def measure(m: int, folder: Path) -> dict:
     shape = sc.shape
     barriers = 2 + shape.n + shape.bodies * (4 * shape.q + 4 * shape.m + 8)
     kdir = folder / f"kernels_m{m}"
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     codegen.write_module(shape.n, shape.q, shape.m, sc.mdt, kdir)
-    gen_time = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    gen_time = CLOCK() - t0
+    t0 = CLOCK()
     module = kernels.load(shape.n, shape.q, shape.m, sc.mdt, directory=kdir, quiet=True)
     x0, p = sc.initial_state(), sc.params()
     integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius,
               options=replace(sc.integration, t_final=5 * sc.integration.dt))
-    compile_time = time.perf_counter() - t0
+    compile_time = CLOCK() - t0
     rhs = rhs_per_call(module, x0, p)
     opts = replace(sc.integration, t_final=2000 * sc.integration.dt, record_every=100)
     steps = []
     for _ in range(3):
+        t0 = CLOCK()
         traj = integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius, options=opts)
-        steps.append(traj.wall_time / max(traj.steps_accepted + traj.steps_rejected, 1))
+        steps.append((CLOCK() - t0) / max(traj.steps_accepted + traj.steps_rejected, 1))
     step = float(np.median(steps))
     sx, sy = sc.start_position
     feas = best_of(lambda k: route.feasibility(replace(sc), (sx + 1e-9 * (k + 1), sy)))
     plan_time = best_of(lambda k: route.plan(replace(sc), sc.escape.margin, start=(sx + 1e-9 * (k + 1), sy)))
     planned = route.plan(replace(sc), sc.escape.margin, start=(sx, sy)) is not None
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     field = lookahead.progress_field(sc)
-    field_time = time.perf_counter() - t0
+    field_time = CLOCK() - t0
     margin, goal, tail = trainpath.PLANS[0]
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     _, report = trainpath.plan(sc, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=500)
-    train_time = time.perf_counter() - t0
+    train_time = CLOCK() - t0
     run_opts = replace(sc.integration, t_final=RECORDS * sc.integration.dt, record_every=1)
     run = integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius, options=run_opts)
     reps = -(-RECORDS // len(run.t))
@@ -152,17 +158,17 @@ def measure(m: int, folder: Path) -> dict:
     long = replace(run, t=t, x=run.x[idx], lyapunov=run.lyapunov[idx], lyapunov_dot=run.lyapunov_dot[idx],
                    sigma1=run.sigma1[idx], sigma2=run.sigma2[idx], min_barrier=run.min_barrier[idx],
                    step=run.step[idx], t_end=float(t[-1]), events=())
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     reproduce.verify(sc, long)
-    verify_time = time.perf_counter() - t0
+    verify_time = CLOCK() - t0
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    t0 = time.perf_counter()
+    t0 = CLOCK()
     geometry.min_trajectory_clearance(long.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
-    min_clear_time = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    min_clear_time = CLOCK() - t0
+    t0 = CLOCK()
     metrics.run_metrics(sc, long, planning_time=0.0, simulation_time=0.0)
-    metrics_time = time.perf_counter() - t0
+    metrics_time = CLOCK() - t0
     return {"m": m, "n": shape.n, "barriers": barriers, "import_s": import_time, "gen_s": gen_time,
             "compile_s": compile_time, "rhs_s": rhs, "rhs_per_barrier_ns": 1e9 * rhs / barriers,
             "step_s": step, "step_per_barrier_ns": 1e9 * step / barriers, "feasibility_s": feas,
