@@ -200,11 +200,20 @@ def report(rows: list[dict], machine: str) -> str:
         cells = [f"{r[key] * scale:.3g}" for _, key, scale, _ in cols]
         lines.append(f"| {r['m']} | {r['barriers']} | " + " | ".join(cells) + " |")
     lines.append("| growth | | " + " | ".join(growth(rows, key) for _, key, _, _ in cols) + " |")
+    lines += ["", "Density: m / 4 of the 256 cells hold an obstacle (" + ", ".join(
+        f"m={r['m']}: {-(-r['m'] // 4)}" for r in rows) + "), at least 7.5 units apart: the train (3.4 wide) "
+        "fits through every gap, but at the escape strategy's default margin (3 beyond the half width 1.7, "
+        "so gaps under 9.4 are closed) the nearly full m = 1000 map has no route, and ``route.plan`` spends "
+        "its time proving that. Per-barrier figures are CPU time with other jobs sharing the cores and "
+        "their caches (every figure here is CPU time of the measuring thread, `time.thread_time`); the "
+        "6.5 ns of 'Where the generated code spends its time' was measured on a quiet machine; what "
+        "matters here is that they do not grow with m."]
     at500 = next((r for r in rows if r["m"] == 500), None)
     lines.append("")
-    lines.append("Each route plan found a route: " + ", ".join(f"m={r['m']}: {r['planned']}" for r in rows)
-                 + ". Guarded runs behind the verification: " + ", ".join(
-                     f"m={r['m']}: {r['run_records']} records ({r['run_outcome']})" for r in rows) + ".")
+    lines.append("Did `route.plan` find a route: " + ", ".join(
+        f"m={r['m']}: {'yes' if r['planned'] else 'no'}" for r in rows) + ". The pure LbCS runs behind the "
+        "verification (their records repeated in order up to 20,000): " + ", ".join(
+        f"m={r['m']}: {r['run_records']} records ({r['run_outcome']})" for r in rows) + ".")
     if at500:
         lines += ["", "Targets at m = 500: route planning <= 200 ms: "
                   f"{1e3 * at500['plan_s']:.0f} ms ({'met' if at500['plan_s'] <= 0.2 else 'missed'}); verification "
