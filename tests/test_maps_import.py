@@ -8,8 +8,6 @@ the tolerance from an obstacle.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
 import shapely
@@ -69,14 +67,12 @@ def test_svg_import_contains_every_element_and_states_its_frame():
         return affinity.scale(affinity.translate(g, -100.0, -50.0), 1.0, -1.0, origin=(0, 0))
 
     turned = affinity.rotate(box(120, 50, 150, 62), 30.0, origin=(130.0, 60.0))  # rotate(30,120,60) after translate(10)
-    theta = np.linspace(0, math.pi, 200)
     bez = [(((1 - t) ** 3 * 60 + 3 * (1 - t) ** 2 * t * 70 + 3 * (1 - t) * t ** 2 * 90 + t ** 3 * 100) + 10,
             (1 - t) ** 3 * 70 + 3 * (1 - t) ** 2 * t * 60 + 3 * (1 - t) * t ** 2 * 60 + t ** 3 * 70)
            for t in np.linspace(0, 1, 400)]
     curved = Polygon([*bez, (110, 85), (70, 85)])
-    originals = [box(50, 20, 80, 45), turned, curved, Point(170, 30).buffer(8.0, 256),
+    originals = [box(50, 20, 80, 45), turned, curved, Point(170, 30).buffer(8.0, 256),  # a fine circle
                  Polygon([(20, 80), (35, 95), (10, 95)])]
-    assert theta.size  # (the circle is compared with a 256-segment circle: the import circumscribes it)
     _check_containment(doc, [frame(p) for p in originals], tol)
     loaded = load_written(imp)
     assert loaded.shape.m == imp.segments > 0
