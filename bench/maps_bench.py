@@ -8,7 +8,7 @@ tolerance 0, for a 2-trailer train (``scenarios/maps/robot_n2.toml``) crossing i
 * the closed loop ``_rhs`` per call (njit loop at the start state) and the guarded RK4
   (``integrate``, 2,000 steps of pure LbCS), each per barrier;
 * ``route.feasibility`` (the no-route test), ``route.plan`` (a fresh plan: a new start each
-  repeat), the progress field and one ``trainpath.plan`` of at most 500 expansions;
+  repeat), the progress field and one ``escape.train_planner.plan`` of at most 500 expansions;
 * verification of a 20,000-record run: ``reproduce.verify`` (per-record clearance of every
   body against every segment, motion between records, the summary with ``metrics``) and
   ``geometry.min_trajectory_clearance`` alone. The records are those of one guarded run,
@@ -38,7 +38,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ntrailer_sym import codegen, geometry, kernels, lookahead, metrics, reproduce, route, trainpath  # noqa: E402
+from ntrailer_sym import codegen, geometry, kernels, metrics, reproduce, route  # noqa: E402
+from ntrailer_sym.escape import progress, train_path, train_planner  # noqa: E402
 from ntrailer_sym.integrate import integrate  # noqa: E402
 from ntrailer_sym.maps import importer  # noqa: E402
 
@@ -144,11 +145,11 @@ def measure(m: int, folder: Path) -> dict:
     plan_time = best_of(lambda k: route.plan(replace(sc), sc.escape.margin, start=(sx + 1e-9 * (k + 1), sy)))
     planned = route.plan(replace(sc), sc.escape.margin, start=(sx, sy)) is not None
     t0 = CLOCK()
-    field = lookahead.progress_field(sc)
+    field = progress.progress_field(sc)
     field_time = CLOCK() - t0
-    margin, goal, tail = trainpath.PLANS[0]
+    margin, goal, tail = train_path.PLANS[0]
     t0 = CLOCK()
-    _, report = trainpath.plan(sc, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=500)
+    _, report = train_planner.plan(sc, x0[:-2], field, margin=margin, goal=goal, tail=tail, max_expansions=500)
     train_time = CLOCK() - t0
     run_opts = replace(sc.integration, t_final=RECORDS * sc.integration.dt, record_every=1)
     run = integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius, options=run_opts)
