@@ -621,17 +621,13 @@ def _skip_reached(waypoints: deque, x: np.ndarray, radius: float) -> None:
 
 def _join(pieces: list[Trajectory], events: list[Event], outcome: str, failure: str, steps: list[int],
           t_end: float, first_target: Point2 | None) -> Trajectory:
-    first = pieces[0]
-    cat = lambda name: np.concatenate([getattr(p, name) for p in pieces])  # noqa: E731
-    return Trajectory(first.shape, first.state_names, cat("t"), cat("x"), cat("lyapunov"), cat("lyapunov_dot"),
-                      cat("sigma1"), cat("sigma2"), cat("min_barrier"), cat("step"), outcome, steps[0], steps[1],
-                      t_end, failure, sum(p.wall_time for p in pieces), sum(p.compile_time for p in pieces),
-                      events=tuple(events), first_target=first_target)
+    return Trajectory.join(pieces, outcome=outcome, failure=failure, steps_accepted=steps[0],
+                           steps_rejected=steps[1], t_end=t_end, events=tuple(events), first_target=first_target)
 
 
 def _no_route(scenario: Scenario, module: ModuleType, x0: np.ndarray, params: np.ndarray, reason: str) -> Trajectory:
     """A one-record trajectory at the start (nothing was integrated)."""
     L, ldot, s1, s2, minb, _ = module.evaluate(x0, params)
     one = lambda v: np.array([float(v)])  # noqa: E731
-    return Trajectory(scenario.shape, tuple(module.STATE), one(0.0), x0[None].copy(), one(L), one(ldot), one(s1),
+    return Trajectory(scenario.variant, tuple(module.STATE), one(0.0), x0[None].copy(), one(L), one(ldot), one(s1),
                       one(s2), one(minb), one(scenario.integration.dt), OUTCOMES[4], 0, 0, 0.0, reason)

@@ -21,6 +21,8 @@ Trajectory) is in the original variables either way.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +31,11 @@ from types import ModuleType
 import numpy as np
 
 from . import layout
-from .layout import Shape
+from .trajectory import Event, Trajectory
+from .variant import Variant
+
+__all__ = ["AccurateFrame", "ButcherTableau", "Event", "IntegrationOptions", "OptionError", "Trajectory",
+           "compile_seconds_unreported", "integrate", "module_variant"]
 
 OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
 FAILURE_KINDS = ("barrier not positive", "non-finite value", "L increased beyond round-off")
@@ -160,93 +166,6 @@ class IntegrationOptions:
 
 
 @dataclass(frozen=True)
-class Event:
-    """A sub-target switch of the escape strategy: from record ``record`` on (the same
-    time and state as the record before it), the controller steers to ``target``."""
-
-    t: float
-    record: int
-    target: tuple[float, float]
-    kind: str  # "reached" (within the switch radius), "replanned" (after a stall), "through" (a fresh
-    # plan after a carry-through leg) or "search" (a leg the lookahead search chose, ``lookahead``)
-    weight: float = 1.0  # the leg's obstacle weights (xi, xi*, varsigma, varsigma*) over the scenario's
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Recorded run. ``x`` rows follow ``state_names``; scalars are per record."""
-
-    shape: Shape
-    state_names: tuple[str, ...]
-    t: np.ndarray
-    x: np.ndarray
-    lyapunov: np.ndarray
-    lyapunov_dot: np.ndarray
-    sigma1: np.ndarray
-    sigma2: np.ndarray
-    min_barrier: np.ndarray
-    step: np.ndarray
-    outcome: str
-    steps_accepted: int
-    steps_rejected: int
-    t_end: float
-    failure: str = ""  # for left-domain: which barrier and why
-    wall_time: float = 0.0  # the integration itself
-    compile_time: float = 0.0  # numba compile or cache load before it (0 once warm)
-    events: tuple[Event, ...] = ()  # escape: sub-target switches (each starts a new leg)
-    first_target: tuple[float, float] | None = None  # escape: the first leg's sub-target
-    first_weight: float = 1.0  # escape: the first leg's obstacle weights over the scenario's (Event.weight)
-    routes: tuple[tuple[float, tuple[float, float], tuple[tuple[float, float], ...]], ...] = ()  # escape: every
-    # plan as (time, from, corners), the last corner being the target
-
-    def leg_starts(self) -> np.ndarray:
-        """Record index where each leg starts (0 and every event's record)."""
-        return np.array([0, *(e.record for e in self.events)], dtype=int)
-
-    def save(self, path) -> None:  # noqa: ANN001
-        np.savez_compressed(
-            path, t=self.t, x=self.x, lyapunov=self.lyapunov, lyapunov_dot=self.lyapunov_dot,
-            sigma1=self.sigma1, sigma2=self.sigma2, min_barrier=self.min_barrier, step=self.step,
-            state_names=np.array(self.state_names), shape=np.array([self.shape.n, self.shape.q, self.shape.m]),
-            outcome=np.array(self.outcome), failure=np.array(self.failure),
-            counts=np.array([self.steps_accepted, self.steps_rejected]), t_end=np.array(self.t_end),
-            event_t=np.array([e.t for e in self.events], dtype=float),
-            event_record=np.array([e.record for e in self.events], dtype=int),
-            event_target=np.array([e.target for e in self.events], dtype=float).reshape(-1, 2),
-            event_kind=np.array([e.kind for e in self.events], dtype=str),
-            event_weight=np.array([e.weight for e in self.events], dtype=float),
-            first_weight=np.array(self.first_weight),
-            first_target=np.array(self.first_target if self.first_target else (), dtype=float),
-            route_t=np.array([r[0] for r in self.routes], dtype=float),
-            route_points=np.array([p for r in self.routes for p in (r[1], *r[2])], dtype=float).reshape(-1, 2),
-            route_sizes=np.array([1 + len(r[2]) for r in self.routes], dtype=int),
-        )
-
-    @classmethod
-    def load(cls, path) -> Trajectory:  # noqa: ANN001
-        with np.load(path, allow_pickle=False) as z:
-            n, q, m = (int(v) for v in z["shape"])
-            events: tuple[Event, ...] = ()
-            first, routes, first_weight = None, (), 1.0
-            if "event_t" in z.files:
-                weights = z["event_weight"] if "event_weight" in z.files else np.ones(len(z["event_t"]))
-                events = tuple(Event(float(t), int(r), (float(xy[0]), float(xy[1])), str(k), float(w))
-                               for t, r, xy, k, w in zip(z["event_t"], z["event_record"], z["event_target"],
-                                                         z["event_kind"], weights))
-                first_weight = float(z["first_weight"]) if "first_weight" in z.files else 1.0
-                first = tuple(float(v) for v in z["first_target"]) or None
-                ends = np.cumsum(z["route_sizes"])
-                pts = [tuple(map(float, p)) for p in z["route_points"]]
-                routes = tuple((float(t), pts[e - k], tuple(pts[e - k + 1: e]))
-                               for t, k, e in zip(z["route_t"], z["route_sizes"], ends))
-            return cls(Shape(n, q, m), tuple(str(s) for s in z["state_names"]), z["t"], z["x"],
-                       z["lyapunov"], z["lyapunov_dot"], z["sigma1"], z["sigma2"], z["min_barrier"],
-                       z["step"], str(z["outcome"]), int(z["counts"][0]), int(z["counts"][1]),
-                       float(z["t_end"]), str(z["failure"]), events=events, first_target=first,
-                       first_weight=first_weight, routes=routes)
-
-
-@dataclass(frozen=True)
 class AccurateFrame:
     """The integrator's state for ``coordinates = "accurate"``, and the maps to and from it.
 
@@ -302,9 +221,13 @@ def record_bytes(options: IntegrationOptions, values_per_record: int) -> int:
     return options.records_bound * (values_per_record + 1) * 8
 
 
-def check_record_bytes(options: IntegrationOptions, values_per_record: int) -> None:
+def check_record_bytes(options: IntegrationOptions, variant: Variant) -> None:
     """OptionError (record_every) if a run's records could exceed MAX_RECORD_BYTES (moving-obstacle and
-    several-train runs, whose records are wider: every train's state, dL/dt)."""
+    several-train runs, whose records are wider: every train's state, dL/dt; a one-train static run is
+    bounded by MAX_RECORDS alone)."""
+    if not (variant.timed or variant.several):
+        return
+    values_per_record = variant.state_size + len(variant.record_columns)
     need = record_bytes(options, values_per_record)
     if need > MAX_RECORD_BYTES:
         raise OptionError("record_every", f"{options.records_bound:,} records of {values_per_record} values could "
@@ -313,7 +236,7 @@ def check_record_bytes(options: IntegrationOptions, values_per_record: int) -> N
                                           "raise record_every or lower t_final")
 
 
-def _record_buffers(rows: int, nx: int, columns: int = 6) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _record_buffers(rows: int, nx: int, columns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.empty(rows), np.empty((rows, nx)), np.empty((rows, columns))
 
 
@@ -363,50 +286,144 @@ def failure_text(counters: np.ndarray, options: IntegrationOptions, barrier: Cal
     return text + (f" (L rose by {counters[7]:.3e})" if kind == 2 else "")
 
 
-def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target: tuple[float, float],
-              target_radius: float, options: IntegrationOptions = IntegrationOptions(),
-              arrive_without_stopping: bool = False) -> Trajectory:
+
+
+def module_variant(module: ModuleType) -> Variant:
+    """The Variant a generated module was made for (its VARIANT, else its shape constants)."""
+    given = getattr(module, "VARIANT", None)
+    if isinstance(given, Variant):
+        return given
+    timed = bool(getattr(module, "TIMED", getattr(module, "MOVING", False)))
+    trains = tuple(module.TRAINS) if hasattr(module, "TRAINS") else (module.N_TRAILERS,)
+    return Variant(tuple(int(n) for n in trains), int(module.N_ELLIPSES), int(module.N_LINES),
+                   str(getattr(module, "MDT", "exact")), timed)
+
+
+def barrier_label(module: ModuleType, variant: Variant, index: int, train_names: tuple[str, ...] = ()) -> str:
+    """The name of barrier ``index`` of the module's barrier list (per train, then train pairs)."""
+    if not variant.several:
+        return layout.barrier_name(variant.shapes[0], index)
+    names = train_names or tuple(f"train {a + 1}" for a in range(len(variant.trains)))
+    offsets = module.BARRIER_OFFSETS
+    for a, shape in enumerate(variant.shapes):
+        if offsets[a] <= index < offsets[a + 1]:
+            return f"{names[a]}: {layout.barrier_name(shape, index - offsets[a])}"
+    for (a, b), base in zip(module.PAIRS, module.PAIR_BARRIER_OFFSETS):
+        nb = variant.shapes[b].bodies
+        if base <= index < base + variant.shapes[a].bodies * nb:
+            i, j = divmod(index - base, nb)
+            return f"{names[a]} {layout.body_label(i)} vs {names[b]} {layout.body_label(j)}: rectangle distance"
+    return "no single barrier"
+
+
+# ----------------------------------------------------------------------------- compile / cache load
+_WARM: set[tuple[str, str]] = set()  # (module, entry point) already called in this process
+_UNREPORTED: dict[str, float] = {}  # module -> compile/load seconds no run summary has reported yet
+
+
+def _cached_on_disk(entry: object) -> bool | None:
+    """Does numba's cache hold machine code for ``entry`` (its index file exists)? None: cannot tell."""
+    try:
+        return bool(os.path.exists(entry._cache._cache_file._index_path))  # type: ignore[attr-defined]
+    except AttributeError:
+        return None
+
+
+def _compile_notice(variant: Variant) -> str:
+    kind = ", ".join(filter(None, ("several trains" if variant.several else "",
+                                   "moving obstacles" if variant.timed else "")))
+    trains = "-".join(str(n) for n in variant.trains)
+    about = "40" if (variant.several or variant.timed) else "20"
+    return (f"compiling kernels for n={trains} q={variant.q} m={variant.m} {variant.mdt}{f' ({kind})' if kind else ''}"
+            f" (first use of this shape on this machine, ~{about} s; numba caches the result)")
+
+
+def _first_call(module: ModuleType, entry_name: str, variant: Variant, call: Callable[[], None]) -> float:
+    """Run ``call`` (a zero-length run) the first time this process uses ``entry_name`` of ``module``:
+    numba compiles it (one line on stderr says so) or loads its cached machine code. Returns the
+    seconds it took (0 if already warm) and keeps them for the next run summary."""
+    key = (module.__name__, entry_name)
+    if key in _WARM:
+        return 0.0
+    if _cached_on_disk(getattr(module, entry_name)) is False:
+        print(_compile_notice(variant), file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    call()
+    seconds = time.perf_counter() - start
+    _WARM.add(key)
+    _UNREPORTED[module.__name__] = _UNREPORTED.get(module.__name__, 0.0) + seconds
+    return seconds
+
+
+def compile_seconds_unreported(module: ModuleType) -> float:
+    """Compile/load seconds of ``module`` paid in this process since the last call (then 0)."""
+    return _UNREPORTED.pop(module.__name__, 0.0)
+
+
+# ----------------------------------------------------------------------------- the run
+def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target, target_radius,  # noqa: ANN001
+              options: IntegrationOptions = IntegrationOptions(), motion: np.ndarray | None = None,
+              arrive_without_stopping: bool = False, train_names: tuple[str, ...] = ()) -> Trajectory:
     """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``.
 
+    One train: ``target`` is (x, y) and ``target_radius`` a number; several trains: one of each per
+    train. ``motion``: the obstacles' motion vector, for a module with moving obstacles.
     ``arrive_without_stopping``: end as ``converged`` as soon as the tractor is within
-    ``target_radius``, moving or not (one leg of a route, see ``escape``).
+    ``target_radius``, moving or not (one leg of a route, see ``escape``; one-train static only).
     """
-    shape = Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
+    variant = module_variant(module)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
     params = np.ascontiguousarray(params, dtype=np.float64)
-    if x0.shape != (shape.state_size,):
-        raise ValueError(f"state must have {shape.state_size} entries, got {x0.shape}")
+    if x0.shape != (variant.state_size,):
+        raise ValueError(f"state must have {variant.state_size} entries, got {x0.shape}")
     if params.shape != (module.PARAM_SIZE,):
         raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
+    if variant.timed and motion is None:
+        raise ValueError("a module with moving obstacles needs the motion vector")
+    if arrive_without_stopping and (variant.timed or variant.several):
+        raise ValueError("arrive_without_stopping is for one-train runs among static obstacles")
+    check_record_bytes(options, variant)
     tab_a, tab_b = METHODS[options.method].arrays()
-    run, v_tol, w_tol, goal = module.integrate, options.v_tol, options.w_tol, (float(target[0]), float(target[1]))
-    if options.coordinates == "accurate":
-        frame = AccurateFrame.of(module, params)
-        run, x0 = module.integrate_accurate, frame.to_internal(x0)
-        v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
-        goal = (goal[0] - frame.origin[0], goal[1] - frame.origin[1])
+    entry, v_tol, w_tol = "integrate", options.v_tol, options.w_tol
+    frame = None
+    if variant.several:
+        goals: tuple = (np.array([list(map(float, t)) for t in target], dtype=np.float64).reshape(-1, 2),
+                        np.array([float(r) for r in target_radius], dtype=np.float64))
+        if goals[0].shape[0] != len(variant.trains) or goals[1].shape[0] != len(variant.trains):
+            raise ValueError(f"one target and one radius per train ({len(variant.trains)}) are needed")
+        goals = (np.array([0, *np.cumsum([s.state_size for s in variant.shapes])], dtype=np.int64), *goals)
+    else:
+        goals = (float(target[0]), float(target[1]), float(target_radius))
+        if options.coordinates == "accurate" and "accurate" in variant.coordinates:
+            frame = AccurateFrame.of(module, params)
+            entry, x0 = "integrate_accurate", frame.to_internal(x0)
+            v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
+            goals = (goals[0] - frame.origin[0], goals[1] - frame.origin[1], goals[2])
+    run = getattr(module, entry)
+    data = (params, np.ascontiguousarray(motion, dtype=np.float64)) if variant.timed else (params,)
+    tail = (1.0 if arrive_without_stopping else 0.0,) if not (variant.timed or variant.several) else ()
     record_dt = options.dt * options.record_every
-    counters = np.zeros(16)
-    # A zero-length run first, so numba's compile or cache load is not counted as run time.
-    start = time.perf_counter()
-    run(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
-        options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1,
-        *_record_buffers(2, shape.state_size), counters, 0.0)
-    compile_time = time.perf_counter() - start
+    columns = len(variant.record_columns)
+
+    def zero_length() -> None:
+        run(x0, *data, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol, options.l_atol,
+            *(goals if variant.several else (0.0, 0.0, 0.0)), v_tol, w_tol, options.stall_time, 1,
+            *_record_buffers(2, variant.state_size, columns), np.zeros(16), *tail)
+
+    compile_time = _first_call(module, entry, variant, zero_length)
 
     def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
-        run(x, params, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt,
-            options.l_rtol, options.l_atol, goal[0], goal[1], float(target_radius),
-            v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s, counters,
-            1.0 if arrive_without_stopping else 0.0)
+        run(x, *data, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
+            options.l_atol, *goals, v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s,
+            counters, *tail)
 
-    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, 6, options.records_bound)
-    if options.coordinates == "accurate":
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, columns, options.records_bound)
+    if frame is not None:
         rec_x = frame.to_original(rec_x)  # records are shown in the original variables
-    outcome = OUTCOMES[int(counters[3])]
-    failure = failure_text(counters, options, lambda index: layout.barrier_name(shape, index))
-    return Trajectory(shape, tuple(module.STATE), rec_t, rec_x,
-                      rec_s[:, 0].copy(), rec_s[:, 1].copy(), rec_s[:, 2].copy(),
-                      rec_s[:, 3].copy(), rec_s[:, 4].copy(), rec_s[:, 5].copy(),
-                      outcome, int(counters[0]), int(counters[1]), float(counters[5]), failure, wall,
-                      compile_time)
+    failure = failure_text(counters, options, lambda index: barrier_label(module, variant, index, train_names))
+    names = tuple(getattr(module, "STATE", ())) or tuple(
+        f"{name}[{a}]" for a, s in enumerate(variant.shapes) for name in layout.state_names(s.n))
+    return Trajectory.from_records(variant, names, rec_t, rec_x, rec_s, outcome=OUTCOMES[int(counters[3])],
+                                   steps_accepted=int(counters[0]), steps_rejected=int(counters[1]),
+                                   t_end=float(counters[5]), failure=failure, wall_time=wall,
+                                   compile_time=compile_time)

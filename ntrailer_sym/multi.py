@@ -56,6 +56,21 @@ class MultiScenario:
     def m(self) -> int:
         return len(self.trains[0].lines)
 
+    # the scene interface: what the runtime reads of any scene (shared parts from the first train)
+    def train_scenario(self, k: int) -> Scenario:
+        return self.trains[k]
+
+    @property
+    def variant(self):  # noqa: ANN201
+        from .variant import Variant
+        return Variant(self.shapes, self.q, self.m, self.mdt)
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        if name in ("workspace", "ellipses", "lines", "motions", "motion_control", "escape", "is_moving",
+                    "ellipse_array", "line_array", "description"):
+            return getattr(self.trains[0], name)
+        raise AttributeError(name)
+
     def state_offsets(self) -> np.ndarray:
         sizes = [t.shape.state_size for t in self.trains]
         return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)

@@ -8,22 +8,9 @@ paper's pure LbCS (whatever the file's ``[escape]`` table says) and with the esc
 
     scenario | outcome | time to converge | smallest true clearance | largest L-dot deviation | wall time
 
-What is verified (``verify``), without using the barrier functions for the geometry:
-
-* convergence: outcome ``converged`` (tractor within the target radius with |v|, |omega| below
-  the tolerances); for a scenario with a parking bay (two lines whose ``note`` starts with
-  "parking bay") also that the tractor's protective rectangle lies between the two bay lines;
-* collision-freedom: ``geometry.trajectory_clearance`` (true Euclidean distances between the
-  actual rectangles of every body, with clearances eps1 and eps2, and every ellipse, segment and
-  the workspace walls) at every record, plus a bound for the motion between records: if no point
-  of any rectangle moves more than d_k between records k and k+1 (the largest corner
-  displacement; for a rigid motion the displacement of a point is affine in the point, so a
-  corner is the worst), the clearance in between is at least (c_k + c_{k+1} - d_k) / 2 (first
-  order in the step: within one record the bodies turn by at most ~omega_max dt);
-* Lyapunov facts: L never rises between records beyond round-off (the integrator's own
-  tolerance l_rtol |L| + l_atol; for an escape run within each leg, since a sub-target switch
-  changes the target in L), and L-dot = -delta1 v^2 - delta2 omega^2 at every record
-  (largest relative deviation, scaled by max(1, |target|)).
+Each run is verified by ``verify.verify`` (convergence, the parking bay where there is one, true
+clearance of every body at every record and a bound between records, L non-increasing within each
+leg, the L-dot identity), without using the barrier functions for the geometry.
 
 The random obstacle sizes (and Scenario 3's random positions) in the scenario files were drawn with
 ``random_sizes`` and ``random_band_ellipses`` below; ``tests/test_scenarios.py`` checks that the
@@ -37,15 +24,15 @@ import json
 import math
 import sys
 import time
-import tomllib
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from . import geometry, layout, resources, runner
+from . import resources, runner
 from .integrate import Trajectory
 from .scenario import Scenario, ScenarioError, load
+from .verify import verify
 
 SCENARIO_DIR = resources.scenarios_dir()
 DEFAULT_SCENARIOS = ("scenario1", "scenario2", "scenario3")
@@ -99,130 +86,6 @@ def random_band_ellipses(seed: int, count: int, start: tuple[float, float], targ
     return out
 
 
-# ----------------------------------------------------------------------------- verification
-def robot_geometry(scenario: Scenario) -> geometry.RobotGeometry:
-    rb = scenario.robot
-    return geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-
-
-def clearance(scenario: Scenario, trajectory: Trajectory) -> geometry.TrajectoryClearance:
-    """True clearance of every body rectangle against every obstacle and the walls, per record."""
-    return geometry.trajectory_clearance(trajectory.x, robot_geometry(scenario), scenario.ellipse_array(),
-                                         scenario.line_array(), *scenario.workspace)
-
-
-def record_motion(scenario: Scenario, trajectory: Trajectory, chunk: int = 4096) -> np.ndarray:
-    """(T-1,) largest displacement of any rectangle corner between consecutive records."""
-    g = robot_geometry(scenario)
-    x = trajectory.x
-    out = np.empty(max(len(x) - 1, 0))
-    for start in range(0, len(out), chunk):
-        stop = min(start + chunk, len(out))
-        corners = geometry.body_rectangles(x[start: stop + 1], g.lengths, g.half_length, g.half_width)
-        d = np.linalg.norm(np.diff(corners, axis=0), axis=-1)  # (k, nb, 4)
-        out[start:stop] = d.reshape(d.shape[0], -1).max(axis=1)
-    return out
-
-
-def bay_lines(scenario: Scenario) -> tuple[int, int] | None:
-    """Indices of the two segments whose ``note`` starts with "parking bay", read from the file."""
-    try:
-        data = tomllib.loads(Path(scenario.source).read_text())
-    except (OSError, tomllib.TOMLDecodeError):
-        return None
-    idx = [k for k, seg in enumerate(data.get("lines", []))
-           if str(seg.get("note", "")).lower().startswith(BAY_NOTE)]
-    if len(idx) != 2:
-        return None
-    return idx[0], idx[1]
-
-
-def inside_bay(scenario: Scenario, state: np.ndarray, bay: tuple[int, int]) -> dict:
-    """Is the tractor's protective rectangle strictly between the two bay lines?
-
-    Between = every corner lies on the inner side of both lines' supporting lines (the side of
-    the other line's midpoint) and projects inside both segments' extent.
-    """
-    g = robot_geometry(scenario)
-    corners = geometry.body_rectangles(np.asarray(state, float), g.lengths, g.half_length, g.half_width)[0]
-    segs = scenario.line_array()[list(bay)]
-    margins, within = [], []
-    for k in range(2):
-        a, b = segs[k, :2], segs[k, 2:]
-        other_mid = 0.5 * (segs[1 - k, :2] + segs[1 - k, 2:])
-        d = (b - a) / np.linalg.norm(b - a)
-        nrm = np.array([-d[1], d[0]])
-        if np.dot(other_mid - a, nrm) < 0:
-            nrm = -nrm
-        margins.append(float(np.min((corners - a) @ nrm)))          # > 0: inner side
-        proj = (corners - a) @ d
-        within.append(bool(np.all(proj >= 0.0) and np.all(proj <= np.linalg.norm(b - a))))
-    return {"inside": bool(min(margins) > 0.0 and all(within)), "margin_to_bay_lines": min(margins),
-            "within_bay_length": all(within), "bay_lines": list(bay)}
-
-
-def verify(scenario: Scenario, trajectory: Trajectory, summary: dict | None = None) -> dict:
-    """The three facts of a run (convergence, collision-freedom, Lyapunov), as plain numbers."""
-    return verify_details(scenario, trajectory, summary)[0]
-
-
-def verify_details(scenario: Scenario, trajectory: Trajectory, summary: dict | None = None
-                   ) -> tuple[dict, geometry.TrajectoryClearance, np.ndarray]:
-    """``verify``'s row, the per-record clearance and the per-interval motion ``record_motion``."""
-    summary = summary or runner.summarize(scenario, trajectory)
-    x_final = trajectory.x[-1]
-    tc = clearance(scenario, trajectory)
-    motion = record_motion(scenario, trajectory)
-    c = tc.per_record
-    between = 0.5 * (c[:-1] + c[1:] - motion) if len(motion) else c.copy()
-    k_between = int(np.argmin(between)) if len(between) else 0
-    opts = scenario.integration
-    L = trajectory.lyapunov
-    rises = runner.leg_rises(trajectory)  # an escape run's sub-target switches start a new L
-    allowed = opts.l_rtol * np.abs(L[:-1]) + opts.l_atol
-    d1, d2 = scenario.control.delta1, scenario.control.delta2
-    target = -d1 * trajectory.x[:, -2] ** 2 - d2 * trajectory.x[:, -1] ** 2
-    dev = np.abs(trajectory.lyapunov_dot - target) / np.maximum(1.0, np.abs(target))
-    where = tc.kind if tc.kind == geometry.KIND_WORKSPACE else f"{tc.kind} {tc.index + 1}"
-    result = {
-        "scenario": scenario.name,
-        "outcome": trajectory.outcome,
-        "failure": trajectory.failure,
-        "converged": trajectory.outcome == "converged",
-        "time_to_converge": trajectory.t_end if trajectory.outcome == "converged" else None,
-        "final_distance": summary["final_distance"],
-        "target_radius": scenario.target_radius,
-        "final_v": float(x_final[-2]),
-        "final_omega": float(x_final[-1]),
-        "records": int(len(trajectory.t)),
-        "record_interval_max": float(np.max(np.diff(trajectory.t))) if len(trajectory.t) > 1 else 0.0,
-        "min_clearance": float(tc.minimum),
-        "min_clearance_at": {"t": float(trajectory.t[tc.record]), "record": int(tc.record),
-                             "body": layout.body_label(tc.body), "against": where},
-        "collision_free_at_records": bool(np.all(c > 0.0)),
-        "max_motion_between_records": float(motion.max()) if len(motion) else 0.0,
-        "min_clearance_between_records_bound": float(between[k_between]) if len(between) else float(c[0]),
-        "collision_free_between_records": bool(np.all(between > 0.0)),
-        "L_start": float(L[0]),
-        "L_end": float(L[-1]),
-        "L_max_rise": float(rises.max(initial=0.0)),
-        "L_rises_beyond_roundoff": int(np.sum(rises > allowed)),
-        "L_non_increasing": bool(np.all(rises <= allowed)),
-        "Ldot_max_rel_deviation": float(dev.max()),
-        "wall_time": trajectory.wall_time,
-        "strategy": summary.get("strategy", "pure LbCS"),
-        "legs": len(trajectory.events) + 1,
-    }
-    bay = bay_lines(scenario)
-    if bay is not None:
-        result["parked"] = inside_bay(scenario, x_final, bay)
-    result["ok"] = bool(result["converged"] and result["collision_free_at_records"]
-                        and result["collision_free_between_records"] and result["L_non_increasing"]
-                        and result["Ldot_max_rel_deviation"] < 1e-9
-                        and (bay is None or result["parked"]["inside"]))
-    return result, tc, motion
-
-
 # ----------------------------------------------------------------------------- command line
 def scenario_path(name: str) -> Path:
     """A path to a TOML file, or a bundled scenario's name (``scenario2``)."""
@@ -271,13 +134,11 @@ def run_one(path: Path, out: Path | None, *, plots_fmt: str | None, animate: boo
     sc = load(path)
     sc = replace(sc, escape=replace(sc.escape, enabled=escape))
     module = runner.kernels_for(sc)
-    # compile (or load numba's cache) outside the timed run
-    runner.run(replace(sc, escape=replace(sc.escape, enabled=False)),
-               options=replace(sc.integration, t_final=sc.integration.dt), module=module)
     started = time.perf_counter()
     result = runner.run(sc, module=module)
     row = verify(sc, result.trajectory, result.summary)
-    row["total_time"] = time.perf_counter() - started  # integration (+ route planning) + independent checks
+    row["total_time"] = time.perf_counter() - started  # compile/load, integration, planning, independent checks
+    row["compile_time"] = result.summary.compile_time
     if escape:
         row["scenario"] = f"{sc.name} + escape ({row['legs']} legs)"
     if out is not None:

@@ -1,57 +1,181 @@
-"""One scenario run: scenario -> kernels -> guarded integration -> summary.
+"""One run of any scene: scenario -> kernels -> guarded integration (or the escape strategy) -> summary.
 
-Shared by ``ntrailer run``, the sweeps and the scenario reproductions.
+Shared by ``ntrailer run``, the bundled runs, the sweeps and the scenario reproductions. A
+one-train scene among static obstacles runs the escape strategy when its ``[escape]`` table
+enables it (``escape.run``); several trains and moving obstacles run the paper's pure LbCS,
+and the summary says why escape was not used.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
-from . import kernels, steering
-from .check import ldot_deviation
-from .integrate import IntegrationOptions, Trajectory, integrate
-from .scenario import Scenario
+from . import kernels, steering, verify
+from .integrate import IntegrationOptions, Trajectory, compile_seconds_unreported, integrate
+
+ESCAPE_NOT_USED = {
+    "several": "several trains (routes are planned per train only for one train so far)",
+    "timed": "moving obstacles (the route planner plans on a static map)",
+}
+
+
+@dataclass(frozen=True)
+class TrainOutcome:
+    """Where one train ended and how it got there."""
+
+    name: str
+    trailers: int
+    status: str  # arrived (within its radius, stopped), stopped (elsewhere) or moving
+    final_distance: float
+    final_v: float
+    final_omega: float
+    path_length: float
+    steering: dict  # steering.steering_report of its tractor
+
+    def as_dict(self) -> dict:
+        return {"train": self.name, "n": self.trailers, "status": self.status,
+                "final_distance": self.final_distance, "final_v": self.final_v, "final_omega": self.final_omega,
+                "path_length": self.path_length, **self.steering}
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What summary.json says about a run (``as_dict``); item access reads its keys."""
+
+    scenario: str
+    source: str
+    variant: Any  # variant.Variant
+    outcome: str
+    failure: str
+    time: float
+    trains: tuple[TrainOutcome, ...]
+    min_barrier: float
+    L_start: float
+    L_end: float
+    L_max_rise: float
+    Ldot_max_rel_deviation: float
+    steps_accepted: int
+    steps_rejected: int
+    records: int
+    wall_time: float  # the integration (all legs)
+    compile_time: float  # numba compile or cache load of the kernels, paid in this process for this run
+    total_time: float  # the whole run: compile/load, integration, planning and searches
+    strategy: str  # "escape" or "pure LbCS"
+    escape: dict | None  # escape.EscapeReport.as_dict, or why escape was not used
+    events: tuple = ()
+    motion: dict | None = None  # moving obstacles: largest dL/dt and the compensation (kappa, eps)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def time_to_converge(self) -> float | None:
+        return self.time if self.outcome == "converged" else None
+
+    def as_dict(self) -> dict:
+        v = self.variant
+        lead = self.trains[0]
+        if v.several:
+            shape: dict = {"trains": list(v.trains), "q": v.q, "m": v.m, "mdt": v.mdt}
+        else:
+            shape = {"n": v.trains[0], "q": v.q, "m": v.m, "mdt": v.mdt}
+        out = {
+            "scenario": self.scenario, "source": self.source, "shape": shape,
+            "outcome": self.outcome, "failure": self.failure, "time": self.time,
+            "time_to_converge": self.time_to_converge,
+        }
+        if not v.several:  # one train: its outcome at the top level, as always
+            out.update({"final_distance": lead.final_distance, "final_v": lead.final_v,
+                        "final_omega": lead.final_omega})
+        out.update({"min_barrier": self.min_barrier, "L_start": self.L_start, "L_end": self.L_end,
+                    "L_max_rise": self.L_max_rise, "Ldot_max_rel_deviation": self.Ldot_max_rel_deviation})
+        if not v.several:
+            out.update({"path_length": lead.path_length, **lead.steering})
+        else:
+            out["trains"] = [t.as_dict() for t in self.trains]
+        out.update({"steps_accepted": self.steps_accepted, "steps_rejected": self.steps_rejected,
+                    "records": self.records, "wall_time": self.wall_time, "compile_time": self.compile_time,
+                    "total_time": self.total_time, "strategy": self.strategy, "escape": self.escape,
+                    "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind,
+                                "weight": e.weight} for e in self.events]})
+        if self.motion is not None:
+            out.update({"moving": True, **self.motion})
+        out.update(self.extra)
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        return self.as_dict()[key]
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.as_dict().get(key, default)
 
 
 @dataclass(frozen=True)
 class RunResult:
-    scenario: Scenario
+    scenario: Any  # the scene that ran
     trajectory: Trajectory
-    summary: dict
+    summary: Summary
 
 
-def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
-    if scenario.is_moving:  # time-dependent kernels (moving_codegen)
-        from . import moving_run
-        return moving_run.kernels_for(scenario, generate_missing=generate_missing, quiet=quiet)
-    shape = scenario.shape
-    return kernels.load(shape.n, shape.q, shape.m, scenario.mdt, generate_missing=generate_missing, quiet=quiet)
+def kernels_for(scenario: Any, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
+    """The kernel module of the scene's variant (generated on demand)."""
+    v = scenario.variant
+    if v.several:
+        from . import multi_kernels
+        return multi_kernels.load(v.trains, v.q, v.m, v.mdt, quiet=quiet)
+    if v.timed:
+        from . import moving_kernels
+        return moving_kernels.load(v.trains[0], v.q, v.m, v.mdt, generate_missing=generate_missing, quiet=quiet)
+    return kernels.load(v.trains[0], v.q, v.m, v.mdt, generate_missing=generate_missing, quiet=quiet)
 
 
-def run(scenario: Scenario, *, options: IntegrationOptions | None = None,
+def train_names(scenario: Any) -> tuple[str, ...]:
+    return tuple(str(getattr(t, "name", "") or f"train {k + 1}") for k, t in enumerate(scenario.trains))
+
+
+def escape_not_used(scenario: Any) -> str | None:
+    """Why the escape strategy does not apply to this scene (None: it does)."""
+    v = scenario.variant
+    if v.several:
+        return ESCAPE_NOT_USED["several"]
+    if v.timed:
+        return ESCAPE_NOT_USED["timed"]
+    return None
+
+
+def run(scenario: Any, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> RunResult:
-    """One run: with ``scenario.escape.enabled`` (the default) the escape strategy of
-    ``escape`` (route, legs, replans), else the paper's pure LbCS, one integration.
-    Moving obstacles go to ``moving_run`` (LbCS with the moving-obstacle controllers; the
-    escape strategy plans on a static map, so it is not used there)."""
-    if scenario.is_moving:
-        from . import moving_run
-        return moving_run.run(scenario, options=options, module=module)
+    """One run: the escape strategy (``escape.run``) for a one-train scene among static obstacles
+    whose ``[escape]`` enables it, else the paper's pure LbCS, one integration of the joint controller."""
+    started = time.perf_counter()
     module = module or kernels_for(scenario)
     options = options or scenario.integration
-    if scenario.escape.enabled:
+    wanted = bool(getattr(getattr(scenario, "escape", None), "enabled", False))
+    why_not = escape_not_used(scenario)
+    report: dict | None = None
+    if wanted and why_not is None:
         from . import escape
-        traj, report = escape.run(scenario, module, options)
-        return RunResult(scenario, traj, summarize(scenario, traj, report.as_dict()))
-    traj = integrate(module, scenario.initial_state(), scenario.params(), target=scenario.target,
-                     target_radius=scenario.target_radius, options=options)
-    return RunResult(scenario, traj, summarize(scenario, traj))
+        traj, esc = escape.run(scenario, module, options)
+        report = esc.as_dict()
+    else:
+        trains = [scenario.train_scenario(k) for k in range(len(scenario.trains))]
+        several = scenario.variant.several
+        traj = integrate(module, scenario.initial_state(), scenario.params(),
+                         target=[t.target for t in trains] if several else trains[0].target,
+                         target_radius=[t.target_radius for t in trains] if several else trains[0].target_radius,
+                         options=options, motion=scenario.motion_vector() if scenario.variant.timed else None,
+                         train_names=train_names(scenario))
+        if wanted:
+            report = {"used": False, "note": f"escape: not used: {why_not}"}
+    compile_time = compile_seconds_unreported(module)
+    return RunResult(scenario, traj, summarize(scenario, traj, report, compile_time=compile_time,
+                                               total_time=time.perf_counter() - started))
 
 
 def leg_rises(traj: Trajectory) -> np.ndarray:
@@ -62,44 +186,42 @@ def leg_rises(traj: Trajectory) -> np.ndarray:
     return rises
 
 
-def summarize(scenario: Scenario, traj: Trajectory, escape: dict | None = None) -> dict:
-    final = traj.x[-1]
-    dist = math.hypot(final[0] - scenario.target[0], final[1] - scenario.target[1])
-    xy = traj.x[:, :2]
-    path = float(np.sum(np.hypot(*np.diff(xy, axis=0).T))) if len(xy) > 1 else 0.0
-    d1, d2 = scenario.control.delta1, scenario.control.delta2
-    ldot_target = -d1 * traj.x[:, -2] ** 2 - d2 * traj.x[:, -1] ** 2
-    steer = steering.steering_report(traj.t, traj.x[:, -2], traj.x[:, -1], scenario.robot.tractor_length,
-                                     scenario.limits.phi_max)
-    return {
-        "scenario": scenario.name,
-        "source": scenario.source,
-        "shape": {"n": traj.shape.n, "q": traj.shape.q, "m": traj.shape.m, "mdt": scenario.mdt},
-        "outcome": traj.outcome,
-        "failure": traj.failure,
-        "time": traj.t_end,
-        "time_to_converge": traj.t_end if traj.outcome == "converged" else None,
-        "final_distance": dist,
-        "final_v": float(final[-2]),
-        "final_omega": float(final[-1]),
-        "min_barrier": float(np.min(traj.min_barrier)),
-        "L_start": float(traj.lyapunov[0]),
-        "L_end": float(traj.lyapunov[-1]),
-        "L_max_rise": float(np.max(leg_rises(traj), initial=0.0)),  # within legs
-        # |L-dot - target| / max(|target|, 1), the measure `ntrailer check` uses (check.ldot_deviation)
-        "Ldot_max_rel_deviation": float(np.max(ldot_deviation(traj.lyapunov_dot, ldot_target))),
-        "path_length": path,
-        **steer,
-        "steps_accepted": traj.steps_accepted,
-        "steps_rejected": traj.steps_rejected,
-        "records": int(len(traj.t)),
-        "wall_time": traj.wall_time,
-        "compile_time": traj.compile_time,
-        "strategy": "escape" if escape is not None else "pure LbCS",
-        "escape": escape,
-        "events": [{"t": e.t, "record": e.record, "target": list(e.target), "kind": e.kind, "weight": e.weight}
-                   for e in traj.events],
-    }
+def train_outcomes(scenario: Any, traj: Trajectory) -> tuple[TrainOutcome, ...]:
+    opts = scenario.integration
+    names = train_names(scenario)
+    out = []
+    for a in range(len(scenario.trains)):
+        train = scenario.train_scenario(a)
+        xa = traj.train_states(a)
+        final = xa[-1]
+        dist = math.hypot(final[0] - train.target[0], final[1] - train.target[1])
+        slow = abs(final[-2]) < opts.v_tol and abs(final[-1]) < opts.w_tol
+        status = "arrived" if slow and dist <= train.target_radius else ("stopped" if slow else "moving")
+        path = float(np.sum(np.hypot(*np.diff(xa[:, :2], axis=0).T))) if len(xa) > 1 else 0.0
+        steer = steering.steering_report(traj.t, xa[:, -2], xa[:, -1], train.robot.tractor_length,
+                                         train.limits.phi_max)
+        out.append(TrainOutcome(names[a], train.robot.trailers, status, dist, float(final[-2]), float(final[-1]),
+                                path, steer))
+    return tuple(out)
+
+
+def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, compile_time: float | None = None,
+              total_time: float | None = None) -> Summary:
+    motion = None
+    if traj.variant.timed:
+        mc = scenario.motion_control
+        motion = {"dLdt_max": float(np.max(traj.lyapunov_t)), "compensation": {"kappa": mc.kappa, "eps": mc.eps}}
+    used = escape is not None and escape.get("used", True)
+    return Summary(
+        scenario=scenario.name, source=scenario.source, variant=traj.variant, outcome=traj.outcome,
+        failure=traj.failure, time=traj.t_end, trains=train_outcomes(scenario, traj),
+        min_barrier=float(np.min(traj.min_barrier)), L_start=float(traj.lyapunov[0]),
+        L_end=float(traj.lyapunov[-1]), L_max_rise=float(np.max(leg_rises(traj), initial=0.0)),
+        Ldot_max_rel_deviation=float(np.max(verify.ldot_deviation(scenario, traj))),
+        steps_accepted=traj.steps_accepted, steps_rejected=traj.steps_rejected, records=int(len(traj.t)),
+        wall_time=traj.wall_time, compile_time=traj.compile_time if compile_time is None else compile_time,
+        total_time=traj.wall_time if total_time is None else total_time,
+        strategy="escape" if used else "pure LbCS", escape=escape, events=traj.events, motion=motion)
 
 
 def _steering_text(summary: dict) -> str:
@@ -112,32 +234,40 @@ def _steering_text(summary: dict) -> str:
     return text
 
 
-def one_line(summary: dict) -> str:
-    extra = f" ({summary['failure']})" if summary["failure"] else ""
-    esc = summary.get("escape")
+def one_line(summary: Summary | dict) -> str:
+    """``<name>: <outcome>[ (why)] at t=...``: the run in one line (what ``ntrailer run`` prints)."""
+    s = summary.as_dict() if isinstance(summary, Summary) else summary
+    extra = f" ({s['failure']})" if s["failure"] else ""
+    esc = s.get("escape")
     tail = ""  # after the figures, so that the line still starts "<name>: <outcome>[ (why)] at t="
-    if esc and summary["outcome"] != "no-route":
+    if esc and not esc.get("used", True):
+        tail = f" [{esc['note']}]"
+    elif esc and s["outcome"] != "no-route":
         from .escape import DIRECT_NOTE
         direct = " (the paper's direct run)" if esc.get("note") == DIRECT_NOTE else ""
         tail = (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}{direct}, {esc['replans']} replans, "
                 f"route planned in {1e3 * esc['planning_time']:.0f} ms]")
-    return (f"{summary['scenario']}: {summary['outcome']}{extra} at t={summary['time']:.2f} s, "
-            f"distance to target {summary['final_distance']:.3g}, smallest barrier {summary['min_barrier']:.3g}"
-            + _steering_text(summary) +
-            f", steps {summary['steps_accepted']} accepted / {summary['steps_rejected']} rejected, "
-            f"wall {summary['wall_time']:.2f} s"
-            + (f" (+{summary['compile_time']:.1f} s numba compile/load)" if summary["compile_time"] > 0.05 else "")
-            + tail)
+    if "trains" in s:
+        where = "; " + ", ".join(f"{r['train']} {r['status']} ({r['final_distance']:.3g} from target)"
+                                 for r in s["trains"]) + ";"
+    else:
+        where = f", distance to target {s['final_distance']:.3g},"
+    compile_text = f" (+{s['compile_time']:.0f} s compile)" if s["compile_time"] > 1.0 else ""
+    return (f"{s['scenario']}: {s['outcome']}{extra} at t={s['time']:.2f} s{where} "
+            f"smallest barrier {s['min_barrier']:.3g}" + _steering_text(s) +
+            f", steps {s['steps_accepted']} accepted / {s['steps_rejected']} rejected, "
+            f"wall {s['wall_time']:.2f} s{compile_text}" + tail)
 
 
 def write_outputs(result: RunResult, out_dir: Path) -> tuple[Path, Path]:
     """trajectory.npz and summary.json in ``out_dir``, written whole or not at all."""
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     npz, js = out_dir / "trajectory.npz", out_dir / "summary.json"
     tmp_npz = out_dir / "trajectory.tmp.npz"
     result.trajectory.save(tmp_npz)
     tmp_npz.replace(npz)
     tmp_js = out_dir / "summary.json.tmp"
-    tmp_js.write_text(json.dumps(result.summary, indent=2) + "\n")
+    tmp_js.write_text(json.dumps(result.summary.as_dict(), indent=2) + "\n")
     tmp_js.replace(js)
     return npz, js

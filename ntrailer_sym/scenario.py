@@ -177,6 +177,29 @@ class Scenario:
     def ellipse_array(self) -> np.ndarray:
         return np.array([(*e.centre, *e.semi_axes) for e in self.ellipses], dtype=float).reshape(-1, 4)
 
+    # the scene interface (a scene of one train): what the runtime reads of any scene
+    @property
+    def trains(self) -> tuple[Scenario, ...]:
+        return (self,)
+
+    def train_scenario(self, k: int) -> Scenario:
+        if k != 0:
+            raise IndexError(f"a one-train scenario has no train {k}")
+        return self
+
+    @property
+    def variant(self):  # noqa: ANN201
+        from .variant import Variant
+        return Variant.single(self.robot.trailers, len(self.ellipses), len(self.lines), self.mdt,
+                              timed=self.is_moving)
+
+    def state_offsets(self) -> np.ndarray:
+        return np.array([0, self.shape.state_size], dtype=np.int64)
+
+    def motion_vector(self) -> np.ndarray:
+        from .moving import motion_vector
+        return motion_vector(self.motions or (None,) * (len(self.ellipses) + len(self.lines)), self.motion_control)
+
     def line_array(self) -> np.ndarray:
         return np.array([(*s.start, *s.end) for s in self.lines], dtype=float).reshape(-1, 4)
 
