@@ -68,13 +68,13 @@ scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summa
 	$(PYTHON) -m ntrailer_sym.reproduce
 
 moving: $(ENV_READY)  ## the bundled moving-obstacle scenarios, verified, with figures (docs/moving_obstacles.md)
-	$(PYTHON) -m ntrailer_sym.moving_run
+	$(PYTHON) -m ntrailer_sym.bundled moving
 
 moving-animate: $(ENV_READY)  ## the same, with an animation per scenario
-	$(PYTHON) -m ntrailer_sym.moving_run --animate
+	$(PYTHON) -m ntrailer_sym.bundled moving --animate
 
 trains: $(ENV_READY)  ## the bundled several-trains scenarios, verified, with figures (docs/trains.md)
-	$(PYTHON) -m ntrailer_sym.multi_run
+	$(PYTHON) -m ntrailer_sym.bundled trains
 
 fields: $(ENV_READY)  ## escape benchmark on random scenes -> out/fields (SEEDS=3 per family, level and n)
 	$(NTRAILER) fields --out out/fields --seeds $(SEEDS)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from ntrailer_sym import multi, multi_run, runner, scenario  # noqa: E402
+from ntrailer_sym import multi, runner, scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN_TABLES = ("robot", "start", "target", "limits", "control", "convergence")
@@ -41,10 +41,10 @@ def main() -> int:
               for t in (runner.run(single, module=module).trajectory for _ in range(7)))
     ms = two_trains()
     opts = replace(ms.integration, t_final=t_final)
-    mmod = multi_run.kernels_for(ms, quiet=True)
-    multi_run.run(ms, options=multi_run.quick_options(ms), module=mmod)
+    mmod = runner.kernels_for(ms, quiet=True)
+    runner.run(ms, options=replace(opts, t_final=opts.dt), module=mmod)  # compile or load outside the timing
     two = min(t.wall_time / (t.steps_accepted + t.steps_rejected)
-              for t in (multi_run.run(ms, options=opts, module=mmod).trajectory for _ in range(7)))
+              for t in (runner.run(ms, options=opts, module=mmod).trajectory for _ in range(7)))
     print(f"one train (scenario 1, n=4, q=8, m=4): {one * 1e6:.2f} us per RK4 step")
     print(f"two trains (n=4,4, same obstacles):   {two * 1e6:.2f} us per RK4 step")
     print(f"ratio: {two / one:.2f} (issue's bound: 4)")

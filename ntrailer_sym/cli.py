@@ -103,25 +103,22 @@ def cmd_gen(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from . import multi, scenario  # no SymPy or numba import until the input has passed every check
+    from . import scenario  # no SymPy or numba import until the input has passed every check
+    from .integrate import OptionError, check_record_bytes
 
-    if multi.is_multi(scenario.read_toml(args.scenario)):  # several trains (docs/trains.md)
-        return _run_trains(args)
     sc = scenario.load(args.scenario)
     changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
     if changes:  # held to exactly the rules of the file's [integration] table
         sc = scenario.override_integration(sc, {"t_final": "--t-final", "dt": "--dt"}, **changes)
     out = output_folder(args.out)
+    try:  # wider records (several trains, moving obstacles) have their own bound, checked before any work
+        check_record_bytes(sc.integration, sc.variant)
+    except OptionError as err:
+        raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     from . import runner
 
-    if sc.is_moving:  # its records are wider: their bound is checked before any work
-        from .integrate import OptionError, check_record_bytes
-        try:
-            check_record_bytes(sc.integration, sc.shape.state_size + 7)
-        except OptionError as err:
-            raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     module = runner.kernels_for(sc)
-    if not sc.is_moving:  # the first-step test uses the static integrator
+    if not (sc.variant.timed or sc.variant.several):  # the first-step test uses the one-train static integrator
         scenario.check_first_step(sc, module)
     try:  # made now, after every check, so that refused input leaves nothing behind
         out.mkdir(parents=True, exist_ok=True)
@@ -129,65 +126,21 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise InputError(f"{scenario.display_path(args.out)}: --out: cannot create: {err.strerror or err}") from None
     result = runner.run(sc, module=module)
     try:
-        npz, js = runner.write_outputs(result, out)
-        written = [npz, js]
+        written = list(runner.write_outputs(result, out))
         if args.plot or args.animate:
             from . import plots
-            figures = plots
-            if sc.is_moving:  # obstacles drawn where they are in time
-                from . import moving_plots as figures
             if args.plot:
-                written += figures.write_figures(sc, result.trajectory, out, fmt=args.format)
+                written += plots.write_figures(sc, result.trajectory, out, fmt=args.format)
             if args.animate:
-                written.append(figures.write_animation(sc, result.trajectory, out / plots.animation_filename()))
+                written.append(plots.write_animation(sc, result.trajectory, out / plots.animation_filename()))
     except OSError as err:
         raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
     print(runner.one_line(result.summary))
     if args.verbose:
-        print(json.dumps(result.summary, indent=2))
+        print(json.dumps(result.summary.as_dict(), indent=2))
         for path in written:
             print(f"wrote {path}")
-    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
-
-
-def _run_trains(args: argparse.Namespace) -> int:
-    from dataclasses import replace
-
-    from . import multi, multi_plots, multi_run, plots, runner, scenario
-    from .integrate import OptionError, check_record_bytes
-
-    ms = multi.load_multi(args.scenario)
-    options = ms.integration
-    changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
-    if changes:  # held to the rules of the file's [integration] table, as for one train
-        flags = {"t_final": "--t-final", "dt": "--dt"}
-        try:
-            options = replace(options, **changes)
-        except OptionError as err:
-            where = f"integration.{err.field}"
-            if err.field in flags:
-                where = f"{flags[err.field]} ({where})"
-            raise InputError(f"{scenario.display_path(args.scenario)}: {where}: {err.reason}") from None
-    out = output_folder(args.out)  # checked before any work
-    try:  # several trains' records are wider: their bound is checked before any work
-        check_record_bytes(options, ms.initial_state().size + 4)
-    except OptionError as err:
-        raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
-    result = multi_run.run(ms, options=options)
-    try:
-        written = list(runner.write_outputs(result, out))
-    except OSError as err:
-        raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
-    if args.plot:
-        written += multi_plots.write_figures(ms, result.trajectory, out, fmt=args.format)
-    if args.animate:
-        written.append(multi_plots.write_animation(ms, result.trajectory, out / plots.animation_filename()))
-    print(multi_run.one_line(result.summary))
-    if args.verbose:
-        print(json.dumps(result.summary, indent=2))
-        for path in written:
-            print(f"wrote {path}")
-    return 0 if result.summary["outcome"] == "converged" or not args.strict else 1
+    return 0 if result.summary.outcome == "converged" or not args.strict else 1
 
 
 def _trains(text: str) -> tuple[int, ...]:

@@ -482,7 +482,8 @@ def integration_options(table: Any, reader: _Reader | str) -> IntegrationOptions
 def override_integration(scenario: Scenario, flags: dict[str, str], **changes: float) -> Scenario:
     """``scenario`` with integration fields replaced (command-line overrides), validated by
     the same rules as the file; ``flags`` maps a field to the option that set it (for the error)."""
-
+    if hasattr(scenario, "train_names"):  # several trains (multi.MultiScenario): every train's copy
+        return replace(scenario, trains=tuple(override_integration(t, flags, **changes) for t in scenario.trains))
     try:
         return replace(scenario, integration=replace(scenario.integration, **changes))
     except OptionError as err:
@@ -707,4 +708,9 @@ def _one_line(text: str, limit: int = 160) -> str:
 
 
 def load(path: str | Path) -> Scenario:
-    return parse(read_toml(path), str(path))
+    """A scene file: one train, or several (a ``[[trains]]`` array, ``multi.parse_multi``)."""
+    data = read_toml(path)
+    if isinstance(data, dict) and "trains" in data:
+        from .multi import parse_multi
+        return parse_multi(data, str(path))  # type: ignore[return-value]
+    return parse(data, str(path))

@@ -120,7 +120,7 @@ def test_run_writes_npz_and_summary_and_prints_outcome(env, tiny, tmp_path, caps
                 "steps_rejected"):
         assert key in summary
     with np.load(out / "trajectory.npz", allow_pickle=False) as z:
-        assert z["x"].shape[1] == 6 and len(z["t"]) == summary["records"]
+        assert z["x"].shape[1] == len(z["state_names"]) == 6 and len(z["t"]) == summary["records"]  # n = 1
         assert z["lyapunov"][-1] < z["lyapunov"][0]
 
 

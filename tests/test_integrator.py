@@ -14,6 +14,7 @@ import pytest
 import scipy.linalg
 
 from ntrailer_sym import integrate, templates
+from ntrailer_sym.variant import Variant
 
 # State layout the loop assumes: (x0, y0, ..., v, omega); position is x[0:2], speeds the last two.
 TEST_RHS = '''
@@ -83,12 +84,14 @@ def run_loop(mod, x0, p, *, dt, t_final, dt_min=1e-9, tableau=integrate.RK4, tar
     a, b = tableau.arrays()
     record_dt = record_dt or dt
     cap = int(t_final / record_dt) + 3
-    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, 6)), np.zeros(16)
+    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, COLUMNS)), np.zeros(16)
     mod.integrate(np.asarray(x0, float), np.asarray(p, float), a, b, dt, t_final, dt_min, record_dt, l_rtol,
                   1e-15, 0.0, 0.0, target_radius, v_tol, w_tol, stall_time, 10**8, rec_t, rec_x, rec_s, counters)
     n = int(counters[2])
     return rec_t[:n], rec_x[:n], rec_s[:n], counters
 
+
+COLUMNS = len(Variant.single(0, 0, 0).record_columns)  # the static loop's record columns
 
 A_DAMPED = np.array([[-0.1, 1.0, 0.0, 0.0], [-1.0, -0.1, 0.0, 0.0], [0.0, 0.0, -0.3, 2.0], [0.0, 0.0, -2.0, -0.3]])
 

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import cli, geometry, moving, moving_codegen, moving_kernels, moving_run, runner, scenario
+from ntrailer_sym import cli, geometry, moving, moving_codegen, moving_kernels, runner, scenario, verify
 from ntrailer_sym.integrate import Trajectory
 
 DATA = Path(__file__).parent / "data"
@@ -215,20 +215,18 @@ def test_end_to_end_run_converges_collision_free_at_every_record_time(tmp_path):
     assert np.max(np.diff(t)) <= sc.integration.dt * (1 + 1e-9)
     # independent geometry, obstacles where they are at each record's time, at every record
     # (vectorised, moving frame) and, as a reference, per record with the obstacles moved
-    tc = moving_run.trajectory_clearance(sc, t, X)
-    c = tc.per_record
+    c, worst = verify.obstacle_clearance(sc, sc, t, X)
     assert np.all(c > 0.0), f"overlap at t={t[np.argmin(c)]:.3f}"
     assert np.min(c) < 20.0  # the obstacles came close: the test is not vacuous
-    sample = np.unique(np.append(np.arange(0, len(t), 7), tc.record))
+    sample = np.unique(np.append(np.arange(0, len(t), 7), worst[1]))
     assert np.allclose(_moving_clearance_by_loop(sc, t[sample], X[sample]), c[sample], rtol=1e-9, atol=1e-12)
     # the obstacles' motion mattered (dL/dt far from 0 somewhere) and L-dot has its derived value
     assert np.max(np.abs(lt)) > 1.0
     traj = Trajectory.load(tmp_path / "trajectory.npz")
-    traj = moving_run.MovingTrajectory(**{f: getattr(traj, f) for f in traj.__dataclass_fields__}, lyapunov_t=lt)
-    assert np.max(moving_run.ldot_deviation(sc, traj)) < 1e-9
+    assert traj.variant.timed and np.array_equal(traj.lyapunov_t, lt)
     assert np.allclose(traj.lyapunov_dot, ldot)
     # the vectorised verification agrees with the per-record reference
-    v = moving_run.verify(sc, traj)
+    v = verify.verify(sc, traj)
     assert v["ok"] and v["collision_free_between_records"] and v["min_clearance"] == float(np.min(c))
     # the static geometry with the obstacles frozen at t = 0 would be a different (wrong) answer
     rb = sc.robot
@@ -253,26 +251,6 @@ def test_obstacle_faster_than_the_robot_ends_the_run_before_a_collision(small_do
     assert np.all(traj.min_barrier > 0.0)
 
 
-def test_a_run_in_many_small_record_chunks_is_bit_identical(small_doc, monkeypatch):
-    """The record buffer grows with the run (stop when a chunk is full, resume with the carried
-    time, step, next record time and slow-since): chunks change nothing, not even the last bit."""
-    from ntrailer_sym import integrate
-
-    doc = copy.deepcopy(small_doc)
-    doc["integration"]["t_final"] = 6.0
-    sc = scenario.parse(doc, "chunks.toml")
-    whole = runner.run(sc).trajectory
-    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
-    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 37)
-    chunked = runner.run(sc).trajectory
-    assert len(chunked.t) > 10 * 37  # many resumptions
-    for name in ("t", "x", "lyapunov", "lyapunov_dot", "lyapunov_t", "sigma1", "sigma2", "min_barrier", "step"):
-        assert np.array_equal(getattr(whole, name), getattr(chunked, name)), name
-    for name in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
-        assert getattr(whole, name) == getattr(chunked, name), name
-    assert np.all(np.diff(chunked.t) > 0)  # no record lost or repeated at a chunk boundary
-
-
 def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small_doc):
     doc = copy.deepcopy(small_doc)
     doc["moving"] = {"compensation": 0.0}
@@ -289,7 +267,7 @@ def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small
 def test_bundled_crossing_scenario_converges_collision_free():
     sc = scenario.load(BUNDLED)
     result = runner.run(sc)
-    v = moving_run.verify(sc, result.trajectory, result.summary)
+    v = verify.verify(sc, result.trajectory, result.summary)
     assert v["ok"], v
     assert v["min_clearance"] > 1.0
     c = _moving_clearance_by_loop(sc, result.trajectory.t[::50], result.trajectory.x[::50])

@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ntrailer_sym import geometry, reproduce, runner
+from ntrailer_sym import geometry, reproduce, runner, verify
 from ntrailer_sym.scenario import load
 
 SCENARIOS = reproduce.SCENARIO_DIR
@@ -29,8 +29,10 @@ def run_verified(name: str, **changes):
     if changes:
         sc = replace(sc, integration=replace(sc.integration, **changes))
     result = runner.run(sc)
-    v, tc, motion = reproduce.verify_details(sc, result.trajectory, result.summary)
-    return sc, result, v, tc, motion
+    v = verify.verify(sc, result.trajectory, result.summary)
+    tc = geometry.trajectory_clearance(result.trajectory.x, verify.robot_geometry(sc), sc.ellipse_array(),
+                                       sc.line_array(), *sc.workspace)
+    return sc, result, v, tc, verify.corner_motion(sc, result.trajectory.x)
 
 
 def assert_lyapunov_facts(sc, result, v, *_) -> None:
@@ -90,7 +92,7 @@ def test_verification_catches_a_collision(short_scenario1):
     k = len(result.trajectory.t) // 2
     x0, y0 = result.trajectory.x[k, :2]
     blocked = replace(sc, ellipses=(*sc.ellipses[:-1], replace(sc.ellipses[-1], centre=(float(x0), float(y0)))))
-    v = reproduce.verify(blocked, result.trajectory)
+    v = verify.verify(blocked, result.trajectory)
     assert v["min_clearance"] < 0.0 and v["min_clearance_at"]["against"] == f"ellipse {len(sc.ellipses)}"
     assert not v["collision_free_at_records"] and not v["ok"]
 
@@ -112,7 +114,7 @@ def test_random_obstacles_match_the_documented_recipe(name):
 
 def test_scenario3_marks_its_parking_bay_and_fits_the_train():
     sc = load(SCENARIOS / "scenario3.toml")
-    assert reproduce.bay_lines(sc) == (0, 1)
+    assert verify.bay_lines(sc) == (0, 1)
     # the whole train fits in the workspace at the start (checked by the loader's geometry too)
     assert sc.workspace[0] > abs(sc.start_position[0]) + sum(sc.robot.lengths) + 2 * sc.robot.clearance_length
 
@@ -167,7 +169,7 @@ def test_figures_and_animation(tmp_path, short_scenario1, capsys):
 # The full runs integrate in well under a second each; their checks use the pruned exact
 # clearance (geometry.min_trajectory_clearance, equal to the per-record minimum of
 # trajectory_clearance) so they fit the default suite. `make test-slow` adds the complete
-# per-record verification (reproduce.verify) of each.
+# per-record verification (verify.verify) of each.
 # each paper scenario both ways: the paper's pure LbCS (as reproduced) and with the escape strategy
 FULL_RUNS = [(name, escape) for name in ("scenario1", "scenario2", "scenario3") for escape in (False, True)]
 
@@ -178,10 +180,10 @@ def full_run(request):
     sc = load(SCENARIOS / f"{name}.toml")
     sc = replace(sc, escape=replace(sc.escape, enabled=escape))
     result = runner.run(sc)
-    g = reproduce.robot_geometry(sc)
+    g = verify.robot_geometry(sc)
     clearance = geometry.min_trajectory_clearance(result.trajectory.x, g, sc.ellipse_array(), sc.line_array(),
                                                   *sc.workspace)
-    return sc, result, clearance, reproduce.record_motion(sc, result.trajectory)
+    return sc, result, clearance, verify.corner_motion(sc, result.trajectory.x)
 
 
 def test_full_scenario_converges(full_run):
@@ -192,8 +194,8 @@ def test_full_scenario_converges(full_run):
     assert np.hypot(x[0] - sc.target[0], x[1] - sc.target[1]) <= sc.target_radius
     assert abs(x[-2]) < sc.integration.v_tol and abs(x[-1]) < sc.integration.w_tol
     if sc.name == "scenario3":
-        bay = reproduce.bay_lines(sc)
-        assert bay is not None and reproduce.inside_bay(sc, x, bay)["inside"]
+        bay = verify.bay_lines(sc)
+        assert bay is not None and verify.inside_bay(sc, x, bay)["inside"]
 
 
 def test_full_scenario_collision_free_by_geometry(full_run):
@@ -206,7 +208,7 @@ def test_full_scenario_collision_free_by_geometry(full_run):
     assert motion.shape == (len(traj.t) - 1,) and motion.max() < 0.25 * clearance, (motion.max(), clearance)
     # the pruned minimum is the true one: never above the full per-record clearance of a sample
     sample = traj.x[::100]
-    tc = geometry.trajectory_clearance(sample, reproduce.robot_geometry(sc), sc.ellipse_array(), sc.line_array(),
+    tc = geometry.trajectory_clearance(sample, verify.robot_geometry(sc), sc.ellipse_array(), sc.line_array(),
                                        *sc.workspace)
     assert clearance <= tc.minimum + 1e-12
 

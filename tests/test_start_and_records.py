@@ -1,5 +1,5 @@
 """A start the integrator cannot leave is refused naming the real cause; the record buffer
-grows with the run (no t_final / dt preallocation) and gives bit-identical results."""
+grows with the run (no t_final / dt preallocation; bit-identical records in chunks: test_runs.py)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ import copy
 import tomllib
 import tracemalloc
 
-import numpy as np
 import pytest
 
-from ntrailer_sym import cli, integrate, runner, scenario
+from ntrailer_sym import cli, runner, scenario
 from ntrailer_sym.kernels import PROJECT_ROOT
 
 SCENARIO1 = PROJECT_ROOT / "scenarios" / "scenario1.toml"
@@ -71,22 +70,6 @@ def _short(doc: dict, **integration) -> scenario.Scenario:
     doc["integration"].update(integration)
     doc["escape"] = {"enabled": False}  # one integration: its chunks, not a route's legs
     return scenario.parse(doc, "short.toml")
-
-
-@pytest.mark.parametrize("changes", [dict(t_final=20.0, record_every=3),  # timeout, records every 3rd step
-                                     dict(t_final=400.0, record_every=1)])  # the full run: converged
-def test_a_run_in_many_small_chunks_is_bit_identical(mod, monkeypatch, changes):
-    sc = _short(BASE, **changes)
-    whole = runner.run(sc, module=mod).trajectory
-    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
-    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 97)
-    chunked = runner.run(sc, module=mod).trajectory
-    assert len(chunked.t) > 10 * 97 or changes["t_final"] < 100  # many resumptions
-    for field in ("t", "x", "lyapunov", "lyapunov_dot", "sigma1", "sigma2", "min_barrier", "step"):
-        assert np.array_equal(getattr(whole, field), getattr(chunked, field)), field
-    for field in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
-        assert getattr(whole, field) == getattr(chunked, field), field
-    assert np.all(np.diff(chunked.t) > 0)  # no record lost or repeated at a chunk boundary
 
 
 def test_a_long_t_final_does_not_preallocate(mod):

@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from ntrailer_sym import cli, geometry, multi, multi_codegen, multi_geometry, multi_kernels, multi_run
+from ntrailer_sym import cli, geometry, multi, multi_codegen, multi_geometry, multi_kernels, runner, verify
 from ntrailer_sym.scenario import ScenarioError
 
 DATA = Path(__file__).parent / "data"
@@ -135,27 +135,7 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
 @pytest.mark.parametrize("name", ["swap", "bays"])
 def test_bundled_scenarios_converge_collision_free(name):
     ms = multi.load_multi(PROJECT / "scenarios" / "trains" / f"{name}.toml")
-    result = multi_run.run(ms)
-    row = multi_run.verify(ms, result.trajectory)
+    result = runner.run(ms)
+    row = verify.verify(ms, result.trajectory, result.summary)
     assert row["ok"], row
     assert row["min_train_train_clearance"] > 1.0
-
-
-def test_a_run_in_many_small_record_chunks_is_bit_identical(monkeypatch):
-    """The several-trains loop grows its record buffer like the static one: bit-identical records."""
-    from dataclasses import replace
-
-    from ntrailer_sym import integrate
-
-    ms = multi.load_multi(SMALL)
-    options = replace(ms.integration, t_final=8.0)
-    whole = multi_run.run(ms, options=options).trajectory
-    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
-    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 37)
-    chunked = multi_run.run(ms, options=options).trajectory
-    assert len(chunked.t) > 10 * 37  # many resumptions
-    for name in ("t", "x", "lyapunov", "lyapunov_dot", "min_barrier", "step"):
-        assert np.array_equal(getattr(whole, name), getattr(chunked, name)), name
-    for name in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
-        assert getattr(whole, name) == getattr(chunked, name), name
-    assert np.all(np.diff(chunked.t) > 0)
