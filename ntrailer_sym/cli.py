@@ -79,25 +79,25 @@ def output_folder(text: str, option: str = "--out") -> Path:
     return path
 
 
-def cmd_gen(args: argparse.Namespace) -> int:
-    from . import codegen, kernels
+def variant_of(args: argparse.Namespace, command: str):  # noqa: ANN201 - a Variant
+    """The Variant named by --n or --trains, --q, --m, --mdt and --moving (gen, check)."""
+    from .variant import Variant
 
+    if args.trains and args.n is not None:
+        raise InputError(f"{command}: give --n N (one train) or --trains N1,N2,..., not both")
+    if not args.trains and args.n is None:
+        raise InputError(f"{command}: give --n N (one train) or --trains N1,N2,...")
+    trains = tuple(args.trains) if args.trains else (args.n,)
+    return Variant(trains, args.q, args.m, args.mdt, args.moving)
+
+
+def cmd_gen(args: argparse.Namespace) -> int:
+    from . import kernels
+
+    variant = variant_of(args, "gen")
     directory = output_folder(args.out) if args.out is not None else kernels.default_gen_dir()
     start = time.perf_counter()
-    if args.trains and args.moving:
-        raise InputError("gen: --moving and --trains cannot be combined (docs/trains.md)")
-    if args.trains:
-        from . import multi_kernels
-        directory = Path(args.out) if args.out else multi_kernels.trains_dir()
-        path = multi_kernels.write_module(args.trains, args.q, args.m, args.mdt, directory)
-    elif args.n is None:
-        raise InputError("gen: give --n N (one train) or --trains N1,N2,...")
-    elif args.moving:
-        from . import moving_codegen, moving_kernels
-        directory = Path(args.out) if args.out else moving_kernels.moving_dir()
-        path = moving_codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
-    else:
-        path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    path = kernels.write_module(variant, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
     return 0
 
@@ -372,19 +372,18 @@ def build_parser() -> argparse.ArgumentParser:
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
                          description="Generate lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model into --out, "
                                      "else $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, else "
-                                     "the per-user cache folder (--moving: lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py "
-                                     "into generated/moving/; --trains: generated/trains/). Byte-identical on an "
-                                     "unchanged generator.")
+                                     "the per-user cache folder (--moving: lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py; "
+                                     "--trains: lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py; both: "
+                                     "lbcs_trains_..._moving.py). Byte-identical on an unchanged generator.")
     gen.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
     gen.add_argument("--trains", type=_trains, metavar="N1,N2,...",
-                     help="several trains with these trailer counts, obstacles shared: "
-                          "generated/trains/lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py (docs/trains.md)")
+                     help="several trains with these trailer counts, obstacles shared (docs/trains.md)")
     gen.add_argument("--q", type=q_type, default=6, help=f"number of ellipses (default 6, at most {MAX_ELLIPSES})")
     gen.add_argument("--m", type=m_type, default=5, help=f"number of line segments (default 5, at most {MAX_LINES})")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
     gen.add_argument("--moving", action="store_true",
-                     help="generate the moving-obstacle variant (time as a kernel input) into generated/moving/")
+                     help="obstacles may move: time and the motion vector are kernel inputs (docs/moving_obstacles.md)")
     gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a "
                                    "source checkout, else the per-user cache folder)")
     gen.set_defaults(func=cmd_gen)

@@ -1,6 +1,7 @@
-"""Finding, generating on demand and importing the generated kernel modules.
+"""Finding, generating on demand and importing the generated kernel module of a Variant.
 
-Search order for the module of a shape (n, q, m, mdt), when no folder is given:
+One search order for every kind of module (one train or several, static or moving obstacles),
+when no folder is given:
 
 1. ``$NTRAILER_GENERATED_DIR``, if set;
 2. the committed modules shipped with the package: ``generated/`` in a source checkout,
@@ -8,12 +9,13 @@ Search order for the module of a shape (n, q, m, mdt), when no folder is given:
 3. the on-demand folder: ``$NTRAILER_GENERATED_DIR`` if set, else the per-user cache
    (``platformdirs.user_cache_dir("ntrailer_sym")/generated``, e.g. ``~/.cache/ntrailer_sym/generated``).
 
-A module is used only if its header carries the current generator hash.  A shape with no
-current module is generated into the on-demand folder (about a second of SymPy).  numba's
-``cache=True`` writes its cache into ``__pycache__`` beside the imported module, so an
-installed package is never written to: a module shipped inside an installed package is copied
-into the on-demand folder once and imported from there.  (numba itself would fall back to its
-user-wide cache for a read-only folder, but not for root, who can write anywhere.)
+A module is used only if its header carries the current generator hash.  A variant with no
+current module is generated into the on-demand folder (seconds of SymPy), through a temporary
+file unique to this process.  numba's ``cache=True`` writes its cache into ``__pycache__`` beside
+the imported module, so an installed package is never written to: a module shipped inside an
+installed package is copied into the on-demand folder once and imported from there.  (numba
+itself would fall back to its user-wide cache for a read-only folder, but not for root, who can
+write anywhere.)
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from pathlib import Path
 from types import ModuleType
 
 from . import codegen, resources
-from .layout import Shape
+from .variant import Variant
 
 PROJECT_ROOT = resources.PACKAGE_DIR.parent
 
@@ -69,17 +71,38 @@ def search_path() -> list[Path]:
 _LOADED: dict[tuple, ModuleType] = {}
 
 
-def is_current(path: Path) -> bool:
+class _Generator:
+    """The generator of one kind of variant (until the generators are one)."""
+
+    def __init__(self, variant: Variant) -> None:
+        n, q, m, mdt = variant.trains[0], variant.q, variant.m, variant.mdt
+        if variant.several:
+            from . import multi_codegen as gen
+            self.name = gen.module_name(variant.trains, q, m, mdt) + ("_moving" if variant.timed else "")
+            self.source = lambda: gen.generate(variant.trains, q, m, mdt).source
+        elif variant.timed:
+            from . import moving_codegen as gen
+            self.name = gen.module_name(n, q, m, mdt)
+            self.source = lambda: gen.generate(n, q, m, mdt).source
+        else:
+            gen = codegen
+            self.name = gen.module_name(n, q, m, mdt)
+            self.source = lambda: gen.generate(n, q, m, mdt).source
+        self.hash = gen.generator_hash()
+
+
+def is_current(path: Path, variant: Variant | None = None) -> bool:
     """True if ``path`` exists and was written by this version of the generator."""
     try:
         with open(path, encoding="utf-8", errors="replace") as f:
             head = f.read(300)
     except OSError:
         return False
-    return f"generator source hash {codegen.generator_hash()}" in head
+    current = _Generator(variant).hash if variant is not None else codegen.generator_hash()
+    return f"generator source hash {current}" in head
 
 
-def _write_atomic(target: Path, data: bytes) -> Path:
+def write_atomic(target: Path, data: bytes) -> Path:
     """Write via a temporary file of this process: a reader never sees half a module, and two
     processes writing the same module at once do not clash."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -94,60 +117,88 @@ def _write_atomic(target: Path, data: bytes) -> Path:
     return target
 
 
-def _resolve(n: int, q: int, m: int, mdt: str, directory: Path | None, generate_missing: bool,
-             quiet: bool) -> Path:
-    """The path to import for this shape: found, copied out of an installed package, or generated."""
-    name = f"{codegen.module_name(n, q, m, mdt)}.py"
+def resolve(variant: Variant, directory: Path | None = None, *, generate_missing: bool = True,
+            quiet: bool = False) -> Path:
+    """The path to import for this variant: found, copied out of an installed package, or generated."""
+    gen = _Generator(variant)
+    name = f"{gen.name}.py"
     folders = [directory] if directory is not None else search_path()
     target_dir = directory if directory is not None else on_demand_dir()
     packaged = resources.shipped_generated_dir() if resources.source_root() is None else None
     try:
         for folder in folders:
             path = folder / name
-            if not is_current(path):
+            if not is_current(path, variant):
                 continue
             if packaged is None or folder != packaged:
                 return path
             target = target_dir / name
             data = path.read_bytes()
             if not (target.exists() and target.read_bytes() == data):
-                _write_atomic(target, data)
+                write_atomic(target, data)
             return target
         target = target_dir / name
         if not generate_missing:
             stale = any((folder / name).exists() for folder in folders)
-            raise KernelError(
-                f"no {'current ' if stale else ''}kernels for n={n}, q={q}, m={m}, mdt={mdt} in "
-                f"{', '.join(map(str, folders))}; run: ntrailer gen --n {n} --q {q} --m {m} --mdt {mdt}")
+            raise KernelError(f"no {'current ' if stale else ''}kernels for {describe(variant)} in "
+                              f"{', '.join(map(str, folders))}; run: {gen_command(variant)}")
         if not quiet:
-            print(f"ntrailer: generating kernels for n={n}, q={q}, m={m}, mdt={mdt} -> {target}", file=sys.stderr)
-        return _write_atomic(target, codegen.generate(n, q, m, mdt).source.encode())
+            print(f"ntrailer: generating kernels for {describe(variant)} (first use of this shape on this machine) "
+                  f"-> {target}", file=sys.stderr)
+        return write_atomic(target, gen.source().encode())
     except OSError as err:
         raise KernelError(f"cannot write kernels into {target_dir}: {err.strerror or err}; "
                           f"set {resources.GENERATED_ENV} to a writable folder") from None
 
 
-def load(n: int, q: int, m: int, mdt: str = "exact", *, generate_missing: bool = True,
-         directory: Path | None = None, quiet: bool = False) -> ModuleType:
-    """Import the module for shape (n, q, m, mdt), generating it first if no current one exists.
+def write_module(variant: Variant, directory: Path) -> Path:
+    """Write the module of ``variant`` into ``directory`` unless it is there unchanged; its path."""
+    gen = _Generator(variant)
+    path = directory / f"{gen.name}.py"
+    data = gen.source().encode()
+    if not (path.exists() and path.read_bytes() == data):
+        write_atomic(path, data)
+    return path
 
-    With ``directory`` only that folder is searched and written; otherwise ``search_path()``.
-    A module written by another version of the generator (hash mismatch) is never used, so
-    kernels never silently disagree with the symbolic model.
+
+def describe(variant: Variant) -> str:
+    """The variant as a user reads it: ``n=4, q=8, m=4, mdt=exact`` (``trains n=4,4``, ``moving``)."""
+    trains = f"trains n={','.join(map(str, variant.trains))}" if variant.several else f"n={variant.trains[0]}"
+    return f"{trains}, q={variant.q}, m={variant.m}, mdt={variant.mdt}{', moving obstacles' if variant.timed else ''}"
+
+
+def gen_command(variant: Variant) -> str:
+    """The ``ntrailer gen`` command line that writes this variant's module."""
+    shape = (f"--trains {','.join(map(str, variant.trains))}" if variant.several else f"--n {variant.trains[0]}")
+    moving = " --moving" if variant.timed else ""
+    return f"ntrailer gen {shape} --q {variant.q} --m {variant.m} --mdt {variant.mdt}{moving}"
+
+
+def load(variant: Variant | int, q: int | None = None, m: int | None = None, mdt: str = "exact", *,
+         generate_missing: bool = True, quiet: bool = False, directory: Path | None = None) -> ModuleType:
+    """Import the module of ``variant``, generating it first if no current one exists.
+
+    ``load(n, q, m, mdt)`` is short for ``load(Variant.single(n, q, m, mdt))``, the single-train
+    static module.  With ``directory`` only that folder is searched and written; otherwise
+    ``search_path()``.  A module written by another version of the generator (hash mismatch)
+    is never used, so kernels never silently disagree with the symbolic model.
     """
-    Shape(n, q, m)  # validates the integers the file name is built from
-    key = (n, q, m, mdt, str(directory), os.environ.get(resources.GENERATED_ENV), codegen.generator_hash())
+    if not isinstance(variant, Variant):
+        if q is None or m is None:
+            raise TypeError("load(variant) or load(n, q, m, mdt)")
+        variant = Variant.single(variant, q, m, mdt)
+    elif q is not None or m is not None:
+        raise TypeError("load(variant) takes no q, m")
+    key = (variant, str(directory), os.environ.get(resources.GENERATED_ENV), _Generator(variant).hash)
     if key in _LOADED:
         return _LOADED[key]
-    path = _resolve(n, q, m, mdt, directory, generate_missing, quiet)
-    module = import_module_file(path)
+    module = import_module_file(resolve(variant, directory, generate_missing=generate_missing, quiet=quiet))
     _LOADED[key] = module
     return module
 
 
 def import_module_file(path: Path) -> ModuleType:
-    """Import a generated module from its file as ``ntrailer_generated.<stem>`` (shared by the
-    static, moving-obstacle and several-trains loaders)."""
+    """Import a generated module from its file as ``ntrailer_generated.<stem>``."""
     name = f"ntrailer_generated.{path.stem}"
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:

@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from . import check, layout, model, moving, moving_kernels, moving_model
+from . import check, kernels, layout, model, moving, moving_model
 from .layout import Shape
+from .variant import Variant
 
 
 @dataclass(frozen=True)
@@ -79,7 +80,7 @@ def run_check(n: int, q: int, m: int, mdt: str = "exact", *, states: int = 20, s
               directory: Path | None = None) -> MovingCheckReport:
     start = time.perf_counter()
     shape = Shape(n, q, m)
-    module = moving_kernels.load(n, q, m, mdt, directory=directory)
+    module = kernels.load(Variant.single(n, q, m, mdt, timed=True), directory=directory)
     system = moving_model.build_moving_system(n, q, m, mdt)
     sym_all = system.lambdify([system.lyapunov, *system.gradient, system.time_derivative])
     # the closed loop as SymPy's formula in placeholders for grad L and dL/dt, evaluated with

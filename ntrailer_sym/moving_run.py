@@ -15,10 +15,11 @@ from types import ModuleType
 
 import numpy as np
 
-from . import geometry, layout, moving, moving_kernels
+from . import geometry, kernels, layout, moving
 from .integrate import METHODS, OUTCOMES, IntegrationOptions, Trajectory, check_record_bytes, failure_text, run_growing
 from .layout import Shape
 from .scenario import Scenario
+from .variant import Variant
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,8 @@ class MovingTrajectory(Trajectory):
 
 def kernels_for(scenario: Scenario, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
     shape = scenario.shape
-    return moving_kernels.load(shape.n, shape.q, shape.m, scenario.mdt, generate_missing=generate_missing,
-                               quiet=quiet)
+    return kernels.load(Variant.single(shape.n, shape.q, shape.m, scenario.mdt, timed=True),
+                        generate_missing=generate_missing, quiet=quiet)
 
 
 def motion_vector(scenario: Scenario) -> np.ndarray:

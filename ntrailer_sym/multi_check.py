@@ -18,8 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import check, geometry, layout, model, multi_geometry, multi_kernels
+from . import check, geometry, kernels, layout, model, multi_geometry
 from .layout import Shape
+from .variant import Variant
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,7 @@ def run_check(ns: tuple[int, ...], q: int, m: int, mdt: str = "exact", *, states
               directory: Path | None = None) -> MultiCheckReport:
     start = time.perf_counter()
     ns = tuple(ns)
-    module = multi_kernels.load(ns, q, m, mdt, directory=directory)
+    module = kernels.load(Variant(ns, q, m, mdt), directory=directory)
     systems = {n: model.build_system(n, q, m, mdt) for n in set(ns)}
     lam = {n: model.lambdify_system(s, [s.lyapunov, *s.gradient]) for n, s in systems.items()}
     rng = np.random.default_rng(seed)

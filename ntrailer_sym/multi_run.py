@@ -15,9 +15,10 @@ from types import ModuleType
 
 import numpy as np
 
-from . import geometry, layout, multi_geometry, multi_kernels
+from . import geometry, kernels, layout, multi_geometry
 from .integrate import METHODS, OUTCOMES, IntegrationOptions, check_record_bytes, failure_text, run_growing
 from .multi import MultiScenario, rectangles
+from .variant import Variant
 
 
 @dataclass(frozen=True)
@@ -48,7 +49,7 @@ class MultiTrajectory:
 
 
 def kernels_for(scenario: MultiScenario, *, quiet: bool = False) -> ModuleType:
-    return multi_kernels.load(scenario.shapes, scenario.q, scenario.m, scenario.mdt, quiet=quiet)
+    return kernels.load(Variant(tuple(scenario.shapes), scenario.q, scenario.m, scenario.mdt), quiet=quiet)
 
 
 def barrier_name(scenario: MultiScenario, module: ModuleType, index: int) -> str:

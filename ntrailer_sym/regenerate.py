@@ -11,7 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import codegen, resources, scenario
+from . import kernels, resources, scenario
+from .variant import Variant
 
 SCENARIO_DIR = resources.scenarios_dir()
 
@@ -25,17 +26,25 @@ def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, in
 
 
 def bundled_moving_shapes(scenario_dir: Path = SCENARIO_DIR / "moving") -> list[tuple[int, int, int, str]]:
-    """Shapes of the moving-obstacle scenarios (modules in generated/moving/)."""
+    """Shapes of the moving-obstacle scenarios ."""
     return sorted({(sc.shape.n, sc.shape.q, sc.shape.m, sc.mdt)
                    for sc in map(scenario.load, sorted(scenario_dir.glob("*.toml")))})
 
 
 def bundled_train_shapes(scenario_dir: Path = SCENARIO_DIR / "trains") -> list[tuple[tuple[int, ...], int, int, str]]:
-    """Shapes of the several-trains scenarios (modules in generated/trains/)."""
+    """Shapes of the several-trains scenarios ."""
     from . import multi
 
     found = map(multi.load_multi, sorted(scenario_dir.glob("*.toml")))
     return sorted({(ms.shapes, ms.q, ms.m, ms.mdt) for ms in found})
+
+
+def bundled_variants() -> list[Variant]:
+    """Every variant a bundled scenario uses: one committed module each, all in generated/."""
+    variants = {Variant.single(*shape) for shape in bundled_shapes()}
+    variants |= {Variant.single(*shape, timed=True) for shape in bundled_moving_shapes()}
+    variants |= {Variant(tuple(ns), q, m, mdt) for ns, q, m, mdt in bundled_train_shapes()}
+    return sorted(variants, key=lambda v: (v.several, v.timed, v.trains, v.q, v.m, v.mdt))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,14 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.out is None:
         parser.error("not a source checkout: give --out DIR")
-    for n, q, m, mdt in bundled_shapes():
-        path = codegen.write_module(n, q, m, mdt, args.out)
-        print(f"wrote {path}")
-    from . import moving_codegen, multi_kernels
-    for n, q, m, mdt in bundled_moving_shapes():
-        print(f"wrote {moving_codegen.write_module(n, q, m, mdt, args.out / 'moving')}")
-    for ns, q, m, mdt in bundled_train_shapes():
-        print(f"wrote {multi_kernels.write_module(ns, q, m, mdt, args.out / 'trains')}")
+    for variant in bundled_variants():
+        print(f"wrote {kernels.write_module(variant, args.out)}")
     return 0
 
 

@@ -21,22 +21,20 @@ def committed_modules() -> list[Path]:
     return sorted(GENERATED.glob("lbcs_*.py"))
 
 
-def test_every_bundled_scenario_shape_has_a_committed_module():
-    names = {p.stem for p in committed_modules()}
-    for n, q, m, mdt in regenerate.bundled_shapes():
-        assert codegen.module_name(n, q, m, mdt) in names
+def test_committed_modules_are_exactly_the_bundled_variants():
+    """One committed module per variant a bundled scenario uses (single-train, moving, several trains)."""
+    variants = regenerate.bundled_variants()
+    assert {v.several for v in variants} == {False, True} and {v.timed for v in variants} == {False, True}
+    assert {kernels.resolve(v, GENERATED, generate_missing=False).name for v in variants} == \
+        {p.name for p in committed_modules()}
 
 
 def test_regeneration_matches_committed_files(tmp_path):
-    """Golden test: the generator today writes exactly what is committed."""
-    modules = committed_modules()
-    assert modules, "no committed modules in generated/"
-    for path in modules:
-        match = re.fullmatch(r"lbcs_n(\d+)_q(\d+)_m(\d+)_(exact|paper)", path.stem)
-        assert match, path
-        n, q, m = (int(g) for g in match.groups()[:3])
-        fresh = codegen.write_module(n, q, m, match.group(4), tmp_path)
-        assert fresh.read_text() == path.read_text(), f"{path.name} is stale: run make gen-all"
+    """Golden test: the generator today writes exactly what is committed, for every kind."""
+    for variant in regenerate.bundled_variants():
+        fresh = kernels.write_module(variant, tmp_path)
+        committed = GENERATED / fresh.name
+        assert fresh.read_text() == committed.read_text(), f"{committed.name} is stale: run make gen-all"
 
 
 def test_generation_is_byte_identical_and_has_no_timestamp(tmp_path):

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import pytest
 
-from ntrailer_sym import codegen, kernels, resources
+from ntrailer_sym import kernels, regenerate, resources
+from ntrailer_sym.variant import Variant
 
 ROOT = Path(__file__).resolve().parent.parent
 COMMITTED = sorted((ROOT / "generated").glob("lbcs_*.py"))
@@ -112,33 +113,38 @@ def test_installed_package_modules_are_copied_to_the_cache_and_never_written(cle
     __pycache__ beside the imported file); the installed copy is not touched."""
     packaged = clean_env / "site" / "ntrailer_sym" / "generated"
     packaged.mkdir(parents=True)
-    source = COMMITTED[0]
-    shutil.copy(source, packaged / source.name)
+    for source in COMMITTED:
+        shutil.copy(source, packaged / source.name)
     before = sorted(p.name for p in packaged.iterdir())
     monkeypatch.setattr(resources, "source_root", lambda: None)
     monkeypatch.setattr(resources, "shipped_generated_dir", lambda: packaged)
-    n, q, m, mdt = parse_name(source)
     assert kernels.default_gen_dir() == resources.user_cache_dir()
-    path = kernels._resolve(n, q, m, mdt, None, False, True)
-    assert path == resources.user_cache_dir() / source.name
-    assert path.read_bytes() == source.read_bytes()
+    for variant in regenerate.bundled_variants():  # every kind: one train, moving obstacles, several trains
+        path = kernels.resolve(variant, generate_missing=False, quiet=True)
+        source = ROOT / "generated" / path.name
+        assert path == resources.user_cache_dir() / source.name
+        assert path.read_bytes() == source.read_bytes()
     assert sorted(p.name for p in packaged.iterdir()) == before
 
 
 def test_stale_and_missing_modules_are_not_used(clean_env, monkeypatch):
     override = clean_env / "mine"
     override.mkdir()
-    source = COMMITTED[0]
-    n, q, m, mdt = parse_name(source)
-    stale = source.read_text().replace(codegen.generator_hash(), "0" * len(codegen.generator_hash()), 1)
-    (override / source.name).write_text(stale)
     monkeypatch.setenv(resources.GENERATED_ENV, str(override))
-    # a stale module in the first folder is skipped for the current one shipped with the project
-    assert kernels._resolve(n, q, m, mdt, None, False, True) == ROOT / "generated" / source.name
-    with pytest.raises(kernels.KernelError, match="no current kernels"):
-        kernels._resolve(n, q, m, mdt, override, False, True)
+    for variant in regenerate.bundled_variants():
+        source = kernels.resolve(variant, generate_missing=False)
+        assert source == ROOT / "generated" / source.name
+        current = re.search(r"generator source hash (\w+)", source.read_text()).group(1)
+        (override / source.name).write_text(source.read_text().replace(current, "0" * len(current), 1))
+        # a stale module in the first folder is skipped for the current one shipped with the project
+        assert kernels.resolve(variant, generate_missing=False) == source
+        with pytest.raises(kernels.KernelError, match="no current kernels"):
+            kernels.resolve(variant, override, generate_missing=False)
     with pytest.raises(kernels.KernelError, match=r"no kernels for n=0, q=0, m=0.*ntrailer gen --n 0"):
-        kernels._resolve(0, 0, 0, "exact", None, False, True)
+        kernels.resolve(Variant.single(0, 0, 0), generate_missing=False)
+    with pytest.raises(kernels.KernelError, match=r"no kernels for trains n=0,1, q=0, m=0.*moving.*"
+                                                   r"ntrailer gen --trains 0,1 --q 0 --m 0 --mdt exact --moving"):
+        kernels.resolve(Variant((0, 1), 0, 0, timed=True), generate_missing=False)
 
 
 def test_unwritable_cache_is_a_one_line_kernel_error(clean_env, monkeypatch):
@@ -146,7 +152,7 @@ def test_unwritable_cache_is_a_one_line_kernel_error(clean_env, monkeypatch):
     blocker.write_text("")
     monkeypatch.setenv(resources.GENERATED_ENV, str(blocker / "sub"))
     with pytest.raises(kernels.KernelError, match=f"cannot write kernels into .*{resources.GENERATED_ENV}"):
-        kernels._resolve(0, 0, 0, "exact", None, True, True)
+        kernels.resolve(Variant.single(0, 0, 0), quiet=True)
 
 
 def test_scenarios_command_lists_and_copies_without_overwriting(tmp_path, capsys):
@@ -167,11 +173,6 @@ def test_scenarios_command_lists_and_copies_without_overwriting(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "exists; nothing copied" in err
     assert (dest / bundled[0]).read_text() == "mine"
-
-
-def parse_name(path: Path) -> tuple[int, int, int, str]:
-    n, q, m, mdt = path.stem.removeprefix("lbcs_").split("_")
-    return int(n[1:]), int(q[1:]), int(m[1:]), mdt
 
 
 # ----------------------------------------------------------------------------- the wheel
@@ -231,6 +232,8 @@ def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(whe
     # dependencies (numba, sympy, ...) from this interpreter; .pth lines are not processed as site
     # folders, so an editable ntrailer_sym of this interpreter is not picked up
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
+    # and the folders they come from when this interpreter's own environment shares them (a .pth)
+    deps |= {p for p in sys.path if p.endswith("site-packages") and Path(p, "numpy").is_dir()}
     (site / "_test_deps.pth").write_text("\n".join(sorted(deps)) + "\n")
 
     work = tmp_path / "elsewhere"
@@ -249,6 +252,9 @@ def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(whe
         assert listed.returncode == 0, listed.stderr
         run = subprocess.run([ntrailer, "run", "scenarios/scenario1.toml", "--out", "out", "--t-final", "1.0"],
                              capture_output=True, text=True, env=env, cwd=work, timeout=600)
+        # every shipped module (one train, moving obstacles, several trains) is found, none generated
+        found = subprocess.run([str(python), "-c", _FIND_SHIPPED], capture_output=True, text=True, env=env, cwd=work,
+                               timeout=300)
     finally:
         _chmod_tree(venv, writable=True)
     assert run.returncode == 0, run.stderr[-3000:]
@@ -261,3 +267,16 @@ def test_read_only_wheel_install_runs_a_bundled_scenario_from_another_folder(whe
     module = "lbcs_n4_q8_m4_exact.py"  # Scenario 1's shape
     assert (cached / module).read_bytes() == (ROOT / "generated" / module).read_bytes()
     assert list((cached / "__pycache__").glob("*.nbi")), "numba's cache is not beside the module"
+    assert found.returncode == 0 and not found.stderr, found.stderr[-3000:]
+    names = found.stdout.split()
+    assert sorted(names) == sorted(p.name for p in COMMITTED)
+    assert any(name.endswith("_moving.py") for name in names) and any("_trains_" in name for name in names)
+    for name in names:
+        assert (cached / name).read_bytes() == (ROOT / "generated" / name).read_bytes()
+
+
+_FIND_SHIPPED = """
+from ntrailer_sym import kernels, regenerate
+for variant in regenerate.bundled_variants():
+    print(kernels.resolve(variant, generate_missing=False).name)
+"""

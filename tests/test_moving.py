@@ -18,8 +18,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import cli, geometry, moving, moving_codegen, moving_kernels, moving_run, runner, scenario
+from ntrailer_sym import cli, geometry, kernels, moving, moving_run, runner, scenario
 from ntrailer_sym.integrate import Trajectory
+from ntrailer_sym.variant import Variant
 
 DATA = Path(__file__).parent / "data"
 SMALL = DATA / "moving_small.toml"
@@ -34,7 +35,7 @@ def small_doc() -> dict:
 
 @pytest.fixture(scope="module")
 def small_module():
-    return moving_kernels.load(1, 1, 1, "exact", quiet=True)
+    return kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
 
 
 def expect_error(doc: dict, field: str, reason: str) -> str:
@@ -151,14 +152,6 @@ def test_kernel_motion_matches_numpy_interp(small_module):
         got = small_module.motion(float(t), mo)
         want = np.hstack([[moving.displacement(m, t) for m in motions], [moving.velocity(m, t) for m in motions]])
         assert np.allclose(got, want, rtol=0, atol=1e-12), t
-
-
-def test_generated_moving_module_is_byte_identical_to_the_committed_one(tmp_path):
-    committed = PROJECT / "generated" / "moving" / "lbcs_n4_q2_m0_exact_moving.py"
-    fresh = moving_codegen.write_module(4, 2, 0, "exact", tmp_path)
-    assert fresh.read_text() == committed.read_text(), "regenerate: ntrailer gen --moving --n 4 --q 2 --m 0"
-    head = committed.read_text().splitlines()[0]
-    assert moving_codegen.generator_hash() in head and "DO NOT EDIT" in head
 
 
 def test_derivation_matches_sympy_and_finite_differences():
@@ -301,7 +294,7 @@ def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
     from ntrailer_sym import moving_check
 
     assert moving_check.run_check(1, 1, 1, "paper", states=4, seed=1).passed()
-    good = moving_kernels.load(1, 1, 1, "exact", quiet=True)
+    good = kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
     source = Path(good.__file__).read_text()
     assert "Pt -= kk * dw" in source
     (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * dw", "Pt += kk * dw"))

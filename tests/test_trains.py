@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import copy
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from ntrailer_sym import cli, geometry, multi, multi_codegen, multi_geometry, multi_kernels, multi_run
+from ntrailer_sym import cli, geometry, multi, multi_geometry, multi_run
 from ntrailer_sym.scenario import ScenarioError
 
 DATA = Path(__file__).parent / "data"
@@ -69,26 +68,6 @@ def test_bad_fields_are_named(small_doc, mutate, field, reason):
     doc = copy.deepcopy(small_doc)
     mutate(doc)
     expect_error(doc, field, reason)
-
-
-def test_module_name_is_made_of_every_trains_shape():
-    assert multi_codegen.module_name((4, 4), 8, 4, "exact") == "lbcs_trains_n4-4_q8_m4_exact"
-    with pytest.raises(ValueError):
-        multi_codegen.module_name((4, -1), 0, 0, "exact")
-    with pytest.raises(ValueError):
-        multi_codegen.module_name((1,), 0, 0, "../x")
-
-
-@pytest.mark.parametrize("name", ["lbcs_trains_n4-4_q0_m2_exact", "lbcs_trains_n2-2-2_q1_m6_exact"])
-def test_generated_trains_modules_are_byte_identical_to_the_committed_ones(tmp_path, name):
-    """Golden test for the bundled scenarios' modules (generated/trains/)."""
-    match = re.fullmatch(r"lbcs_trains_n([\d-]+)_q(\d+)_m(\d+)_(exact|paper)", name)
-    ns = tuple(int(n) for n in match.group(1).split("-"))
-    committed = PROJECT / "generated" / "trains" / f"{name}.py"
-    fresh = multi_kernels.write_module(ns, int(match.group(2)), int(match.group(3)), match.group(4), tmp_path)
-    assert fresh.name == committed.name
-    assert fresh.read_text() == committed.read_text(), f"regenerate: ntrailer gen --trains {','.join(map(str, ns))}"
-    assert multi_codegen.generator_hash() in committed.read_text().splitlines()[0]
 
 
 def test_joint_derivation_against_sympy_and_geometry():
