@@ -125,14 +125,7 @@ class RunResult:
 
 def kernels_for(scenario: Any, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
     """The kernel module of the scene's variant (generated on demand)."""
-    v = scenario.variant
-    if v.several:
-        from . import multi_kernels
-        return multi_kernels.load(v.trains, v.q, v.m, v.mdt, quiet=quiet)
-    if v.timed:
-        from . import moving_kernels
-        return moving_kernels.load(v.trains[0], v.q, v.m, v.mdt, generate_missing=generate_missing, quiet=quiet)
-    return kernels.load(v.trains[0], v.q, v.m, v.mdt, generate_missing=generate_missing, quiet=quiet)
+    return kernels.load(scenario.variant, generate_missing=generate_missing, quiet=quiet)
 
 
 def train_names(scenario: Any) -> tuple[str, ...]:
