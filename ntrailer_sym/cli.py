@@ -117,7 +117,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     from . import runner
 
-    module = runner.kernels_for(sc)
+    try:
+        module = runner.kernels_for(sc)
+    except runner.UnsupportedScene as err:
+        raise InputError(f"{scenario.display_path(args.scenario)}: {err}") from None
     if not (sc.variant.timed or sc.variant.several):  # the first-step test uses the one-train static integrator
         scenario.check_first_step(sc, module)
     try:  # made now, after every check, so that refused input leaves nothing behind

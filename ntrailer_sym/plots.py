@@ -40,7 +40,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Ellipse, Polygon, Rectangle
 from matplotlib.text import Text
 
-from . import moving, steering, verify
+from . import steering, verify
+from .scenario.motion import displacement, obstacles_at
 from .trajectory import Trajectory
 
 FORMATS = ("png", "svg", "pdf")
@@ -109,7 +110,7 @@ def snapshot_indices(scenario: Any, trajectory: Trajectory, count: int = 9) -> n
 def _obstacle_artist(scenario: Any, k: int, t: float, **style: Any):  # noqa: ANN202
     """Obstacle k (ellipses, then segments) where it is at time t."""
     q = len(scenario.ellipses)
-    ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), _motions(scenario), t)
+    ell, seg = obstacles_at(scenario.ellipse_array(), scenario.line_array(), _motions(scenario), t)
     if k < q:
         o1, o2, a, b = ell[k]
         return Ellipse((o1, o2), 2 * a, 2 * b, **style)
@@ -159,7 +160,7 @@ def _draw_paths(ax, scenario: Any, t_end: float) -> None:  # noqa: ANN001
     motions = _motions(scenario)
     for n, k in enumerate(_moving_items(scenario)):
         mo = motions[k]
-        d = moving.displacement(mo, np.unique(np.concatenate([ts, [t for t in mo.times if t <= t_end]])))
+        d = displacement(mo, np.unique(np.concatenate([ts, [t for t in mo.times if t <= t_end]])))
         ref = scenario.ellipses[k].centre if k < q else scenario.lines[k - q].start
         ax.plot(ref[0] + d[:, 0], ref[1] + d[:, 1], ls=":", color=MOVING_COLOUR, lw=1.0,
                 label="moving obstacles' paths" if n == 0 else None)
@@ -513,7 +514,7 @@ def write_animation(scenario: Any, trajectory: Trajectory, path: Path, *, progre
             trail.set_data(xa[: k + 1, 0], xa[: k + 1, 1])
             bodies.set_verts(list(rectangles(trains[a], xa[k])))
         if obstacles:
-            ell, seg = moving.obstacles_at(scenario.ellipse_array(), scenario.line_array(), _motions(scenario),
+            ell, seg = obstacles_at(scenario.ellipse_array(), scenario.line_array(), _motions(scenario),
                                            float(t[k]))
             for j, artist in obstacles:
                 if j < q:

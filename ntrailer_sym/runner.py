@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels, steering, verify
-from .integrate import IntegrationOptions, Trajectory, compile_seconds_unreported, integrate
+from .integrate import IntegrationOptions, Trajectory, compile_seconds_unreported, integrate, module_variant
 
 ESCAPE_NOT_USED = {
     "several": "several trains (routes are planned per train only for one train so far)",
@@ -123,9 +123,17 @@ class RunResult:
     summary: Summary
 
 
+class UnsupportedScene(ValueError):
+    """No kernel module of this version serves the scene's variant."""
+
+
 def kernels_for(scenario: Any, *, generate_missing: bool = True, quiet: bool = False) -> ModuleType:
     """The kernel module of the scene's variant (generated on demand)."""
-    return kernels.load(scenario.variant, generate_missing=generate_missing, quiet=quiet)
+    module = kernels.load(scenario.variant, generate_missing=generate_missing, quiet=quiet)
+    if module_variant(module) != scenario.variant:
+        raise UnsupportedScene(f"ellipses: no kernels for {scenario.variant} in this version (several trains among "
+                               "moving obstacles need the joint timed kernels)")
+    return module
 
 
 def train_names(scenario: Any) -> tuple[str, ...]:

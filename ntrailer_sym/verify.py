@@ -4,7 +4,7 @@
   ``note`` starts with "parking bay") also that the tractor's rectangle lies between the bay lines;
 * collision-freedom at every record: the true clearance (``geometry``) of every body's protective
   rectangle of every train against every ellipse and segment placed where it is at the record's
-  time (``moving.displacement``, numpy.interp), against the walls, and against every body of every
+  time (``scenario.motion.displacement``, numpy.interp), against the walls, and against every body of every
   other train (rectangle-rectangle distance);
 * between records: if no rectangle corner moves more than d_k between records k and k+1 (for a
   rigid motion a corner is the worst point) and no obstacle more than its top speed times the
@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from . import geometry, layout, moving
+from . import geometry, layout
+from .scenario.motion import displacement
 from .trajectory import Trajectory
 
 BAY_NOTE = "parking bay"
@@ -96,7 +97,7 @@ def obstacle_clearance(scenario: Any, train: Any, t: np.ndarray, X: np.ndarray
         corners = body_rectangles(train, X[start: start + CHUNK])                        # (T, nb, 4, 2)
         cols, labels = [], []
         for k, mo in enumerate(motions):
-            shifted = corners if mo is None else corners - moving.displacement(mo, tt)[:, None, None, :]
+            shifted = corners if mo is None else corners - displacement(mo, tt)[:, None, None, :]
             if k < q:
                 cols.append(geometry.rectangle_ellipse_clearance_many(shifted, ell[k, :2], ell[k, 2:]))
                 labels.append((geometry.KIND_ELLIPSE, k))
@@ -121,10 +122,7 @@ def obstacle_clearance(scenario: Any, train: Any, t: np.ndarray, X: np.ndarray
 def rectangle_rectangle_clearance(c1: np.ndarray, c2: np.ndarray) -> np.ndarray:
     """Clearance between filled rectangles c1, c2 (corners (..., 4, 2), broadcast): the least of the
     16 side-to-side distances when a separating axis exists, else minus the smallest overlap."""
-    rr = getattr(geometry, "rectangle_rectangle_clearance_many", None)
-    if rr is None:
-        from .multi_geometry import rectangle_rectangle_clearance_many as rr
-    return rr(c1, c2)
+    return geometry.rectangle_rectangle_clearance_many(c1, c2)
 
 
 def corner_motion(train: Any, X: np.ndarray) -> np.ndarray:

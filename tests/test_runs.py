@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from ntrailer_sym import cli, geometry, integrate, moving, plots, runner, scenario, verify
+from ntrailer_sym import cli, geometry, integrate, plots, runner, scenario, verify
 from ntrailer_sym.integrate import Trajectory
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.scenario import displacement, obstacles_at
 
 DATA = Path(__file__).parent / "data"
 FILES = {"static": PROJECT_ROOT / "scenarios" / "scenario1.toml", "moving": DATA / "moving_small.toml",
@@ -32,11 +33,7 @@ def scene(kind: str, **integration: float):
     doc.setdefault("integration", {}).update({"t_final": SHORT[kind], **integration})
     if kind == "static":
         doc["escape"] = {"enabled": False}  # one integration, not a route's legs
-    path_like = f"{kind}.toml"
-    if "trains" in doc:
-        from ntrailer_sym import multi
-        return multi.parse_multi(doc, path_like)
-    return scenario.parse(doc, path_like)
+    return scenario.parse(doc, f"{kind}.toml")
 
 
 @pytest.fixture(scope="module", params=KINDS)
@@ -102,7 +99,7 @@ def _shapely_clearance(sc, traj: Trajectory, k: int) -> float:
     """Reference at record k, by shapely: every body against every obstacle where it is at t_k, the
     walls, and every body of every other train."""
     t = float(traj.t[k])
-    ell, seg = moving.obstacles_at(sc.ellipse_array(), sc.line_array(),
+    ell, seg = obstacles_at(sc.ellipse_array(), sc.line_array(),
                                    tuple(sc.motions) or (None,) * (len(sc.ellipses) + len(sc.lines)), t)
     eta1, eta2 = sc.workspace
     best = np.inf
@@ -164,7 +161,7 @@ def test_a_collision_is_reported_not_hidden(kind_run):
         off = traj.state_offsets()
         x[-1, off[1]: off[1] + 2] = x[-1, 0:2]  # train 2's tractor onto train 1's
     else:
-        x[-1, :2] = sc.ellipse_array()[0, :2] + (moving.displacement(sc.motions[0], traj.t[-1])
+        x[-1, :2] = sc.ellipse_array()[0, :2] + (displacement(sc.motions[0], traj.t[-1])
                                                  if sc.motions else 0.0)
     row = verify.verify(sc, replace(traj, x=x))
     assert not row["collision_free_at_records"] and row["min_clearance"] < 0 and not row["ok"]
@@ -199,10 +196,7 @@ def test_summary_keys_and_per_train_outcomes(kind_run):
 @pytest.mark.parametrize("kind, why", [("moving", "moving obstacles"), ("trains", "several trains")])
 def test_where_escape_is_not_used_the_summary_says_why(kind, why):
     sc = scene(kind, t_final=0.5)
-    if kind == "trains":
-        sc = replace(sc, trains=tuple(replace(t, escape=replace(t.escape, enabled=True)) for t in sc.trains))
-    else:
-        sc = replace(sc, escape=replace(sc.escape, enabled=True))
+    sc = replace(sc, escape=replace(sc.escape, enabled=True))
     result = runner.run(sc)
     assert result.summary.strategy == "pure LbCS"
     assert result.summary.escape["note"].startswith(f"escape: not used: {why}")
