@@ -71,8 +71,9 @@ def refresh_kernels(shapes: list[tuple[int, int, int]], mdt: str = "exact") -> N
     with the old code.
     """
     from ntrailer_sym import codegen
+    from ntrailer_sym.variant import Variant
     for n, q, m in shapes:
-        codegen.write_module(n, q, m, mdt, KERNEL_DIR)
+        codegen.write_module(Variant.single(n, q, m, mdt), KERNEL_DIR)
 
 
 # ----------------------------------------------------------------------------- environment

@@ -4,9 +4,9 @@ Run as a child process by ``run_all.py`` (it can take minutes, so it runs under 
 
     python3 bench/impl_lambdify.py --n 4 --q 8 --m 4 --data IN.npz --steps 10 --repeats 5
 
-``model.build_system`` gives the whole L as one expression (with the model's clamp and
+``symbolic.build_system`` gives the whole L as one expression (with the model's clamp and
 guarded-division functions), ``sympy.diff`` differentiates it in every state variable, and
-``model.lambdify_system`` (``sympy.lambdify`` with ``cse=True``, NumPy semantics) turns
+``symbolic.lambdify_system`` (``sympy.lambdify`` with ``cse=True``, NumPy semantics) turns
 [L, grad L, x'] into one Python function.  A fixed-step RK4 in Python calls it four
 times per step.  The generated kernels' fixed-step RK4 is timed in the same process,
 interleaved, so the ratio comes from one run.  Prints one JSON object.
@@ -39,15 +39,15 @@ def main() -> int:
     params, states, start = data["params"], data["states"], data["start"]
     dt, gen_steps = float(data["dt"]), int(data["gen_steps"])
 
-    from ntrailer_sym import model
+    from ntrailer_sym import symbolic
 
     t0 = time.perf_counter()
-    system = model.build_system(args.n, args.q, args.m, "exact")
+    system = symbolic.build_system(args.n, args.q, args.m, "exact")
     t1 = time.perf_counter()
     grad = system.gradient
     t2 = time.perf_counter()
-    rhs = model.closed_loop_rhs(system)
-    fn = model.lambdify_system(system, [system.lyapunov, *grad, *rhs])
+    rhs = symbolic.closed_loop_rhs(system)
+    fn = symbolic.lambdify_system(system, [system.lyapunov, *grad, *rhs])
     t3 = time.perf_counter()
     nx = len(system.state)
     p_list = [float(v) for v in params]

@@ -29,15 +29,15 @@ def main() -> int:
     args = ap.parse_args()
     import sympy as sp
 
-    from ntrailer_sym import model
+    from ntrailer_sym import symbolic
 
     def emit(**kw: object) -> None:
         print(json.dumps(kw), flush=True)
 
     t0 = time.perf_counter()
-    system = model.build_system(args.n, args.q, args.m, "exact")
-    L = system.lyapunov.replace(model.clamp, lambda t, lo, hi: sp.Min(sp.Max(t, lo), hi))
-    L = L.replace(model.guarded_div, lambda num, den: sp.Piecewise((0, sp.Eq(den, 0)), (num / den, True)))
+    system = symbolic.build_system(args.n, args.q, args.m, "exact")
+    L = system.lyapunov.replace(symbolic.clamp, lambda t, lo, hi: sp.Min(sp.Max(t, lo), hi))
+    L = L.replace(symbolic.guarded_div, lambda num, den: sp.Piecewise((0, sp.Eq(den, 0)), (num / den, True)))
     t1 = time.perf_counter()
     emit(phase="build", build_s=t1 - t0, L_ops=int(sp.count_ops(L)))
     grad = [sp.diff(L, s) for s in system.state]

@@ -58,6 +58,7 @@ t_start = time.perf_counter()
 import sympy as sp
 from sympy.printing.codeprinter import CodePrinter
 from ntrailer_sym import codegen
+from ntrailer_sym.variant import Variant
 t_import = time.perf_counter() - t_start
 acc = {}
 stack = []
@@ -83,7 +84,7 @@ for name in hooked:
     setattr(codegen, name, timed(name, getattr(codegen, name)))
 n, q, m, out = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), Path(sys.argv[4])
 t0 = time.perf_counter()
-gm = codegen.generate(n, q, m, "exact")
+gm = codegen.generate(Variant.single(n, q, m))
 t1 = time.perf_counter()
 out.mkdir(parents=True, exist_ok=True)
 (out / (gm.name + ".py")).write_text(gm.source)
@@ -136,16 +137,17 @@ def bench_gen(quick: bool) -> dict:
 _PROFILE_CHILD = r"""
 import cProfile, json, linecache, pstats, sys
 from ntrailer_sym import codegen
+from ntrailer_sym.variant import Variant
 n, q, m = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 pr = cProfile.Profile()
 pr.enable()
-codegen.generate(n, q, m, "exact")
+codegen.generate(Variant.single(n, q, m))
 pr.disable()
 st = pstats.Stats(pr)
 total = max(ct for (_, _, name), (_, _, _, ct, _) in st.stats.items() if name == "generate")
 rows = []
 for (fn, line, name), (cc, nc, tt, ct, callers) in st.stats.items():
-    if fn.endswith(("ntrailer_sym/codegen.py", "ntrailer_sym/model.py")) and name != "generate":
+    if ("ntrailer_sym/codegen/" in fn or "ntrailer_sym/symbolic/" in fn) and name != "generate":
         rows.append({"file": fn.rsplit("/", 1)[-1], "line": line, "function": name, "cumtime": ct,
                      "share": ct / total, "calls": nc, "source": linecache.getline(fn, line).strip()[:140]})
 rows.sort(key=lambda r: -r["cumtime"])
@@ -177,8 +179,9 @@ def _run_naive(n: int, q: int, m: int, timeout: float) -> dict:
 _GEN_SMALL_CHILD = r"""
 import json, sys, time
 from ntrailer_sym import codegen
+from ntrailer_sym.variant import Variant
 t0 = time.perf_counter()
-gm = codegen.generate(N, Q, M, "exact")
+gm = codegen.generate(Variant.single(N, Q, M))
 import re
 m_eval = re.search(r"one evaluation[^:\n]*: (\d+)", gm.source)
 print(json.dumps({"generate_s": time.perf_counter() - t0, "ops_eval": int(m_eval.group(1)) if m_eval else None}))
@@ -236,6 +239,7 @@ print(json.dumps({"import_pkg_s": t_import_pkg, "import_module_s": t_import_mod,
 
 def bench_numba(cases: list[common.Case], quick: bool) -> dict:
     from ntrailer_sym import codegen
+    from ntrailer_sym.variant import Variant
     cold_repeats, warm_repeats = (1, 1) if quick else (3, 5)
     rows = []
     for case in (cases[:1] if quick else cases):
@@ -245,7 +249,7 @@ def bench_numba(cases: list[common.Case], quick: bool) -> dict:
             np.savez(data, x=case.x0, p=case.params, target=np.array(case.target))
             for rep in range(cold_repeats):
                 d = Path(tmp) / f"cold{rep}"
-                codegen.write_module(case.n, case.q, case.m, "exact", d)
+                codegen.write_module(Variant.single(case.n, case.q, case.m, "exact"), d)
                 code = (_COMPILE_CHILD.replace("DATA", repr(str(data))).replace("DIR", repr(str(d)))
                         .replace("N, Q, M", f"{case.n}, {case.q}, {case.m}"))
                 cold.append(common.run_python(code, timeout=900))
@@ -730,7 +734,7 @@ def write_report(results: dict, path: Path) -> None:
               "RK4 in `lax.scan`, `jax.jit` (CPU).",
               "* **CasADi**: `bench/impl_casadi.py`, SX graph, `casadi.gradient`, one RK4 step as an SX Function, "
               "`mapaccum` over the steps, evaluated by CasADi's SX virtual machine.",
-              "* **SymPy lambdify**: `model.build_system` (whole L), `sympy.diff`, `lambdify(cse=True)` to NumPy, "
+              "* **SymPy lambdify**: `symbolic.build_system` (whole L), `sympy.diff`, `lambdify(cse=True)` to NumPy, "
               "RK4 in Python (`bench/impl_lambdify.py`, own process under a time limit; its ratio uses the "
               "generated plain RK4 timed in that same process).", ""]
         for c in step["cases"]:

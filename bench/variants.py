@@ -7,7 +7,7 @@ benchmark's and imported under its own name; the project's files are not touched
   of ``inside(...)`` times the derivative of its argument).  For the exact-mode ellipse
   parameter and the nested segment clamps this is exact (envelope / Danskin theorem,
   errata "Differentiation"), and it removes the derivative of every clamp argument from
-  the kernels.  Made by subclassing ``model.clamp`` in the generating child process.
+  the kernels.  Made by subclassing ``symbolic.terms.clamp`` in the generating child process.
 * ``fastmath``: numba ``fastmath={'contract', 'arcp', 'reassoc', 'nsz', 'afn'}`` on every
   function (no ``nnan``/``ninf``, so the NaN guards survive) instead of the generator's
   flags.
@@ -36,15 +36,17 @@ _GEN = r"""
 import sys
 from pathlib import Path
 import sympy as sp
-from ntrailer_sym import codegen, model
+from ntrailer_sym import codegen
+from ntrailer_sym.symbolic import terms
+from ntrailer_sym.variant import Variant
 kind, n, q, m, out = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), Path(sys.argv[5])
 if "frozen" in kind:
-    base = model.clamp
+    base = terms.clamp
     class clamp(base):  # same name, so the printer still writes _clamp(...)
         def fdiff(self, argindex=1):
             return sp.S.Zero
-    model.clamp = clamp
-src = codegen.generate(n, q, m, "exact").source
+    terms.clamp = clamp
+src = codegen.generate(Variant.single(n, q, m)).source
 out.write_text(src)
 print("{}")
 """

@@ -92,12 +92,12 @@ def variant_of(args: argparse.Namespace, command: str):  # noqa: ANN201 - a Vari
 
 
 def cmd_gen(args: argparse.Namespace) -> int:
-    from . import kernels
+    from . import codegen, kernels
 
     variant = variant_of(args, "gen")
     directory = output_folder(args.out) if args.out is not None else kernels.default_gen_dir()
     start = time.perf_counter()
-    path = kernels.write_module(variant, directory)
+    path = codegen.write_module(variant, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
     return 0
 
@@ -204,67 +204,18 @@ def _trains(text: str) -> tuple[int, ...]:
     return values
 
 
-def _check_trains(args: argparse.Namespace) -> int:
-    from .multi_check import run_check
-
-    r = run_check(args.trains, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
-    print(f"check --trains {','.join(map(str, r.trains))} q={r.q} m={r.m} mdt={r.mdt}: {r.states} random admissible "
-          f"joint states, {r.seconds:.1f} s (smallest inter-train distance {r.smallest_pair_distance:.3g})")
-    rows = [("L            generated vs SymPy L_a + geometric pair terms", r.max_rel_L, "1e-9"),
-            ("D_ij         generated vs half squared geometric distance", r.max_rel_pair_barrier, "1e-9"),
-            ("grad L       generated vs SymPy grad L_a + FD of pair terms", r.max_rel_grad_independent, "1e-5"),
-            ("grad L       generated vs central FD of generated L", r.max_rel_grad_fd, "1e-5"),
-            ("L-dot        vs sum_a (-d1 v_a^2 - d2 w_a^2)", r.max_rel_ldot, "1e-9")]
-    for label, value, tol in rows:
-        print(f"  {label:<62} max rel error {value:.2e}  (tol {tol})")
-    ok = r.passed()
-    print("PASS" if ok else "FAIL")
-    return 0 if ok else 1
-
-
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
 
-    if args.trains and args.moving:
-        raise InputError("check: --moving and --trains cannot be combined (docs/trains.md)")
-    if args.trains:
-        return _check_trains(args)
-    if args.n is None:
-        raise InputError("check: give --n N (one train) or --trains N1,N2,...")
-    if args.moving:
-        return _check_moving(args)
-
-    report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
-    print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
-          f"{report.seconds:.1f} s")
-    print(f"  L            generated vs SymPy          max rel error {report.max_rel_L:.2e}  (tol 1e-9)")
-    print(f"  grad L       generated vs SymPy diff     max rel error {report.max_rel_grad_sympy:.2e}  (tol 1e-9)")
-    print(f"  closed loop  generated vs SymPy rhs      max rel error {report.max_rel_rhs_sympy:.2e}  (tol 1e-9)")
-    print(f"  grad L       generated vs central FD     max rel error {report.max_rel_grad_fd:.2e}  (tol 1e-5)")
-    print(f"  L-dot        vs -d1 v^2 - d2 w^2         max error    {report.max_rel_ldot:.2e}  "
-          "(tol 1e-9 max(1, |target|))")
-    ok = report.passed()
-    print("PASS" if ok else "FAIL")
-    return 0 if ok else 1
-
-
-def _check_moving(args: argparse.Namespace) -> int:
-    from .moving_check import run_check
-
-    r = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
-    print(f"check --moving n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {r.states} random admissible states "
-          f"and times, moving obstacles, {r.seconds:.1f} s")
-    rows = [("L(x, t)      generated vs SymPy", r.max_rel_L, "1e-9"),
-            ("grad_x L     generated vs SymPy diff", r.max_rel_grad_sympy, "1e-9"),
-            ("dL/dt        generated vs SymPy diff", r.max_rel_Lt_sympy, "1e-9"),
-            ("closed loop  generated vs SymPy rhs", r.max_rel_rhs_sympy, "1e-9"),
-            ("grad_x L     generated vs central FD in x", r.max_rel_grad_fd, "1e-5"),
-            ("dL/dt        generated vs central FD in t", r.max_rel_Lt_fd, "1e-5"),
-            ("L-dot        vs derived expression", r.max_rel_ldot, "1e-9"),
-            ("L-dot        vs SymPy grad L . x' + dL/dt", r.max_rel_ldot_sympy, "1e-9"),
-            ("motion       kernel vs numpy.interp (abs)", r.max_abs_motion, "1e-9")]
-    for label, value, tol in rows:
-        print(f"  {label:<44} max error {value:.2e}  (tol {tol})")
+    variant = variant_of(args, "check")
+    r = run_check(variant, states=args.states, seed=args.seed)
+    what = "joint states" if variant.several else "states"
+    print(f"check {variant.describe()}: {r.states} random admissible {what}"
+          f"{' and times' if variant.timed else ''}, {r.seconds:.1f} s"
+          + (f" (smallest inter-train distance {r.smallest_pair_distance:.3g})" if variant.several else ""))
+    width = max(len(row.label) for row in r.rows)
+    for row in r.rows:
+        print(f"  {row.label:<{width}}  max error {row.value:.2e}  (tol {row.tol:.0e})")
     ok = r.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
@@ -419,17 +370,19 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Compare the generated gradient with SymPy's own derivative of L and with "
                                      "central finite differences of the generated L, and check "
                                      "L-dot = -delta1 v^2 - delta2 omega^2 to 1e-9 max(1, |target|) under the "
-                                     "generated controllers. Prints the largest errors; exit 1 on failure.")
+                                     "generated controllers (with moving obstacles: plus dL/dt and its compensation; "
+                                     "several trains: the sum over trains). Any shape: --n or --trains, with or "
+                                     "without --moving. Prints the largest errors; exit 1 on failure.")
     chk.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
     chk.add_argument("--trains", type=_trains, metavar="N1,N2,...",
-                     help="check the several-trains kernels: joint L and gradient against SymPy per train plus "
-                          "the geometric inter-train terms, L-dot identity (docs/trains.md)")
+                     help="several trains: joint L and gradient against SymPy per train plus the geometric "
+                          "inter-train terms, L-dot identity (docs/trains.md)")
     chk.add_argument("--q", type=q_type, default=1, help=f"number of ellipses (default 1, at most {MAX_ELLIPSES})")
     chk.add_argument("--m", type=m_type, default=1, help=f"number of line segments (default 1, at most {MAX_LINES})")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
     chk.add_argument("--moving", action="store_true",
-                     help="check the moving-obstacle kernels: L(x, t), grad_x L and dL/dt vs SymPy and finite "
-                          "differences in x and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
+                     help="obstacles move: L(x, t), grad_x L and dL/dt vs SymPy and finite differences in x "
+                          "and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
     chk.add_argument("--states", type=_count(MAX_CHECK_STATES, minimum=1), default=20,
                      help=f"random states (default 20, 1..{MAX_CHECK_STATES})")
     chk.add_argument("--seed", type=_count(2**63 - 1), default=0, help="random seed (default 0, >= 0)")

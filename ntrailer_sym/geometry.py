@@ -1,7 +1,7 @@
 """Plain-numpy geometry of the n-trailer robot, independent of the barrier functions.
 
 Used to check collision-freedom of trajectories and to validate start poses, so it
-deliberately shares no code with ``model.py`` or the generated kernels: body centres
+deliberately shares no code with ``symbolic/`` or the generated kernels: body centres
 are recomputed from eq (2) (as corrected in the errata) and every clearance is a true
 Euclidean distance between filled shapes, not a barrier value.
 

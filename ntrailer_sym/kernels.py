@@ -23,7 +23,6 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
-import tempfile
 from pathlib import Path
 from types import ModuleType
 
@@ -71,107 +70,47 @@ def search_path() -> list[Path]:
 _LOADED: dict[tuple, ModuleType] = {}
 
 
-class _Generator:
-    """The generator of one kind of variant (until the generators are one)."""
-
-    def __init__(self, variant: Variant) -> None:
-        n, q, m, mdt = variant.trains[0], variant.q, variant.m, variant.mdt
-        if variant.several:
-            from . import multi_codegen as gen
-            self.name = gen.module_name(variant.trains, q, m, mdt) + ("_moving" if variant.timed else "")
-            self.source = lambda: gen.generate(variant.trains, q, m, mdt).source
-        elif variant.timed:
-            from . import moving_codegen as gen
-            self.name = gen.module_name(n, q, m, mdt)
-            self.source = lambda: gen.generate(n, q, m, mdt).source
-        else:
-            gen = codegen
-            self.name = gen.module_name(n, q, m, mdt)
-            self.source = lambda: gen.generate(n, q, m, mdt).source
-        self.hash = gen.generator_hash()
-
-
-def is_current(path: Path, variant: Variant | None = None) -> bool:
+def is_current(path: Path) -> bool:
     """True if ``path`` exists and was written by this version of the generator."""
     try:
         with open(path, encoding="utf-8", errors="replace") as f:
             head = f.read(300)
     except OSError:
         return False
-    current = _Generator(variant).hash if variant is not None else codegen.generator_hash()
-    return f"generator source hash {current}" in head
-
-
-def write_atomic(target: Path, data: bytes) -> Path:
-    """Write via a temporary file of this process: a reader never sees half a module, and two
-    processes writing the same module at once do not clash."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.stem + ".", suffix=".py.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return target
+    return f"generator source hash {codegen.generator_hash()}" in head
 
 
 def resolve(variant: Variant, directory: Path | None = None, *, generate_missing: bool = True,
             quiet: bool = False) -> Path:
     """The path to import for this variant: found, copied out of an installed package, or generated."""
-    gen = _Generator(variant)
-    name = f"{gen.name}.py"
+    name = f"{codegen.module_name(variant)}.py"
     folders = [directory] if directory is not None else search_path()
     target_dir = directory if directory is not None else on_demand_dir()
     packaged = resources.shipped_generated_dir() if resources.source_root() is None else None
     try:
         for folder in folders:
             path = folder / name
-            if not is_current(path, variant):
+            if not is_current(path):
                 continue
             if packaged is None or folder != packaged:
                 return path
             target = target_dir / name
             data = path.read_bytes()
             if not (target.exists() and target.read_bytes() == data):
-                write_atomic(target, data)
+                resources.write_atomic(target, data)
             return target
         target = target_dir / name
         if not generate_missing:
             stale = any((folder / name).exists() for folder in folders)
-            raise KernelError(f"no {'current ' if stale else ''}kernels for {describe(variant)} in "
-                              f"{', '.join(map(str, folders))}; run: {gen_command(variant)}")
+            raise KernelError(f"no {'current ' if stale else ''}kernels for {variant.describe()} in "
+                              f"{', '.join(map(str, folders))}; run: {variant.gen_command()}")
         if not quiet:
-            print(f"ntrailer: generating kernels for {describe(variant)} (first use of this shape on this machine) "
+            print(f"ntrailer: generating kernels for {variant.describe()} (first use of this shape on this machine) "
                   f"-> {target}", file=sys.stderr)
-        return write_atomic(target, gen.source().encode())
+        return resources.write_atomic(target, codegen.generate(variant).source.encode())
     except OSError as err:
         raise KernelError(f"cannot write kernels into {target_dir}: {err.strerror or err}; "
                           f"set {resources.GENERATED_ENV} to a writable folder") from None
-
-
-def write_module(variant: Variant, directory: Path) -> Path:
-    """Write the module of ``variant`` into ``directory`` unless it is there unchanged; its path."""
-    gen = _Generator(variant)
-    path = directory / f"{gen.name}.py"
-    data = gen.source().encode()
-    if not (path.exists() and path.read_bytes() == data):
-        write_atomic(path, data)
-    return path
-
-
-def describe(variant: Variant) -> str:
-    """The variant as a user reads it: ``n=4, q=8, m=4, mdt=exact`` (``trains n=4,4``, ``moving``)."""
-    trains = f"trains n={','.join(map(str, variant.trains))}" if variant.several else f"n={variant.trains[0]}"
-    return f"{trains}, q={variant.q}, m={variant.m}, mdt={variant.mdt}{', moving obstacles' if variant.timed else ''}"
-
-
-def gen_command(variant: Variant) -> str:
-    """The ``ntrailer gen`` command line that writes this variant's module."""
-    shape = (f"--trains {','.join(map(str, variant.trains))}" if variant.several else f"--n {variant.trains[0]}")
-    moving = " --moving" if variant.timed else ""
-    return f"ntrailer gen {shape} --q {variant.q} --m {variant.m} --mdt {variant.mdt}{moving}"
 
 
 def load(variant: Variant | int, q: int | None = None, m: int | None = None, mdt: str = "exact", *,
@@ -189,7 +128,7 @@ def load(variant: Variant | int, q: int | None = None, m: int | None = None, mdt
         variant = Variant.single(variant, q, m, mdt)
     elif q is not None or m is not None:
         raise TypeError("load(variant) takes no q, m")
-    key = (variant, str(directory), os.environ.get(resources.GENERATED_ENV), _Generator(variant).hash)
+    key = (variant, str(directory), os.environ.get(resources.GENERATED_ENV), codegen.generator_hash())
     if key in _LOADED:
         return _LOADED[key]
     module = import_module_file(resolve(variant, directory, generate_missing=generate_missing, quiet=quiet))

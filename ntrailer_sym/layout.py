@@ -144,6 +144,6 @@ def barrier_name(shape: Shape, index: int) -> str:
 
 
 # Coordinates of the integrator's state: "accurate" (target offset, v = v_max tanh u,
-# omega = omega_max tanh r) or "direct" (x as the paper writes it). Here, not in model.py, so
+# omega = omega_max tanh r) or "direct" (x as the paper writes it). Here, not in symbolic/, so
 # that loading a scenario never imports SymPy.
 STATE_COORDINATES: tuple[str, ...] = ("accurate", "direct")

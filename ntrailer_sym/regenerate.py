@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from . import kernels, resources, scenario
+from . import codegen, resources, scenario
 from .variant import Variant
 
 SCENARIO_DIR = resources.scenarios_dir()
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is None:
         parser.error("not a source checkout: give --out DIR")
     for variant in bundled_variants():
-        print(f"wrote {kernels.write_module(variant, args.out)}")
+        print(f"wrote {codegen.write_module(variant, args.out)}")
     return 0
 
 

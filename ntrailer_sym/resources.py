@@ -9,6 +9,8 @@ generated on demand go to a per-user cache folder, or to ``$NTRAILER_GENERATED_D
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -45,3 +47,18 @@ def user_cache_dir() -> Path:
     import platformdirs
 
     return Path(platformdirs.user_cache_dir("ntrailer_sym", appauthor=False)) / "generated"
+
+
+def write_atomic(target: Path, data: bytes) -> Path:
+    """Write via a temporary file of this process: a reader never sees half a file, and two
+    processes writing the same file at once do not clash."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=target.stem + ".", suffix=target.suffix + ".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return target

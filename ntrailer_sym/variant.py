@@ -62,3 +62,23 @@ class Variant:
         """Columns of the RK loop's rec_s, in order (h: the step used)."""
         base = ("L", "ldot", "minb", "h") if self.several else ("L", "ldot", "s1", "s2", "minb", "h")
         return (*base, "lt") if self.timed else base
+
+    def describe(self) -> str:
+        """The variant as a user reads it: ``n=4, q=8, m=4, mdt=exact`` (``trains n=4,4``, ``moving obstacles``)."""
+        trains = f"trains n={','.join(map(str, self.trains))}" if self.several else f"n={self.trains[0]}"
+        return f"{trains}, q={self.q}, m={self.m}, mdt={self.mdt}{', moving obstacles' if self.timed else ''}"
+
+    def gen_command(self) -> str:
+        """The ``ntrailer gen`` command line that writes this variant's module."""
+        shape = f"--trains {','.join(map(str, self.trains))}" if self.several else f"--n {self.trains[0]}"
+        return f"ntrailer gen {shape} --q {self.q} --m {self.m} --mdt {self.mdt}{' --moving' if self.timed else ''}"
+
+    @property
+    def module_name(self) -> str:
+        """File stem of the module: lbcs_n4_q8_m4_exact, lbcs_trains_n4-4_q0_m2_exact, ..._moving.
+        Built from validated integers only."""
+        if self.several:
+            stem = f"lbcs_trains_n{'-'.join(map(str, self.trains))}_q{self.q}_m{self.m}_{self.mdt}"
+        else:
+            stem = f"lbcs_n{self.trains[0]}_q{self.q}_m{self.m}_{self.mdt}"
+        return stem + ("_moving" if self.timed else "")

@@ -44,10 +44,10 @@ def kernel_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def symbolic_system():
-    """``model.build_system`` memoised for the session: SymPy's L and its exact gradient (a cached
+    """``symbolic.build_system`` memoised for the session: SymPy's L and its exact gradient (a cached
     property of the system) are derived once per shape for every file that checks against them."""
     import functools
 
-    from ntrailer_sym import model
+    from ntrailer_sym import symbolic
 
-    return functools.cache(model.build_system)
+    return functools.cache(symbolic.build_system)

@@ -12,6 +12,7 @@ import pytest
 
 from ntrailer_sym import cli, codegen
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.variant import Variant
 
 TINY = """
 name = "tiny"
@@ -98,7 +99,7 @@ def test_gen_writes_a_byte_identical_module(tmp_path, capsys):
                            "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env,
                           cwd=PROJECT_ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    name = f"{codegen.module_name(2, 1, 1, 'exact')}.py"
+    name = f"{codegen.module_name(Variant.single(2, 1, 1))}.py"
     assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes()
 
 

@@ -22,6 +22,7 @@ import pytest
 from ntrailer_sym import cli, codegen, kernels, scenario
 from ntrailer_sym.integrate import Trajectory
 from ntrailer_sym.kernels import PROJECT_ROOT, KernelError
+from ntrailer_sym.variant import Variant
 
 DATA = Path(__file__).parent / "data"
 TINY = DATA / "sweep_tiny.toml"  # n = 1, q = 1, m = 1; converges at t ~ 22 s
@@ -49,7 +50,7 @@ def first_run(cli_first_run):
 def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(first_run, gen_dir):
     proc, out = first_run
     assert proc.returncode == 0, proc.stderr
-    assert (gen_dir / f"{codegen.module_name(1, 1, 1, 'exact')}.py").exists()
+    assert (gen_dir / f"{codegen.module_name(Variant.single(1, 1, 1))}.py").exists()
     assert re.search(r"^ntrailer: generating kernels for n=1, q=1, m=1, mdt=exact -> ", proc.stderr, re.M)
     assert "generating" not in proc.stdout
     lines = proc.stdout.strip().splitlines()
@@ -124,7 +125,7 @@ def corrupt_kinematics(source: str) -> str:
 def test_check_fails_on_a_corrupted_module(tmp_path):
     """`ntrailer check` finds a wrong coefficient in generated code: exit 1 and FAIL."""
     gen = tmp_path / "generated"
-    path = codegen.write_module(0, 0, 0, "exact", gen)  # the smallest shape: the quickest compile
+    path = codegen.write_module(Variant.single(0, 0, 0), gen)  # the smallest shape: the quickest compile
     good = path.read_text()
     bad = corrupt_kinematics(good)
     assert bad != good and bad.splitlines()[:20] == good.splitlines()[:20]  # header (and its hash) intact
@@ -145,7 +146,7 @@ def test_stale_module_is_regenerated_and_generate_missing_false_refuses(tmp_path
     directory = tmp_path / "gen"
     with pytest.raises(KernelError, match=r"no kernels for n=1, q=0, m=1.*ntrailer gen --n 1 --q 0 --m 1"):
         kernels.load(1, 0, 1, directory=directory, generate_missing=False)
-    path = codegen.write_module(1, 0, 1, "exact", directory)
+    path = codegen.write_module(Variant.single(1, 0, 1), directory)
     fresh = path.read_text()
     current = codegen.generator_hash()
     stale = fresh.replace(current, "0" * len(current))
@@ -188,11 +189,14 @@ def test_ldot_tolerance_is_the_documented_one(first_run):
     `ntrailer check` and in run summaries alike (relative for |target| >= 1, absolute below)."""
     from dataclasses import replace
 
-    from ntrailer_sym import check, layout, runner
+    from ntrailer_sym import check, runner
 
-    report = check.CheckReport(layout.Shape(0, 1, 1), "exact", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    assert report.passed() and not replace(report, max_rel_ldot=2e-9).passed()
-    assert replace(report, max_rel_ldot=0.9e-9).passed()
+    def report(ldot_error: float) -> check.CheckReport:
+        row = check.CheckRow("L-dot", ldot_error, check.LDOT_TOL)
+        return check.CheckReport(Variant.single(0, 1, 1), 1, (row,), 0.0)
+
+    assert check.LDOT_TOL == 1e-9
+    assert report(0.0).passed() and not report(2e-9).passed() and report(0.9e-9).passed()
     _, out = first_run
     sc = scenario.load(TINY)
     traj = Trajectory.load(out / "trajectory.npz")

@@ -1,7 +1,7 @@
 """The integrator's accurate state coordinates against SymPy and against the paper's variables.
 
 z = (x0 - tau1, y0 - tau2, theta0..thetan, u, r), v = v_max tanh u, omega = omega_max tanh r
-(``model.accurate_system``, ``integrate.AccurateFrame``). Protected here:
+(``symbolic.accurate_system``, ``integrate.AccurateFrame``). Protected here:
 
 * the rewriting is exact (SymPy): the sech^2 barrier forms equal (bound^2 - v^2)/2, and
   d/dt L(z(t)) = grad_x L . x' under the transformed closed loop;
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ntrailer_sym import check, integrate, kernels, layout, model, runner, scenario
+from ntrailer_sym import check, integrate, kernels, layout, runner, scenario, symbolic
 
 SCENARIO1 = Path(__file__).resolve().parent.parent / "scenarios" / "scenario1.toml"
 REL = 1e-9
@@ -52,7 +52,7 @@ def _admissible(module, shape: layout.Shape, p: np.ndarray, rng: np.random.Gener
 def test_sech_forms_are_exactly_the_barriers_and_their_derivative():
     u = sp.Symbol("u", real=True)
     bound = sp.Symbol("bound", positive=True)
-    v, barrier, dv_du = model.tanh_speed(u, bound)
+    v, barrier, dv_du = symbolic.tanh_speed(u, bound)
     assert sp.simplify(barrier - (bound**2 - v**2) / 2) == 0
     assert sp.simplify(sp.diff(v, u) - dv_du) == 0
 
@@ -64,11 +64,11 @@ def test_lyapunov_derivative_carries_over_exactly(symbolic_system):
     so the difference is a rational function of them, which SymPy cancels to 0 exactly.
     """
     system = symbolic_system(0, 0, 0)
-    acc = model.accurate_system(system)
+    acc = symbolic.accurate_system(system)
     u, r = acc.state[-2], acc.state[-1]
     T, C, R, D = sp.symbols("T C R D", positive=True)
     algebraic = {sp.tanh(u): T, sp.cosh(u): C, sp.sinh(u): C * T, sp.tanh(r): R, sp.cosh(r): D, sp.sinh(r): D * R}
-    ldot_x = sum(g * f for g, f in zip(system.gradient, model.closed_loop_rhs(system)))
+    ldot_x = sum(g * f for g, f in zip(system.gradient, symbolic.closed_loop_rhs(system)))
     ldot_x = ldot_x.xreplace(dict(zip(system.state, acc.original)))
     ldot_z = sum(g * f for g, f in zip(acc.gradient, acc.rhs))
     difference = (ldot_z - ldot_x).xreplace(algebraic)
@@ -83,9 +83,9 @@ def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_d
     n, q, m, mdt = shape_mdt
     shape = layout.Shape(n, q, m)
     module = kernels.load(n, q, m, mdt, directory=kernel_dir, quiet=True)
-    acc = model.accurate_system(symbolic_system(n, q, m, mdt))
-    symbolic = sp.lambdify((acc.state, acc.system.params), [acc.lyapunov, *acc.gradient, *acc.rhs],
-                           modules=[model.NUMPY_FUNCTIONS, "numpy"], cse=True)
+    acc = symbolic.accurate_system(symbolic_system(n, q, m, mdt))
+    reference = sp.lambdify((acc.state, acc.system.params), [acc.lyapunov, *acc.gradient, *acc.rhs],
+                           modules=[symbolic.NUMPY_FUNCTIONS, "numpy"], cse=True)
     rng = np.random.default_rng(7 + n)
     nx = shape.state_size
     for _ in range(5):
@@ -93,7 +93,7 @@ def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_d
         x = _admissible(module, shape, p, rng)
         frame = integrate.AccurateFrame.of(module, p)
         z = frame.to_internal(x)
-        out = symbolic(z, p)
+        out = reference(z, p)
         L_sym, grad_sym, rhs_sym = float(out[0]), np.array(out[1: 1 + nx], float), np.array(out[1 + nx:], float)
         assert module.lyapunov_accurate(z, p) == pytest.approx(L_sym, rel=REL)
         assert _close(module.gradient_accurate(z, p), grad_sym, REL)
@@ -118,7 +118,7 @@ def test_accurate_kernels_deep_in_the_speed_gap(kernel_dir, symbolic_system):
     n, q, m = 1, 0, 0
     shape = layout.Shape(n, q, m)
     module = kernels.load(n, q, m, "exact", directory=kernel_dir, quiet=True)
-    acc = model.accurate_system(symbolic_system(n, q, m, "exact"))
+    acc = symbolic.accurate_system(symbolic_system(n, q, m, "exact"))
     rng = np.random.default_rng(3)
     p = check.random_params(shape, rng)
     x = _admissible(module, shape, p, rng)

@@ -1,7 +1,7 @@
 """The generated kernels against SymPy's own derivation of L (eq 15, errata).
 
 For a few small shapes, SymPy builds the full L(x), differentiates it exactly and the result is
-lambdified (``model.lambdify_system``), independently of the generated code; the generated L,
+lambdified (``symbolic.lambdify_system``), independently of the generated code; the generated L,
 grad L and closed-loop rhs must agree with it, the generated gradient with central finite
 differences of the generated L, and L-dot with -delta1 v^2 - delta2 omega^2 (eq 18 is built so
 that this holds). States are random and admissible (every barrier > 0), half of them placed
@@ -14,13 +14,15 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 import pytest
 import sympy as sp
 
-from ntrailer_sym import check, kernels, layout, model
+from ntrailer_sym import check, kernels, layout, symbolic
+from ntrailer_sym.variant import Variant
 
 # (n, q, m, mdt): every n in 0..3, both ellipse modes for the smallest shape, and shapes with no
 # ellipses or no segments; two obstacles of a kind where q or m is 2 (the obstacle loops are runtime
@@ -40,8 +42,8 @@ class Case:
     shape: layout.Shape
     mdt: str
     module: ModuleType
-    system: model.SymbolicSystem
-    symbolic: Callable  # (x, p) -> [L, *grad L, *x'], lambdified from SymPy
+    system: symbolic.SymbolicSystem
+    reference: Callable  # (x, p) -> [L, *grad L, *x'], lambdified from SymPy
     samples: tuple[tuple[np.ndarray, np.ndarray], ...]  # (x, p)
 
 
@@ -74,7 +76,7 @@ def case(request, kernel_dir, symbolic_system) -> Case:
     module = kernels.load(n, q, m, mdt, directory=kernel_dir, quiet=True)
     system = symbolic_system(n, q, m, mdt)
     # one lambdify for all three: the rhs contains the gradient, so CSE shares it (faster)
-    symbolic = model.lambdify_system(system, [system.lyapunov, *system.gradient, *model.closed_loop_rhs(system)])
+    reference = symbolic.lambdify_system(system, [system.lyapunov, *system.gradient, *symbolic.closed_loop_rhs(system)])
     rng = np.random.default_rng(1000 * n + 100 * q + 10 * m + (mdt == "paper"))
     samples = []
     for k in range(STATES):
@@ -82,7 +84,7 @@ def case(request, kernel_dir, symbolic_system) -> Case:
         pts = _obstacle_points(shape, p)
         near = pts[rng.integers(len(pts))] if k % 2 else None
         samples.append((_admissible_state(module, shape, p, rng, near), p))
-    return Case(shape, mdt, module, system, symbolic, tuple(samples))
+    return Case(shape, mdt, module, system, reference, tuple(samples))
 
 
 def _close(actual: np.ndarray, expected: np.ndarray, rel: float) -> bool:
@@ -94,7 +96,7 @@ def _close(actual: np.ndarray, expected: np.ndarray, rel: float) -> bool:
 
 def test_lyapunov_and_gradient_match_sympy(case: Case) -> None:
     for x, p in case.samples:
-        out = case.symbolic(x, p)
+        out = case.reference(x, p)
         L_sym, grad_sym = float(out[0]), np.array(out[1: 1 + len(x)], dtype=float)
         assert case.module.lyapunov(x, p) == pytest.approx(L_sym, rel=REL_SYMPY)
         grad = case.module.gradient(x, p)
@@ -103,7 +105,7 @@ def test_lyapunov_and_gradient_match_sympy(case: Case) -> None:
 
 def test_rhs_matches_sympy(case: Case) -> None:
     for x, p in case.samples:
-        expected = np.array(case.symbolic(x, p)[1 + len(x):], dtype=float)
+        expected = np.array(case.reference(x, p)[1 + len(x):], dtype=float)
         assert _close(case.module.rhs(x, p), expected, REL_SYMPY), (x, case.module.rhs(x, p), expected)
 
 
@@ -153,5 +155,44 @@ def test_symbolic_lyapunov_has_no_min_max(case: Case) -> None:
         assert not case.system.lyapunov.has(banned), banned
         assert not any(g.has(banned) for g in case.system.gradient), banned
     # the clamps are there, as the unevaluated function with its own derivative rule
-    assert case.system.lyapunov.has(model.clamp)
+    assert case.system.lyapunov.has(symbolic.clamp)
     assert len(case.system.barriers) == layout.barrier_count(case.shape)
+
+
+# ----------------------------------------------------------------------------- every kind of variant
+# The single-train static module is checked above state by state; the other kinds through the one
+# check of ``ntrailer check`` (SymPy's L_a(x_a, t) per train, the geometric inter-train terms, finite
+# differences in x and t, the L-dot identity summed over trains). The same property for every kind:
+# the generated L, its gradient, dL/dt and the closed loop are SymPy's, and L-dot is the identity.
+VARIANTS = [
+    pytest.param(Variant.single(1, 1, 1, timed=True), 4, id="moving"),
+    pytest.param(Variant((0, 1), 1, 1, timed=True), 3, id="trains-moving"),
+    pytest.param(Variant((0, 1), 1, 1), 4, id="trains", marks=pytest.mark.slow),
+    pytest.param(Variant.single(0, 1, 1), 4, id="one-train", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("variant, states", VARIANTS)
+def test_every_kind_of_variant_matches_sympy_fd_and_its_ldot_identity(variant, states):
+    report = check.run_check(variant, states=states, seed=5)
+    assert report.passed(), report.rows
+    labels = [row.label for row in report.rows]
+    assert any(label.startswith("L-dot") for label in labels)
+    assert any("FD in t" in label for label in labels) == variant.timed
+    assert any(label.startswith("D_ij") for label in labels) == variant.several
+    if variant.several:
+        assert report.smallest_pair_distance < 10.0  # the trains were close: the pair terms mattered
+    if variant.timed:  # the obstacles moved: dL/dt was not zero everywhere
+        assert report.value("dL/dt        generated vs SymPy") <= 1e-9
+
+
+@pytest.mark.slow  # compiles a tampered copy of the module
+def test_a_wrong_inter_train_sign_fails_the_check(tmp_path):
+    """The check can fail: the joint module with the inter-train gradient's sign flipped."""
+    variant = Variant((0, 1), 1, 1, timed=True)
+    good = kernels.load(variant, quiet=True)
+    source = Path(good.__file__).read_text()
+    assert source.count("-= kk * d3") == 1
+    (tmp_path / Path(good.__file__).name).write_text(source.replace("-= kk * d3", "+= kk * d3"))
+    report = check.run_check(variant, states=2, seed=5, directory=tmp_path)
+    assert not report.passed() and report.value("grad_x L     generated vs SymPy") > 1e-5

@@ -15,7 +15,7 @@ import sympy as sp
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import geometry, kernels, layout, model
+from ntrailer_sym import geometry, kernels, layout, symbolic
 
 N, Q, M = 1, 1, 1
 SHAPE = layout.Shape(N, Q, M)
@@ -228,7 +228,7 @@ def test_body_centres_match_symbolic_model() -> None:
     xs = sp.symbols("x0 y0")
     ths = list(sp.symbols(f"t0:{n + 1}"))
     ls = list(sp.symbols(f"l0:{n + 1}"))
-    poses = model.body_poses(n, xs[0], xs[1], ths, ls)
+    poses = symbolic.body_poses(n, xs[0], xs[1], ths, ls)
     f = sp.lambdify((xs, ths, ls), [[px, py] for px, py, _ in poses])
     rng = np.random.default_rng(3)
     for _ in range(20):

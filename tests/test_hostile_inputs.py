@@ -148,21 +148,24 @@ def test_in_a_separate_process_there_is_no_traceback_and_memory_is_bounded(tmp_p
 
 def test_a_check_of_no_states_cannot_pass():
     from ntrailer_sym import check
-    from ntrailer_sym.layout import Shape
+    from ntrailer_sym.variant import Variant
 
     for states in (0, -5, True, 2.5):
         with pytest.raises(ValueError, match="states must be an integer >= 1"):
             check.run_check(1, 1, 1, states=states)
-    assert not check.CheckReport(Shape(1, 1, 1), "exact", 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
-    assert check.CheckReport(Shape(1, 1, 1), "exact", 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).passed()
+    rows = (check.CheckRow("L", 0.0, 1e-9),)
+    assert not check.CheckReport(Variant.single(1, 1, 1), 0, rows, 0.0).passed()
+    assert check.CheckReport(Variant.single(1, 1, 1), 1, rows, 0.0).passed()
+    assert not check.CheckReport(Variant.single(1, 1, 1), 1, (check.CheckRow("L", float("nan"), 1e-9),),
+                                 0.0).passed()
 
 
 def test_refusing_a_file_imports_neither_sympy_nor_numba(tmp_path):
     """The loader's own copy of the ellipse modes matches the model's, and refusing bad input in
     a fresh process never waits for SymPy or numba to import."""
-    from ntrailer_sym import model
+    from ntrailer_sym import symbolic
 
-    assert scenario.MDT_MODES == model.MDT_MODES
+    assert scenario.MDT_MODES == symbolic.MDT_MODES
     bad = tmp_path / "bad.toml"
     bad.write_bytes(SCENARIO1.read_bytes().replace(b"width = 3.0", b"width = true"))
     code = ("import sys\nfrom ntrailer_sym import cli\ncode = cli.main(['run', sys.argv[1], '--out', sys.argv[2]])\n"

@@ -1,9 +1,9 @@
-"""The model against physics and geometry, not against ``model.py``.
+"""The model against physics and geometry, not against ``symbolic/``.
 
-The derivation tests compare the generated kernels with SymPy's derivative of ``model.py``;
+The derivation tests compare the generated kernels with SymPy's derivative of ``symbolic/``;
 a mistake in the model itself passes them.  This file checks the generated kernels against
 facts written here from ``shared/paper/errata.md`` in plain numpy, sharing no code with
-``model.py`` or ``codegen.py``:
+``symbolic/`` or ``codegen/``:
 
 * kinematics (eq 1): each body's wheel axle moves along its heading (no lateral slip), the
   tractor's rear axle moves at speed v and its heading turns at omega; the bodies form one

@@ -154,18 +154,6 @@ def test_kernel_motion_matches_numpy_interp(small_module):
         assert np.allclose(got, want, rtol=0, atol=1e-12), t
 
 
-def test_derivation_matches_sympy_and_finite_differences():
-    """Generated L(x, t), grad_x L, dL/dt, closed loop and L-dot vs SymPy's L(x, t)."""
-    from ntrailer_sym import moving_check
-
-    report = moving_check.run_check(1, 1, 1, "exact", states=6, seed=5)
-    assert report.max_rel_L < 1e-12 and report.max_rel_grad_sympy < 1e-9
-    assert report.max_rel_Lt_sympy < 1e-9 and report.max_rel_rhs_sympy < 1e-9
-    assert report.max_rel_Lt_fd < 1e-5 and report.max_rel_grad_fd < 1e-5
-    assert report.max_rel_ldot < 1e-9 and report.max_rel_ldot_sympy < 1e-9
-    assert report.passed()
-
-
 @pytest.mark.slow  # compiles the static n=1, q=1, m=1 module too
 def test_static_obstacles_give_the_static_kernels_values(small_module):
     """With every obstacle static, the moving kernels equal the static ones (dL/dt = 0)."""
@@ -291,14 +279,15 @@ def test_bundled_crossing_scenario_converges_collision_free():
 
 @pytest.mark.slow
 def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
-    from ntrailer_sym import moving_check
+    from ntrailer_sym import check
 
-    assert moving_check.run_check(1, 1, 1, "paper", states=4, seed=1).passed()
+    assert check.run_check(Variant.single(1, 1, 1, "paper", timed=True), states=4, seed=1).passed()
     good = kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
     source = Path(good.__file__).read_text()
     assert "Pt -= kk * dw" in source
     (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * dw", "Pt += kk * dw"))
-    assert not moving_check.run_check(1, 1, 1, "exact", states=3, seed=1, directory=tmp_path).passed()
+    report = check.run_check(Variant.single(1, 1, 1, timed=True), states=3, seed=1, directory=tmp_path)
+    assert not report.passed() and report.value("dL/dt        generated vs SymPy") > 1e-6
 
 
 # ----------------------------------------------------------------------------- command line
@@ -317,7 +306,7 @@ def test_cli_gen_moving_writes_the_named_module(tmp_path, capsys):
     path = tmp_path / "lbcs_n0_q1_m0_exact_moving.py"
     assert path.exists() and str(path) in capsys.readouterr().out
     head = path.read_text().splitlines()[:3]
-    assert "ntrailer_sym.moving_codegen" in head[0] and "--moving --n 0 --q 1 --m 0" in head[1]
+    assert "ntrailer_sym.codegen" in head[0] and "--n 0 --q 1 --m 0 --mdt exact --moving" in head[1]
 
 
 def test_sweeps_refuse_a_moving_base(tmp_path):

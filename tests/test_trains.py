@@ -70,16 +70,6 @@ def test_bad_fields_are_named(small_doc, mutate, field, reason):
     expect_error(doc, field, reason)
 
 
-def test_joint_derivation_against_sympy_and_geometry():
-    from ntrailer_sym import multi_check
-
-    r = multi_check.run_check((0, 1), 1, 1, "exact", states=4, seed=2)
-    assert r.max_rel_L < 1e-9 and r.max_rel_pair_barrier < 1e-9 and r.max_rel_ldot < 1e-9
-    assert r.max_rel_grad_independent < 1e-5 and r.max_rel_grad_fd < 1e-5
-    assert r.smallest_pair_distance < 10.0  # the trains were close: the pair terms mattered
-    assert r.passed()
-
-
 def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
     assert cli.main(["run", str(SMALL), "--out", str(tmp_path), "--plot", "--strict"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())

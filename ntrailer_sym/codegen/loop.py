@@ -1,223 +1,11 @@
-"""Fixed (shape-independent) source included in every generated module.
+"""The guarded explicit Runge-Kutta loop emitted into every module (one text, shaped by the Variant)."""
 
-Kept as text because the integrator loop must live in the same ``cache=True`` module as
-the kernels it calls: numba cannot cache a function that receives another jitted
-function as an argument reliably, and a module-level call is inlined by LLVM.
-"""
-
+import re
 from dataclasses import dataclass
 
-HELPERS = '''
+from ..variant import Variant
+from .state import COORDINATE_SUFFIX
 
-@njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _clamp(t, lo, hi):
-    return lo if t < lo else (hi if t > hi else t)
-
-
-@njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _inside(t, lo, hi):
-    return 1.0 if (t > lo and t < hi) else 0.0
-
-
-@njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _at_or_below(a, b):
-    return 1.0 if a <= b else 0.0
-
-
-@njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _gdiv(num, den):
-    # den vanishes only when a side and a segment are parallel; the clamp that follows
-    # makes any value in [0, 1] correct there (errata, eqs 9-10), so return 0 and keep
-    # every derivative finite.
-    return 0.0 if abs(den) < 1e-100 else num / den
-
-
-# Exact segment-crossing test for the segment barriers (R, R*).  Rounding can leave R a
-# tiny positive number (4.4e-34 was seen) where a side properly crosses a segment, so the
-# kernel sets R = 0 whenever the side, with the floating-point endpoints computed by
-# _side_end below, meets the segment.  Orientation signs are exact: Shewchuk's filter,
-# then an error-free expansion (Dekker products, Knuth sums) when the filter cannot decide.
-# Exact as long as no product of two coordinates underflows (|product| > 2^-969 or 0).
-# Not inlined and compiled without fastmath, so no FMA contraction can alter the
-# error-free transformations.
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _two_sum(a, b):
-    s = a + b
-    bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _two_prod(a, b):
-    p = a * b
-    t = 134217729.0 * a
-    ah = t - (t - a)
-    al = a - ah
-    t = 134217729.0 * b
-    bh = t - (t - b)
-    bl = b - bh
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _orient_exact(ax, ay, bx, by, cx, cy):
-    # (b - a) x (c - a) = bx cy - bx ay - ax cy - by cx + by ax + ay cx, summed exactly
-    terms = np.empty(12)
-    terms[0], terms[1] = _two_prod(bx, cy)
-    terms[2], terms[3] = _two_prod(-bx, ay)
-    terms[4], terms[5] = _two_prod(-ax, cy)
-    terms[6], terms[7] = _two_prod(-by, cx)
-    terms[8], terms[9] = _two_prod(by, ax)
-    terms[10], terms[11] = _two_prod(ay, cx)
-    h = np.zeros(12)  # Shewchuk's grow-expansion: nonoverlapping, increasing magnitude
-    for i in range(12):
-        q = terms[i]
-        for j in range(i):
-            q, h[j] = _two_sum(q, h[j])
-        h[i] = q
-    for j in range(11, -1, -1):
-        if h[j] != 0.0:
-            return 1.0 if h[j] > 0.0 else -1.0
-    return 0.0
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _orient(ax, ay, bx, by, cx, cy):
-    """Exact sign of the orientation of (a, b, c): +1 counter-clockwise, -1 clockwise, 0 collinear."""
-    left = (ax - cx) * (by - cy)
-    right = (ay - cy) * (bx - cx)
-    det = left - right
-    if left > 0.0:
-        if right <= 0.0:
-            return 1.0 if det > 0.0 else (-1.0 if det < 0.0 else 0.0)
-        detsum = left + right
-    elif left < 0.0:
-        if right >= 0.0:
-            return 1.0 if det > 0.0 else (-1.0 if det < 0.0 else 0.0)
-        detsum = -left - right
-    else:
-        return _orient_exact(ax, ay, bx, by, cx, cy)
-    if abs(det) >= 3.3306690738754716e-16 * detsum:  # Shewchuk's ccwerrboundA = (3 + 16 eps) eps
-        return 1.0 if det > 0.0 else -1.0
-    return _orient_exact(ax, ay, bx, by, cx, cy)
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _segments_meet(px, py, qx, qy, ax, ay, bx, by):
-    """Whether the closed segments pq and ab share a point (exact for these floats)."""
-    if max(px, qx) < min(ax, bx) or max(ax, bx) < min(px, qx):
-        return False
-    if max(py, qy) < min(ay, by) or max(ay, by) < min(py, qy):
-        return False
-    d1 = _orient(ax, ay, bx, by, px, py)
-    d2 = _orient(ax, ay, bx, by, qx, qy)
-    if d1 * d2 > 0.0:
-        return False
-    d3 = _orient(px, py, qx, qy, ax, ay)
-    d4 = _orient(px, py, qx, qy, bx, by)
-    # collinear (all four 0): the bounding boxes overlap, so the segments do
-    return d3 * d4 <= 0.0
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _side_end(X, Y, c, s, A, B, k, end):
-    """Endpoint end (+1 or -1) of side k of a body's rectangle: k = 0, 1 short sides j = 1, 2
-    (centre C - (-1)^j A u), k = 2, 3 long sides j = 1, 2 (centre C + (-1)^j B m)."""
-    sgn = -1.0 if k % 2 == 0 else 1.0
-    if k < 2:
-        cx = X - sgn * (A * c)
-        cy = Y - sgn * (A * s)
-        hx = B * s
-        hy = -(B * c)
-    else:
-        cx = X + sgn * (B * s)
-        cy = Y - sgn * (B * c)
-        hx = A * c
-        hy = A * s
-    return cx + end * hx, cy + end * hy
-
-
-@njit(cache=True, nogil=True, error_model='numpy', inline='always')
-def _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):
-    """False only if no side of the rectangle can meet the segment: the segment's bounding
-    box misses the rectangle's, widened by a bound on the rounding of _side_end."""
-    ex = A * abs(c) + B * abs(s)
-    ey = A * abs(s) + B * abs(c)
-    pad = 1e-15 * (abs(X) + abs(Y) + A + B) + 1e-300
-    if min(a1, a2) > X + ex + pad or max(a1, a2) < X - ex - pad:
-        return False
-    return not (min(b1, b2) > Y + ey + pad or max(b1, b2) < Y - ey - pad)
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def _side_meets_segment(X, Y, c, s, A, B, k, a1, b1, a2, b2):
-    px, py = _side_end(X, Y, c, s, A, B, k, 1.0)
-    qx, qy = _side_end(X, Y, c, s, A, B, k, -1.0)
-    return _segments_meet(px, py, qx, qy, a1, b1, a2, b2)'''
-
-# Emitted once per state coordinate system (codegen.COORDINATE_SUFFIX): suffix "" takes the state x
-# in the paper's variables, suffix "_accurate" takes z = (x0 - tau1, y0 - tau2, theta..., u, r) with
-# v = v_max tanh u, omega = omega_max tanh r.
-PUBLIC_API = '''
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def evaluate{suffix}(x, p):
-    """(L, L-dot, sigma1, sigma2, smallest barrier, its index) at state x = ({state_doc})."""
-    grad = np.empty({nx})
-    dx = np.empty({nx})
-    work = np.empty(WORK_SIZE)
-    return _rhs{suffix}(x, p, grad, work, dx, np.empty(0))
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def lyapunov{suffix}(x, p):
-    """L(x), eq (15)."""
-    grad = np.empty({nx})
-    work = np.empty(WORK_SIZE)
-    return _evaluate{suffix}(x, p, grad, work, np.empty(0))[0]
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def gradient{suffix}(x, p):
-    """dL/dx in state order ({state_doc}), {coordinates} coordinates."""
-    grad = np.empty({nx})
-    work = np.empty(WORK_SIZE)
-    _evaluate{suffix}(x, p, grad, work, np.empty(0))
-    return grad
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def rhs{suffix}(x, p):
-    """Closed-loop x' (eq 1 with the controllers of eq 18), state order ({state_doc})."""
-    grad = np.empty({nx})
-    dx = np.empty({nx})
-    work = np.empty(WORK_SIZE)
-    _rhs{suffix}(x, p, grad, work, dx, np.empty(0))
-    return dx
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def controls{suffix}(x, p):
-    """(sigma1, sigma2), eq (18) with denominators 1 + alpha F / S^2."""
-    out = evaluate{suffix}(x, p)
-    return out[2], out[3]
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def lyapunov_dot{suffix}(x, p):
-    """grad L . x' under the generated controllers (should equal -delta1 v^2 - delta2 omega^2)."""
-    return evaluate{suffix}(x, p)[1]
-
-
-@njit(cache=True, nogil=True, error_model='numpy')
-def barriers{suffix}(x, p):
-    """Every barrier value in the order of layout.barrier_name (all must be > 0)."""
-    grad = np.empty({nx})
-    work = np.empty(WORK_SIZE)
-    out = np.empty(N_BARRIERS)
-    _evaluate{suffix}(x, p, grad, work, out)
-    return out'''
 
 @dataclass(frozen=True)
 class LoopVariant:
@@ -281,9 +69,29 @@ _TRAINS_DOC = """Guarded explicit Runge-Kutta with step halving for several trai
     counters, status 4 (record buffer full) and the resume with the carry as in the static loop.
     """
 
-STATIC_LOOP = LoopVariant(("L", "ldot", "s1", "s2", "minb", "index"), _STATIC_DOC)
-MOVING_LOOP = LoopVariant(("L", "ldot", "s1", "s2", "minb", "index", "lt"), _MOVING_DOC, timed=True)
-TRAINS_LOOP = LoopVariant(("L", "ldot", "minb", "index"), _TRAINS_DOC, trains=True)
+_TIMED_TRAINS_DOC = """Guarded explicit Runge-Kutta with step halving for several trains among moving obstacles.
+
+    Train a's state is x[xoff[a]:xoff[a+1]]; it has arrived when its tractor is within radii[a]
+    of targets[a] with |v|, |omega| below the tolerances. Converged: every train arrived;
+    stalled: every train stopped, not all arrived, for stall_time.
+
+    Stage s is evaluated at time t + c_s h (c_s = row sums of tab_a). A step is accepted only if
+    every stage and the new state are admissible (all barriers > 0 and finite) and L has not
+    risen by more than l_rtol |L| + l_atol + 2 h max(0, largest L-dot over the stages and the
+    new state), as for one train among moving obstacles.
+
+    rec_s columns: L, L-dot, smallest barrier, step used, dL/dt.
+    counters, status 4 (record buffer full) and the resume with the carry as in the static loop.
+    """
+
+
+def loop_variant(variant: Variant) -> LoopVariant:
+    """What the loop of ``variant`` differs in: _rhs's outputs are the record columns with the
+    smallest barrier's index where the step used is recorded."""
+    outputs = tuple("index" if c == "h" else c for c in variant.record_columns)
+    doc = {(False, False): _STATIC_DOC, (True, False): _MOVING_DOC, (False, True): _TRAINS_DOC,
+           (True, True): _TIMED_TRAINS_DOC}[(variant.timed, variant.several)]
+    return LoopVariant(outputs, doc, timed=variant.timed, trains=variant.several)
 
 # What each output of _rhs is called where the loop unpacks it: at the start, in a stage, at the
 # new state and at the final state ("_" where the loop does not use it).
@@ -318,12 +126,23 @@ _ARRIVAL_TRAINS = """
         if arrived:"""
 
 
-def rk_loop(variant: LoopVariant) -> str:
-    """The guarded RK loop (``_record``, ``_all_finite``, ``integrate``) of one kind of module.
+def rk_loop(variant: Variant, coordinates: str = "direct") -> str:
+    """The guarded RK loop (``_record``, ``_all_finite``, ``integrate``) of ``variant``'s module.
 
-    One text serves the static, moving-obstacle and several-train modules; all of them grow
-    their record buffer by the same stop-and-resume protocol (status 4, carry in counters[9:13]).
+    One text serves every variant; all of them grow their record buffer by the same
+    stop-and-resume protocol (status 4, carry in counters[9:13]). For "accurate" coordinates
+    every function it defines and the kernels it calls get the suffix "_accurate".
     """
+    text = _loop_text(loop_variant(variant))
+    suffix = COORDINATE_SUFFIX[coordinates]
+    if not suffix:
+        return text
+    names = re.findall(r"^def (\w+)\(", text, flags=re.M) + ["_rhs", "_evaluate"]
+    pattern = re.compile(r"(?<![\w.])(" + "|".join(map(re.escape, names)) + r")\(")
+    return pattern.sub(lambda match: f"{match.group(1)}{suffix}(", text)
+
+
+def _loop_text(variant: LoopVariant) -> str:
     out = variant.outputs
     timed = variant.timed
     cut = out.index("index")
@@ -517,6 +336,3 @@ stall_time, max_steps,
         counters[10] = h
         counters[11] = next_rec
         counters[12] = slow_since"""
-
-
-RK_LOOP = rk_loop(STATIC_LOOP)

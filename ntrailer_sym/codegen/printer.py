@@ -1,0 +1,73 @@
+"""SymPy expressions -> straight-line numba-ready Python: the printer and CSE'd blocks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+from sympy.printing.pycode import PythonCodePrinter
+
+JIT = "@njit(cache=True, nogil=True, error_model='numpy', fastmath={'contract'})"
+
+
+class KernelPrinter(PythonCodePrinter):
+    """Plain-math Python for numba: helpers for clamp and friends, floats for rationals."""
+
+    _helpers = {"clamp": "_clamp", "inside": "_inside", "at_or_below": "_at_or_below",
+                "guarded_div": "_gdiv", "positive_part": "_pos"}
+
+    def _print_Function(self, expr: sp.Function) -> str:
+        name = type(expr).__name__
+        if name in self._helpers:
+            return f"{self._helpers[name]}({', '.join(self._print(a) for a in expr.args)})"
+        if name in ("sin", "cos", "sqrt", "tan", "tanh", "cosh"):
+            return f"{name}({self._print(expr.args[0])})"
+        return super()._print_Function(expr)
+
+    def _print_Rational(self, expr: sp.Rational) -> str:
+        return repr(float(expr))
+
+    def _print_Integer(self, expr: sp.Integer) -> str:
+        return f"{int(expr)}.0"
+
+    def _print_Pow(self, expr: sp.Pow, rational: bool = False) -> str:
+        base, exp = expr.args
+        b = self.parenthesize(base, 100)
+        if exp == 2:
+            return f"({b}*{b})"
+        if exp == -1:
+            return f"1.0/{b}"
+        if exp == -2:
+            return f"1.0/({b}*{b})"
+        if exp == sp.Rational(1, 2):
+            return f"sqrt({self._print(base)})"
+        return super()._print_Pow(expr, rational)
+
+    def _print_Symbol(self, expr: sp.Symbol) -> str:
+        return expr.name
+
+
+_PRINTER = KernelPrinter({"fully_qualified_modules": False, "standard": "python3"})
+
+
+def pyexpr(expr: sp.Expr) -> str:
+    return _PRINTER.doprint(expr)
+
+
+@dataclass(frozen=True)
+class Block:
+    """Straight-line code for some outputs, after CSE, with its operation count."""
+
+    lines: tuple[str, ...]
+    ops: int
+
+
+def cse_block(outputs: list[tuple[str, sp.Expr]], prefix: str) -> Block:
+    names = [name for name, _ in outputs]
+    exprs = [expr for _, expr in outputs]
+    symbols = sp.numbered_symbols(prefix)
+    replacements, reduced = sp.cse(exprs, symbols=symbols, order="canonical")
+    lines = [f"{sym.name} = {pyexpr(val)}" for sym, val in replacements]
+    lines += [f"{name} = {pyexpr(val)}" for name, val in zip(names, reduced)]
+    ops = sum(sp.count_ops(val) for _, val in replacements) + sum(sp.count_ops(v) for v in reduced)
+    return Block(tuple(lines), int(ops))

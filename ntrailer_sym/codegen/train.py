@@ -1,0 +1,209 @@
+"""The code of one train: ``_evaluate`` (L, grad L, barriers; with moving obstacles also dL/dt),
+``_rhs`` (closed loop) for a single-train module, and the per-train pieces a several-trains module
+calls (``_evaluate_t{a}``, ``_chain_t{a}``, ``_kin_t{a}``)."""
+
+from __future__ import annotations
+
+from .. import layout
+from ..layout import Shape
+from .printer import JIT, Block
+from .state import state_names, state_unpack
+
+
+def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
+                  name: str, timed: bool = False) -> list[str]:
+    """``name(x, p, grad, work, bar_out)`` -> L, F, S0, S1, minb, argmin; ``timed``: ``name(x, t, p, mo, ...)``
+    with every obstacle at its written pose plus its displacement at t (``_motion`` into
+    work[6 nb:]) and dL/dt = F sum_k -w_k (dB_k/dt) / B_k^2 returned last."""
+    n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
+    bpb = layout.barriers_per_body(shape)
+    motion = 6 * nb  # where _motion puts (displacement, velocity) of every obstacle
+    ind = "    "
+    if timed:
+        out = ["", "", JIT,
+               f"def {name}(x, t, p, mo, grad, work, bar_out):",
+               '    """L, grad L (into grad), smallest barrier and its index, dL/dt, with the obstacles at time t."""',
+               "    store = bar_out.shape[0] > 0",
+               "    minb = np.inf",
+               "    argmin = -1",
+               f"    _motion(t, mo, {q + m}, work, {motion})"]
+    else:
+        out = ["", "", JIT,
+               f"def {name}(x, p, grad, work, bar_out):",
+               '    """L, grad L (into grad), smallest barrier and its index; barriers into bar_out if sized."""',
+               "    store = bar_out.shape[0] > 0",
+               "    minb = np.inf",
+               "    argmin = -1"]
+    out += [ind + line for line in state_unpack(shape, coord_blocks)]
+    out += [ind + "# body centres, eq (2)"] + [ind + line for line in blocks["poses"].lines]
+    for i in range(nb):
+        out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
+    out += ["    P = 0.0"] + (["    Pt = 0.0"] if timed else []) + [
+        f"    for i in range({nb}):",
+        "        X = work[i]",
+        f"        Y = work[{nb} + i]",
+        f"        c = cos(work[{2 * nb} + i])",
+        f"        s = sin(work[{2 * nb} + i])",
+        f"        A = p[{offs['half_length']} + i]",
+        f"        B = p[{offs['half_width']} + i]",
+        "        gX = 0.0",
+        "        gY = 0.0",
+        "        gT = 0.0",
+        f"        base = {2 + n} + i * {bpb}",
+    ]
+
+    def accumulate(k: int, idx: str, weight: str, pad: str, moves: bool = False) -> list[str]:
+        return [f"{pad}bi = {idx}",
+                f"{pad}if v{k} < minb or v{k} != v{k}:",
+                f"{pad}    minb = v{k}",
+                f"{pad}    argmin = bi",
+                f"{pad}if store:",
+                f"{pad}    bar_out[bi] = v{k}",
+                f"{pad}wgt = {weight}",
+                f"{pad}inv = 1.0 / v{k}",
+                f"{pad}P += wgt * inv",
+                f"{pad}kk = wgt * inv * inv",
+                f"{pad}gX -= kk * dx{k}",
+                f"{pad}gY -= kk * dy{k}",
+                f"{pad}gT -= kk * dt{k}"] + ([f"{pad}Pt -= kk * dw{k}"] if moves else [])
+
+    def unpack(kernel: str, count: int, call_args: str, pad: str, moves: bool = False) -> list[str]:
+        names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" + (f", dw{k}" if moves else "") for k in range(count))
+        return [f"{pad}({names}) = {kernel}({call_args})"]
+
+    def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
+                      weights: tuple[str, str], first_obstacle: int) -> list[str]:
+        """Loop over one obstacle kind: its 4 barriers (sides j = 1, 2 short, then long) per row."""
+        if not count:
+            return []
+        pad = " " * 12
+        lines = [f"        for {var} in range({count}):"]
+        if timed:
+            mot = f"{motion} + 4 * ({first_obstacle} + {var})" if first_obstacle else f"{motion} + 4 * {var}"
+            lines += [f"{pad}ox = work[{mot}]", f"{pad}oy = work[{mot} + 1]",
+                      f"{pad}u1 = work[{mot} + 2]", f"{pad}u2 = work[{mot} + 3]"]
+            shifts = ("ox", "oy", "", "") if field == "ellipses" else ("ox", "oy", "ox", "oy")
+            lines += [f"{pad}{nm} = p[{offs[field]} + 4 * {var}{f' + {c}' if c else ''}]{f' + {sh}' if sh else ''}"
+                      for c, (nm, sh) in enumerate(zip(names, shifts))]
+            lines += unpack(kernel + "_t", 4, f"X, Y, c, s, A, B, {', '.join(names)}, u1, u2", pad, True)
+        else:
+            lines += [f"{pad}{nm} = p[{offs[field]} + 4 * {var}{f' + {c}' if c else ''}]" for c, nm in enumerate(names)]
+            lines += unpack(kernel, 4, f"X, Y, c, s, A, B, {', '.join(names)}", pad)
+        for k in range(4):
+            wname, j = (weights[0], k) if k < 2 else (weights[1], k - 2)
+            offset = f"{first} + " if first else ""
+            lines += accumulate(k, f"base + {offset}4 * {var} + {k}",
+                                f"p[{offs[wname]} + (i * 2 + {j}) * {count} + {var}]", pad, timed)
+        return lines
+
+    out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse", 0, ("xi", "xi_star"), 0)
+    out += obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line", 4 * q, ("varsigma", "varsigma_star"), q)
+    eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
+    out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
+    for k in range(8):
+        corner, star = divmod(k, 2)
+        wname = "chi_star" if star else "chi"
+        out += accumulate(k, f"base + {4 * q + 4 * m + k}", f"p[{offs[wname]} + i * 4 + {corner}]", "        ")
+    out += [f"        work[{3 * nb} + i] = gX",
+            f"        work[{4 * nb} + i] = gY",
+            f"        work[{5 * nb} + i] = gT",
+            "    # chain rule from body poses to the state (suffix sums over later bodies)"]
+    out += [ind + line for line in blocks["chain"].lines]
+    out += ["    dP_v = 0.0", "    dP_omega = 0.0",
+            "    # artificial obstacles S1, S2, S_{2+i} (eqs 11-12)"]
+    out += [ind + line for line in coord_blocks["s_terms"].lines]
+    if timed:
+        out += ["    # L = V + F P (eq 15) and its gradient; dL/dt = F dP/dt (V and F do not depend on t)"]
+        out += [ind + line for line in coord_blocks["assemble"].lines]
+        out += ["    return L, F, S0, S1, minb, argmin, F * Pt"]
+    else:
+        out += ["    # L = V + F P (eq 15) and its gradient"]
+        out += [ind + line for line in coord_blocks["assemble"].lines]
+        out += ["    return L, F, S0, S1, minb, argmin"]
+    return out
+
+
+def compensation_lines(comp: Block, offs: dict[str, int], kappa: str, eps: str) -> list[str]:
+    """sigma1c, sigma2c from sigma1, sigma2, F, S0, S1 and Lt (``state.compensation_block``)."""
+    return ["# dL/dt compensation (symbolic.compensation; kappa = 0: the paper's controllers)",
+            f"kappa = {kappa}", f"eps = {eps}",
+            f"alpha1 = p[{offs['alpha']}]", f"alpha2 = p[{offs['alpha'] + 1}]", *comp.lines]
+
+
+def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | None = None,
+             offs: dict[str, int] | None = None) -> list[str]:
+    """``_rhs``: the closed loop of a single-train module; with ``comp`` (moving obstacles) at time t
+    with the dL/dt compensation, returning dL/dt last and L-dot = grad L . x' + dL/dt."""
+    accurate = "speeds" in blocks
+    names = state_names(shape.n, "accurate" if accurate else "direct")
+    nx = len(names)
+    if comp is not None:
+        out = ["", "", JIT,
+               "def _rhs(x, t, p, mo, grad, work, dx, bar_out):",
+               f'    """Closed loop x\' at time t into dx; state order ({", ".join(names)}).',
+               "",
+               "    Returns L, L-dot = grad L . x' + dL/dt, sigma1, sigma2, smallest barrier, its index, dL/dt.",
+               '    """',
+               "    L, F, S0, S1, minb, argmin, Lt = _evaluate(x, t, p, mo, grad, work, bar_out)"]
+        out += ["    " + line for line in state_unpack(shape, blocks)]
+        out += ["    " + line for line in blocks["kinematics"].lines]
+        out += ["    " + line for line in compensation_lines(comp, offs, "mo[0]", "mo[1]")]
+        out += [f"    dx[{nx - 2}] = sigma1c", f"    dx[{nx - 1}] = sigma2c",
+                "    ldot = Lt",
+                f"    for k in range({nx}):",
+                "        ldot += grad[k] * dx[k]",
+                "    return L, ldot, sigma1c, sigma2c, minb, argmin, Lt"]
+        return out
+    out = ["", "", JIT,
+           f"def _rhs{suffix}(x, p, grad, work, dx, bar_out):",
+           f'    """Closed loop x\' (eq 1 with 18) into dx; state order ({", ".join(names)}).',
+           "",
+           "    Returns L, L-dot, sigma1, sigma2 (v' and omega'), smallest barrier, its index.",
+           '    """',
+           f"    L, F, S0, S1, minb, argmin = _evaluate{suffix}(x, p, grad, work, bar_out)"]
+    out += ["    " + line for line in state_unpack(shape, blocks)]
+    out += ["    " + line for line in blocks["kinematics"].lines]
+    if accurate:
+        out += [f"    dx[{nx - 2}] = sigma1 / dv_du", f"    dx[{nx - 1}] = sigma2 / dw_dr"]
+    else:
+        out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2"]
+    out += ["    ldot = 0.0",
+            f"    for k in range({nx}):",
+            "        ldot += grad[k] * dx[k]",
+            "    return L, ldot, sigma1, sigma2, minb, argmin"]
+    return out
+
+
+def emit_chain(a: int, shape: Shape, blocks: dict[str, Block]) -> list[str]:
+    """``_chain_t{a}``: grad += scale * (chain rule of the pose gradients in work[3nb:6nb] to the state)."""
+    names = layout.state_names(shape.n)
+    out = ["", "", JIT, f"def _chain_t{a}(x, p, work, scale, grad):",
+           "    \"\"\"grad += scale * (chain rule of the pose gradients in work[3nb:6nb] to this train's state).\"\"\""]
+    out += ["    " + line for line in state_unpack(shape, {})]
+    out += ["    " + line for line in blocks["chain"].lines]
+    for k, nm in enumerate(names[:-2]):
+        out.append(f"    grad[{k}] += scale * dP_{nm}")
+    return out
+
+
+def emit_kin(a: int, shape: Shape, blocks: dict[str, Block], comp: Block | None = None,
+             offs: dict[str, int] | None = None) -> list[str]:
+    """``_kin_t{a}``: kinematics (1) and controllers (18) of train a from the joint gradient; with
+    ``comp`` (moving obstacles) plus the compensation of its own dL_a/dt."""
+    nx = shape.state_size
+    if comp is None:
+        out = ["", "", JIT, f"def _kin_t{a}(x, p, grad, F, S0, S1, dx):",
+               "    \"\"\"Kinematics (1) and controllers (18) of this train from the joint gradient.\"\"\""]
+    else:
+        out = ["", "", JIT, f"def _kin_t{a}(x, p, grad, F, S0, S1, Lt, kappa, eps, dx):",
+               "    \"\"\"Kinematics (1) and controllers (18) of this train from the joint gradient, plus the\n"
+               "    compensation of its own dL_a/dt.\"\"\""]
+    out += ["    " + line for line in state_unpack(shape, {})]
+    out += ["    " + line for line in blocks["kinematics"].lines]
+    if comp is None:
+        out += [f"    dx[{nx - 2}] = sigma1", f"    dx[{nx - 1}] = sigma2", "    return sigma1, sigma2"]
+    else:
+        out += ["    " + line for line in compensation_lines(comp, offs, "kappa", "eps")[:1] +
+                compensation_lines(comp, offs, "kappa", "eps")[3:]]
+        out += [f"    dx[{nx - 2}] = sigma1c", f"    dx[{nx - 1}] = sigma2c", "    return sigma1c, sigma2c"]
+    return out
