@@ -20,7 +20,7 @@ from . import plots, resources, runner
 from .scenario import ScenarioError, load
 from .verify import verify
 
-COLUMNS = (("scenario", 22), ("outcome", 44), ("converged at (s)", 16), ("smallest clearance", 18),
+COLUMNS = (("scenario", 22), ("outcome", 36), ("converged at (s)", 16), ("smallest clearance", 18),
            ("between trains", 14), ("between records", 15), ("L-dot deviation", 15), ("compile (s)", 11),
            ("run (s)", 7), ("check", 12))
 
@@ -40,7 +40,8 @@ def _num(value: float | None, spec: str) -> str:
 def row_text(row: dict, summary: runner.Summary) -> str:
     outcome = row["outcome"]
     if "trains" in row:
-        outcome += " (" + ", ".join(f"{t['train']} {t['status']}" for t in row["trains"]) + ")"
+        arrived = sum(t["status"] == "arrived" for t in row["trains"])
+        outcome += f" ({arrived} of {len(row['trains'])} trains arrived)"
     if "parked" in row:
         outcome += ", in the bay" if row["parked"]["inside"] else ", NOT in the bay"
     return _cells([

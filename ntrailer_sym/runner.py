@@ -176,7 +176,7 @@ def run(scenario: Any, *, options: IntegrationOptions | None = None,
             report = {"used": False, "note": f"escape: not used: {why_not}"}
     compile_time = compile_seconds_unreported(module)
     return RunResult(scenario, traj, summarize(scenario, traj, report, compile_time=compile_time,
-                                               total_time=time.perf_counter() - started))
+                                               total_time=time.perf_counter() - started, module=module))
 
 
 def leg_rises(traj: Trajectory) -> np.ndarray:
@@ -207,7 +207,7 @@ def train_outcomes(scenario: Any, traj: Trajectory) -> tuple[TrainOutcome, ...]:
 
 
 def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, compile_time: float | None = None,
-              total_time: float | None = None) -> Summary:
+              total_time: float | None = None, module: ModuleType | None = None) -> Summary:
     motion = None
     if traj.variant.timed:
         mc = scenario.motion_control
@@ -218,7 +218,7 @@ def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, co
         failure=traj.failure, time=traj.t_end, trains=train_outcomes(scenario, traj),
         min_barrier=float(np.min(traj.min_barrier)), L_start=float(traj.lyapunov[0]),
         L_end=float(traj.lyapunov[-1]), L_max_rise=float(np.max(leg_rises(traj), initial=0.0)),
-        Ldot_max_rel_deviation=float(np.max(verify.ldot_deviation(scenario, traj))),
+        Ldot_max_rel_deviation=float(np.max(verify.ldot_deviation(scenario, traj, module))),
         steps_accepted=traj.steps_accepted, steps_rejected=traj.steps_rejected, records=int(len(traj.t)),
         wall_time=traj.wall_time, compile_time=traj.compile_time if compile_time is None else compile_time,
         total_time=traj.wall_time if total_time is None else total_time,

@@ -52,25 +52,54 @@ def _motions(scenario: Any) -> tuple:
 
 
 # ----------------------------------------------------------------------------- L-dot identity
-def ldot_identity(scenario: Any, traj: Trajectory) -> np.ndarray:
-    """sum over trains of -delta1 v^2 - delta2 omega^2; with moving obstacles plus dL/dt minus the
-    compensation kappa max(dL/dt, 0) |u|^2 / (|u|^2 + eps^2), |u|^2 the sum of every v^2 + omega^2."""
+OBSTACLE_WEIGHTS = ("xi", "xi_star", "varsigma", "varsigma_star")  # the weights of the ellipse and segment terms
+
+
+def train_time_derivatives(scenario: Any, traj: Trajectory, module: Any = None) -> np.ndarray:
+    """(trains, records) dL_a/dt of each train a among moving obstacles (several trains: the records
+    hold only their sum). The inter-train terms do not depend on t, so dL_a/dt is the module's dL/dt
+    with every other train's obstacle weights set to 0; the rows sum to the recorded dL/dt."""
+    if len(scenario.trains) == 1:
+        return traj.lyapunov_t[None, :]
+    if module is None:
+        from . import kernels
+        module = kernels.load(traj.variant, quiet=True)
+    p, mo = scenario.params(), scenario.motion_vector()
+    offsets = scenario.param_offsets()
+    out = np.empty((len(scenario.trains), len(traj.t)))
+    for a in range(len(scenario.trains)):
+        pa = p.copy()
+        for b, shape in enumerate(traj.variant.shapes):
+            if b == a:
+                continue
+            for name in OBSTACLE_WEIGHTS:
+                f = layout.field(shape, name)
+                pa[offsets[b] + f.offset: offsets[b] + f.offset + f.size] = 0.0
+        out[a] = [module.lyapunov_t(x, float(t), pa, mo) for t, x in zip(traj.t, traj.x)]
+    return out
+
+
+def ldot_identity(scenario: Any, traj: Trajectory, module: Any = None) -> np.ndarray:
+    """The sum over trains of -delta1 v^2 - delta2 omega^2, with moving obstacles plus dL_a/dt minus
+    the compensation kappa max(dL_a/dt, 0) s_a / (s_a + eps^2), s_a = v_a^2 + omega_a^2
+    (docs/moving_obstacles.md, docs/trains.md)."""
     total = np.zeros(len(traj.t))
-    speed2 = np.zeros(len(traj.t))
+    lt = train_time_derivatives(scenario, traj, module) if traj.lyapunov_t is not None else None
+    mc = scenario.motion_control
     for a in range(len(scenario.trains)):
         c = scenario.train_scenario(a).control
         xa = traj.train_states(a)
-        total += -c.delta1 * xa[:, -2] ** 2 - c.delta2 * xa[:, -1] ** 2
-        speed2 += xa[:, -2] ** 2 + xa[:, -1] ** 2
-    if traj.lyapunov_t is not None:
-        mc, lt = scenario.motion_control, traj.lyapunov_t
-        total += lt - mc.kappa * np.maximum(lt, 0.0) * speed2 / (speed2 + mc.eps ** 2)
+        v, w = xa[:, -2], xa[:, -1]
+        total += -c.delta1 * v ** 2 - c.delta2 * w ** 2
+        if lt is not None:
+            s = v ** 2 + w ** 2
+            total += lt[a] - mc.kappa * np.maximum(lt[a], 0.0) * s / (s + mc.eps ** 2)
     return total
 
 
-def ldot_deviation(scenario: Any, traj: Trajectory) -> np.ndarray:
+def ldot_deviation(scenario: Any, traj: Trajectory, module: Any = None) -> np.ndarray:
     """|L-dot - ldot_identity| / max(1, |identity|, |dL/dt|) per record."""
-    target = ldot_identity(scenario, traj)
+    target = ldot_identity(scenario, traj, module)
     scale = np.maximum(1.0, np.abs(target))
     if traj.lyapunov_t is not None:
         scale = np.maximum(scale, np.abs(traj.lyapunov_t))
@@ -182,7 +211,7 @@ def _leg_rises(traj: Trajectory) -> np.ndarray:
     return rises
 
 
-def verify(scenario: Any, traj: Trajectory, summary: Any = None) -> dict:
+def verify(scenario: Any, traj: Trajectory, summary: Any = None, module: Any = None) -> dict:
     """The facts of a run (convergence, collision-freedom, Lyapunov) as plain numbers; ``ok`` if all hold."""
     names = _names(scenario)
     several = len(scenario.trains) > 1
@@ -227,7 +256,7 @@ def verify(scenario: Any, traj: Trajectory, summary: Any = None) -> dict:
     rises = _leg_rises(traj)
     allowed = opts.l_rtol * np.abs(L[:-1]) + opts.l_atol
     timed = traj.lyapunov_t is not None  # L may rise where the obstacles' motion raises it
-    dev = ldot_deviation(scenario, traj)
+    dev = ldot_deviation(scenario, traj, module)
     row: dict = {
         "scenario": scenario.name, "outcome": traj.outcome, "failure": traj.failure,
         "converged": traj.outcome == "converged",

@@ -1,7 +1,7 @@
 """The guarded Runge-Kutta loop: convergence order, the guard, and every outcome.
 
-The loop in ``templates.RK_LOOP`` is compiled here against small test systems with known
-behaviour (same text as in every generated module, different ``_rhs``).
+The loop of ``codegen.loop.rk_loop`` (one train, static obstacles) is compiled here against small test systems
+with known behaviour (same text as in every generated module, different ``_rhs``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ntrailer_sym import integrate, templates
+from ntrailer_sym import integrate
+from ntrailer_sym.codegen.loop import rk_loop
 from ntrailer_sym.variant import Variant
 
 # State layout the loop assumes: (x0, y0, ..., v, omega); position is x[0:2], speeds the last two.
@@ -71,7 +72,7 @@ def _rhs(x, p, grad, work, dx, bar_out):
 @pytest.fixture(scope="module")
 def loop_module(tmp_path_factory):
     path = tmp_path_factory.mktemp("rk") / "rk_test_module.py"
-    path.write_text(TEST_RHS + templates.RK_LOOP.replace("cache=True", "cache=False"))
+    path.write_text(TEST_RHS + rk_loop(STATIC).replace("cache=True", "cache=False"))
     spec = importlib.util.spec_from_file_location("rk_test_module", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules["rk_test_module"] = mod
@@ -91,7 +92,8 @@ def run_loop(mod, x0, p, *, dt, t_final, dt_min=1e-9, tableau=integrate.RK4, tar
     return rec_t[:n], rec_x[:n], rec_s[:n], counters
 
 
-COLUMNS = len(Variant.single(0, 0, 0).record_columns)  # the static loop's record columns
+STATIC = Variant.single(0, 0, 0)
+COLUMNS = len(STATIC.record_columns)  # the static loop's record columns
 
 A_DAMPED = np.array([[-0.1, 1.0, 0.0, 0.0], [-1.0, -0.1, 0.0, 0.0], [0.0, 0.0, -0.3, 2.0], [0.0, 0.0, -2.0, -0.3]])
 

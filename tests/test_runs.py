@@ -22,15 +22,18 @@ from ntrailer_sym.scenario import displacement, obstacles_at
 
 DATA = Path(__file__).parent / "data"
 FILES = {"static": PROJECT_ROOT / "scenarios" / "scenario1.toml", "moving": DATA / "moving_small.toml",
-         "trains": DATA / "trains_small.toml"}
+         "trains": DATA / "trains_small.toml",
+         "trains_moving": PROJECT_ROOT / "scenarios" / "trains" / "crossing_moving.toml"}
 KINDS = tuple(FILES)
-SHORT = {"static": 12.0, "moving": 12.0, "trains": 12.0}  # seconds of simulated time
+SEVERAL = ("trains", "trains_moving")
+TIMED = ("moving", "trains_moving")
+SHORT = 12.0  # seconds of simulated time
 
 
 def scene(kind: str, **integration: float):
     doc = tomllib.loads(FILES[kind].read_text())
     doc = copy.deepcopy(doc)
-    doc.setdefault("integration", {}).update({"t_final": SHORT[kind], **integration})
+    doc.setdefault("integration", {}).update({"t_final": SHORT, **integration})
     if kind == "static":
         doc["escape"] = {"enabled": False}  # one integration, not a route's legs
     return scenario.parse(doc, f"{kind}.toml")
@@ -48,8 +51,8 @@ def test_record_columns_follow_the_variant_and_survive_save_and_load(kind_run, t
     kind, sc, _, result = kind_run
     traj = result.trajectory
     assert traj.variant == sc.variant
-    assert (traj.sigma1 is not None) == (kind != "trains")  # several trains: no per-train sigma columns
-    assert (traj.lyapunov_t is not None) == (kind == "moving")
+    assert (traj.sigma1 is not None) == (kind not in SEVERAL)  # several trains: no per-train sigma columns
+    assert (traj.lyapunov_t is not None) == (kind in TIMED)
     assert traj.x.shape == (len(traj.t), sum(s.state_size for s in sc.variant.shapes))
     runner.write_outputs(result, tmp_path)
     back = Trajectory.load(tmp_path / "trajectory.npz")
@@ -128,7 +131,7 @@ def test_verification_agrees_with_a_per_record_reference(kind_run):
     assert row["min_clearance"] == pytest.approx(float(ref.min()), rel=1e-7, abs=1e-9)  # the worst record is sampled
     assert row["collision_free_at_records"] and row["collision_free_between_records"]
     assert row["min_clearance_between_records_bound"] <= row["min_clearance"]
-    if kind == "trains":
+    if kind in SEVERAL:
         assert 0.0 < row["min_train_train_clearance"] < 40.0
 
 
@@ -137,17 +140,25 @@ def test_the_ldot_identity_holds_at_every_record(kind_run):
     kind, sc, _, result = kind_run
     traj = result.trajectory
     expected = np.zeros(len(traj.t))
-    speed2 = np.zeros(len(traj.t))
     for a in range(len(sc.trains)):
         c = sc.train_scenario(a).control
         v, w = traj.train_states(a)[:, -2], traj.train_states(a)[:, -1]
         expected += -c.delta1 * v ** 2 - c.delta2 * w ** 2
-        speed2 += v ** 2 + w ** 2
-    if kind == "moving":
-        lt, mc = traj.lyapunov_t, sc.motion_control
-        expected += lt - mc.kappa * np.maximum(lt, 0) * speed2 / (speed2 + mc.eps ** 2)
-        assert np.max(np.abs(lt)) > 0.0  # the obstacles' motion enters L
+    if kind in TIMED:  # each train's own dL_a/dt and compensation (docs/trains.md)
+        per_train = verify.train_time_derivatives(sc, traj)
+        assert np.allclose(per_train.sum(axis=0), traj.lyapunov_t, rtol=1e-9, atol=1e-9)  # they add up to dL/dt
+        assert np.max(np.abs(traj.lyapunov_t)) > 0.0  # the obstacles' motion enters L
+        mc = sc.motion_control
+        expected = np.zeros(len(traj.t))
+        for a in range(len(sc.trains)):
+            c = sc.train_scenario(a).control
+            v, w = traj.train_states(a)[:, -2], traj.train_states(a)[:, -1]
+            s_a, lt = v ** 2 + w ** 2, per_train[a]
+            expected += -c.delta1 * v ** 2 - c.delta2 * w ** 2 + lt - mc.kappa * np.maximum(lt, 0) * s_a / (
+                s_a + mc.eps ** 2)
     scale = np.maximum(1.0, np.abs(expected))
+    if traj.lyapunov_t is not None:
+        scale = np.maximum(scale, np.abs(traj.lyapunov_t))
     assert np.max(np.abs(traj.lyapunov_dot - expected) / scale) < 1e-9
     assert result.summary.Ldot_max_rel_deviation < 1e-9
 
@@ -157,7 +168,7 @@ def test_a_collision_is_reported_not_hidden(kind_run):
     kind, sc, _, result = kind_run
     traj = result.trajectory
     x = traj.x.copy()
-    if kind == "trains":
+    if kind in SEVERAL:
         off = traj.state_offsets()
         x[-1, off[1]: off[1] + 2] = x[-1, 0:2]  # train 2's tractor onto train 1's
     else:
@@ -180,7 +191,7 @@ def test_summary_keys_and_per_train_outcomes(kind_run):
     kind, sc, _, result = kind_run
     s = result.summary.as_dict()
     json.dumps(s)  # what summary.json holds
-    if kind == "trains":
+    if kind in SEVERAL:
         assert s["shape"]["trains"] == list(sc.variant.trains) and len(s["trains"]) == len(sc.trains)
         for row, a in zip(s["trains"], range(len(sc.trains))):
             final = result.trajectory.train_states(a)[-1]
@@ -188,12 +199,13 @@ def test_summary_keys_and_per_train_outcomes(kind_run):
             assert row["final_distance"] == pytest.approx(np.hypot(final[0] - target[0], final[1] - target[1]))
     else:
         assert ONE_TRAIN_KEYS <= set(s) and s["shape"]["n"] == sc.robot.trailers
-        assert (s.get("moving") is True) == (kind == "moving")
+    assert (s.get("moving") is True) == (kind in TIMED)
     assert s["total_time"] >= s["wall_time"] >= 0.0 and s["compile_time"] >= 0.0
     assert result.summary["outcome"] == s["outcome"] == result.trajectory.outcome
 
 
-@pytest.mark.parametrize("kind, why", [("moving", "moving obstacles"), ("trains", "several trains")])
+@pytest.mark.parametrize("kind, why", [("moving", "moving obstacles"), ("trains", "several trains"),
+                                       ("trains_moving", "several trains")])
 def test_where_escape_is_not_used_the_summary_says_why(kind, why):
     sc = scene(kind, t_final=0.5)
     sc = replace(sc, escape=replace(sc.escape, enabled=True))
@@ -239,10 +251,10 @@ def test_figures_draw_every_train_and_snapshots_cover_the_run(kind_run, tmp_path
     traj = result.trajectory
     written = plots.write_figures(sc, traj, tmp_path)
     assert [p.stem for p in written] == list(plots.figure_names(traj))
-    assert ("controllers" in plots.figure_names(traj)) == (kind != "trains")
+    assert ("controllers" in plots.figure_names(traj)) == (kind not in SEVERAL)
     fig = plots.trajectory_figure(sc, traj)
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    if kind == "trains":
+    if kind in SEVERAL:
         for name in runner.train_names(sc):
             assert f"{name}: start (tractor)" in labels and f"{name}: target" in labels
     idx = plots.snapshot_indices(sc, traj)
@@ -260,5 +272,5 @@ def test_ntrailer_run_takes_every_kind_of_scene(kind, tmp_path, capsys):
     assert line.startswith(f"{summary['scenario']}: timeout at t=2.00 s") and "\n" not in line
     with np.load(out / "trajectory.npz") as z:
         assert z["x"].shape[1] == scene(kind).variant.state_size and len(z["t"]) == summary["records"]
-    if kind == "trains":
+    if kind in SEVERAL:
         assert [r["status"] for r in summary["trains"]] == ["moving"] * 2
