@@ -22,7 +22,7 @@ from .verify import verify
 
 COLUMNS = (("scenario", 22), ("outcome", 36), ("converged at (s)", 16), ("smallest clearance", 18),
            ("between trains", 14), ("between records", 15), ("L-dot deviation", 15), ("compile (s)", 11),
-           ("run (s)", 7), ("check", 12))
+           ("total (s)", 9), ("check", 12))
 
 
 def _cells(cells: list[str]) -> str:
@@ -69,14 +69,14 @@ def main(argv: list[str] | None = None) -> int:
     if not paths:
         print(f"bundled: error: no scene files in scenarios/{args.folder}/", file=sys.stderr)
         return 2
+    try:  # every file is checked before any work
+        scenes = [(path, load(path)) for path in paths]
+    except ScenarioError as err:
+        print(f"bundled: error: {err}", file=sys.stderr)
+        return 2
     rows, written = [], []
     print(header(), flush=True)
-    for k, path in enumerate(paths, 1):
-        try:
-            sc = load(path)
-        except ScenarioError as err:
-            print(f"bundled: error: {err}", file=sys.stderr)
-            return 2
+    for k, (path, sc) in enumerate(scenes, 1):
         print(f"bundled: [{k}/{len(paths)}] {sc.name} ({path}): running, verifying, drawing ...", file=sys.stderr,
               flush=True)
         started = time.perf_counter()

@@ -274,3 +274,22 @@ def test_ntrailer_run_takes_every_kind_of_scene(kind, tmp_path, capsys):
         assert z["x"].shape[1] == scene(kind).variant.state_size and len(z["t"]) == summary["records"]
     if kind in SEVERAL:
         assert [r["status"] for r in summary["trains"]] == ["moving"] * 2
+
+
+def test_the_bundled_runs_print_a_header_rounded_rows_progress_and_where_outputs_went(tmp_path, capsys):
+    import re
+
+    from ntrailer_sym import bundled
+
+    short = tmp_path / "short_moving.toml"
+    short.write_text(re.sub(r"(?m)^t_final\s*=.*$", "t_final = 3.0", FILES["moving"].read_text()))
+    code = bundled.main(["--scenarios", str(short), "--out", str(tmp_path / "out")])
+    out, err = capsys.readouterr()
+    assert code == 1  # a 3 s run has not converged: the check fails and says so
+    lines = out.strip().splitlines()
+    assert lines[0].startswith("| scenario ") and "smallest clearance" in lines[0] and set(lines[1]) <= {"|", "-"}
+    assert "CHECK FAILED" in lines[2] and not re.search(r"\d\.\d{5,}", lines[2])  # rounded numbers
+    name = scene("moving").name
+    assert lines[-1].startswith(f"outputs: {tmp_path / 'out' / name}/")
+    assert f"[1/1] {name}" in err
+    assert (tmp_path / "out" / name / "verification.json").exists()
