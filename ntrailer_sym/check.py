@@ -26,8 +26,9 @@ from types import ModuleType
 import numpy as np
 import sympy as sp
 
-from . import geometry, kernels, layout, moving, multi_geometry, symbolic
+from . import geometry, kernels, layout, symbolic
 from .layout import Shape
+from .scenario import motion as moving
 from .variant import Variant
 
 LDOT_TOL = 1e-9
@@ -201,7 +202,7 @@ class _Scene:
         return 0.5 * ((xa[0] - self.ps[a][tf.offset]) ** 2 + (xa[1] - self.ps[a][tf.offset + 1]) ** 2)
 
     def pair_distances(self, x: np.ndarray, a: int, b: int) -> np.ndarray:
-        return multi_geometry.rectangle_rectangle_clearance_many(self._corners(x, a)[:, None],
+        return geometry.rectangle_rectangle_clearance_many(self._corners(x, a)[:, None],
                                                                  self._corners(x, b)[None])
 
     def pair_part(self, x: np.ndarray) -> float:

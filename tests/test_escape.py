@@ -286,7 +286,7 @@ def test_a_stalled_leg_is_recorded_with_the_barrier_it_is_held_against():
     # every replan follows a recorded stall
     again = runner.run(replace(sc, escape=replace(no_search, max_replans=1)), module=module).summary
     assert len(again["escape"]["stalls"]) == again["escape"]["replans"] + (again["outcome"] == "stalled")
-    json.dumps(again)  # summary.json stays serialisable
+    json.dumps(again.as_dict())  # summary.json stays serialisable
 
 
 def gap_doc() -> dict:

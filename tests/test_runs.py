@@ -18,7 +18,7 @@ from shapely.geometry import Polygon
 from ntrailer_sym import cli, geometry, integrate, plots, runner, scenario, verify
 from ntrailer_sym.integrate import Trajectory
 from ntrailer_sym.kernels import PROJECT_ROOT
-from ntrailer_sym.scenario import displacement, obstacles_at
+from ntrailer_sym.scenario.motion import displacement, obstacles_at
 
 DATA = Path(__file__).parent / "data"
 FILES = {"static": PROJECT_ROOT / "scenarios" / "scenario1.toml", "moving": DATA / "moving_small.toml",
