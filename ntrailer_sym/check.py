@@ -45,6 +45,7 @@ class CheckRow:
     label: str
     value: float  # the largest error over the states
     tol: float
+    relative: bool = True  # relative error (to the larger of the value and 1 where stated), else absolute
 
 
 @dataclass(frozen=True)
@@ -324,17 +325,17 @@ def _rows(variant: Variant, worst: dict[str, float]) -> tuple[CheckRow, ...]:
     else:
         rows.append(("grad_x L     generated vs SymPy diff", "grad", 1e-9))
     if timed:
-        rows.append(("dL/dt        generated vs SymPy diff", "Lt", 1e-9))
+        rows.append(("dL/dt        generated vs SymPy diff" + (" (sum_a dL_a/dt)" if several else ""), "Lt", 1e-9))
     rows.append(("closed loop  generated vs SymPy controllers at the generated gradient" if several else
                  "closed loop  generated vs SymPy rhs", "rhs", 1e-9))
     rows.append(("grad_x L     generated vs central FD in x", "fd", 1e-5))
     if timed:
         rows.append(("dL/dt        generated vs central FD in t", "fdt", 1e-5))
-    identity = ("sum over trains of " if several else "") + (
-        "-d1 v^2 - d2 w^2 + dL/dt - kappa max(dL/dt, 0) s/(s + eps^2)" if timed else "-d1 v^2 - d2 w^2")
-    rows.append((f"L-dot        vs {identity}", "ldot", LDOT_TOL))
+    identity = {(False, False): "-d1 v^2 - d2 w^2", (True, False): "derived expression",
+                (False, True): "sum_a (-d1 v_a^2 - d2 w_a^2)", (True, True): "sum_a of the one-train identity"}
+    rows.append((f"L-dot        vs {identity[timed, several]}", "ldot", LDOT_TOL))
     if not several:
         rows.append(("L-dot        vs SymPy grad L . x'" + (" + dL/dt" if timed else ""), "ldot_sym", 1e-9))
     if timed:
-        rows.append(("motion       kernel vs numpy.interp (abs)", "motion", 1e-9))
-    return tuple(CheckRow(label, worst.get(key, float("nan")), tol) for label, key, tol in rows)
+        rows.append(("motion       kernel vs numpy.interp", "motion", 1e-9))
+    return tuple(CheckRow(label, worst.get(key, float("nan")), tol, key != "motion") for label, key, tol in rows)

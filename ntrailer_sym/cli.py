@@ -215,7 +215,8 @@ def cmd_check(args: argparse.Namespace) -> int:
           + (f" (smallest inter-train distance {r.smallest_pair_distance:.3g})" if variant.several else ""))
     width = max(len(row.label) for row in r.rows)
     for row in r.rows:
-        print(f"  {row.label:<{width}}  max error {row.value:.2e}  (tol {row.tol:.0e})")
+        print(f"  {row.label:<{width}}  max {'rel' if row.relative else 'abs'} error {row.value:.2e}  "
+              f"(tol {row.tol:.0e})")
     ok = r.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1

@@ -51,7 +51,8 @@ def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(firs
     proc, out = first_run
     assert proc.returncode == 0, proc.stderr
     assert (gen_dir / f"{codegen.module_name(Variant.single(1, 1, 1))}.py").exists()
-    assert re.search(r"^ntrailer: generating kernels for n=1, q=1, m=1, mdt=exact -> ", proc.stderr, re.M)
+    assert re.search(r"^ntrailer: generating kernels for n=1, q=1, m=1, mdt=exact "
+                     r"\(first use of this shape on this machine\) -> ", proc.stderr, re.M)
     assert "generating" not in proc.stdout
     lines = proc.stdout.strip().splitlines()
     assert len(lines) == 1, proc.stdout  # one line, and it starts with the scenario name and the outcome

@@ -12,6 +12,8 @@ facts written here from ``shared/paper/errata.md`` in plain numpy, sharing no co
   computed here from the independent geometry (S1, S2, the hitch barriers, W and W* as the
   least elliptic value along the side, R and R* from ``geometry.segment_distance``, U and
   U* from the corners of eq 14), and the kernels' smallest-barrier index is the argmin;
+* the same for modules with moving obstacles (each obstacle where ``moving.displacement`` puts it)
+  and several trains (each train's barriers, and every inter-train D_ij against shapely);
 * the guarded integrator's failure reports: a real run into an ellipse names the body, the
   obstacle and the side; "L increased" and "non-finite" are produced and reported.
 
@@ -30,8 +32,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ntrailer_sym import geometry, integrate, kernels, layout, runner, scenario
+from ntrailer_sym import check, geometry, integrate, kernels, layout, moving, runner, scenario
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.variant import Variant
 
 SCENARIOS = PROJECT_ROOT / "scenarios"
 GENERATED = PROJECT_ROOT / "generated"
@@ -302,6 +305,110 @@ def test_every_barrier_by_name_matches_independent_geometry(case):
             out = module.evaluate(x, p)
             assert out[4] == bars.min() and int(out[5]) == int(np.argmin(bars)), (out[4:], bars.min())
     assert clamped > 50  # many sides whose least value is at an end point (the clamp active)
+
+
+# ----------------------------------------------------------------------------- every kind of variant
+# The same two properties for modules with moving obstacles and with several trains: each train's
+# kinematics is eq (1) without slip, and every barrier by name is the independent geometry, with each
+# obstacle where ``moving.displacement`` puts it at time t, and each inter-train barrier D_ij half
+# the squared distance of the two rectangles (shapely). Shapes shared with test_derivation.
+TIMED_VARIANTS = [Variant.single(1, 1, 1, timed=True), Variant((0, 1), 1, 1, timed=True)]
+
+
+@pytest.fixture(scope="module", params=TIMED_VARIANTS, ids=["moving", "trains-moving"])
+def timed_case(request):
+    return request.param, kernels.load(request.param, quiet=True)
+
+
+def timed_scene(variant: Variant, rng: np.random.Generator):
+    """Every train's parameters (obstacles and walls shared), the obstacles' motion, a time."""
+    ps = []
+    for sh in variant.shapes:
+        p = check.random_params(sh, rng)
+        for name in ("ellipses", "lines", "workspace"):
+            f0, f = layout.field(variant.shapes[0], name), layout.field(sh, name)
+            p[f.offset: f.offset + f.size] = (ps[0] if ps else p)[f0.offset: f0.offset + f0.size]
+        ps.append(p)
+    motions = tuple(moving.Motion.constant_velocity(*rng.uniform(-3, 3, 2)) for _ in range(variant.q + variant.m))
+    mo = moving.motion_vector(motions, moving.MotionControl())
+    p = np.concatenate([*ps, [0.05]]) if variant.several else ps[0]
+    return ps, p, motions, mo, float(rng.uniform(0, 20))
+
+
+def displaced(shape: layout.Shape, p: np.ndarray, motions, t: float) -> dict[str, np.ndarray]:
+    """The parameters by field with every obstacle where it is at time t."""
+    P = unpack(shape, p)
+    shift = np.array([moving.displacement(mo_, t) for mo_ in motions]).reshape(-1, 2)
+    P["ellipses"] = P["ellipses"] + np.hstack([shift[: shape.q], np.zeros((shape.q, 2))])
+    P["lines"] = P["lines"] + np.hstack([shift[shape.q:], shift[shape.q:]])
+    return P
+
+
+def train_states(variant: Variant, ps, rng: np.random.Generator) -> np.ndarray:
+    parts = []
+    for sh, p in zip(variant.shapes, ps):
+        parts.append(random_states(sh, unpack(sh, p), rng, 1)[0])
+    return np.concatenate(parts)
+
+
+def rectangles(x: np.ndarray, P: dict[str, np.ndarray], n: int) -> list:
+    from shapely.geometry import Polygon
+
+    c = centres(x, P["lengths"])
+    out = [Polygon([corner(c[i], x[2 + i], P["half_length"][i], P["half_width"][i], j) for j in (1, 3, 2, 4)])
+           for i in range(n + 1)]
+    for i, r in enumerate(out):  # a proper rectangle 2A x 2B, corners in order
+        assert r.area == pytest.approx(4 * P["half_length"][i] * P["half_width"][i], rel=1e-12)
+    return out
+
+
+def test_every_kind_of_variant_moves_without_slip(timed_case):
+    variant, module = timed_case
+    rng = np.random.default_rng(21)
+    xo = np.concatenate([[0], np.cumsum([sh.state_size for sh in variant.shapes])])
+    for _ in range(20):
+        ps, p, motions, mo, t = timed_scene(variant, rng)
+        x = train_states(variant, ps, rng)
+        dx = module.rhs(x, t, p, mo)
+        for a, sh in enumerate(variant.shapes):
+            assert np.all(np.isfinite(dx[xo[a]: xo[a + 1] - 2])), x
+            assert_kinematics(x[xo[a]: xo[a + 1]], dx[xo[a]: xo[a + 1]], unpack(sh, ps[a]))
+
+
+def test_every_kind_of_variants_barriers_by_name_match_independent_geometry(timed_case):
+    variant, module = timed_case
+    rng = np.random.default_rng(22)
+    xo = np.concatenate([[0], np.cumsum([sh.state_size for sh in variant.shapes])])
+    bo = np.concatenate([[0], np.cumsum([layout.barrier_count(sh) for sh in variant.shapes])])
+    checked_pairs = 0
+    for _ in range(12):
+        ps, p, motions, mo, t = timed_scene(variant, rng)
+        x = train_states(variant, ps, rng)
+        bars = module.barriers(x, t, p, mo)
+        assert len(bars) == module.N_BARRIERS
+        for a, sh in enumerate(variant.shapes):
+            P, xa = displaced(sh, ps[a], motions, t), x[xo[a]: xo[a + 1]]
+            names = [layout.barrier_name(sh, k) for k in range(layout.barrier_count(sh))]
+            want = np.array([expected_barrier(name, xa, P, sh.n) for name in names])
+            got = bars[bo[a]: bo[a + 1]]
+            bad = np.abs(got - want) > 1e-9 * (1 + np.abs(want))
+            assert not bad.any(), [(names[k], got[k], want[k]) for k in np.nonzero(bad)[0][:5]]
+        if variant.several:
+            (a, b), base = module.PAIRS[0], module.PAIR_BARRIER_OFFSETS[0]
+            Pa, Pb = unpack(variant.shapes[a], ps[a]), unpack(variant.shapes[b], ps[b])
+            ra = rectangles(x[xo[a]: xo[a + 1]], Pa, variant.trains[a])
+            rb = rectangles(x[xo[b]: xo[b + 1]], Pb, variant.trains[b])
+            for i, ri in enumerate(ra):
+                for j, rj in enumerate(rb):
+                    if ri.intersects(rj):
+                        continue  # D_ij is the distance only between disjoint rectangles
+                    want = 0.5 * ri.distance(rj) ** 2
+                    assert bars[base + i * len(rb) + j] == pytest.approx(want, rel=1e-9), (i, j)
+                    checked_pairs += 1
+        out = module.evaluate(x, t, p, mo)
+        minb = out[2] if variant.several else out[4]
+        assert minb == bars.min()
+    assert checked_pairs > 0 or not variant.several
 
 
 # ----------------------------------------------------------------------------- failure reports
