@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -47,8 +48,8 @@ class TrainOutcome:
 
 
 @dataclass(frozen=True)
-class Summary:
-    """What summary.json says about a run (``as_dict``); item access reads its keys."""
+class Summary(Mapping):
+    """What summary.json says about a run (``as_dict``); read as a mapping, it is that dict."""
 
     scenario: str
     source: str
@@ -112,8 +113,11 @@ class Summary:
     def __getitem__(self, key: str) -> Any:
         return self.as_dict()[key]
 
-    def get(self, key: str, default: Any = None) -> Any:
-        return self.as_dict().get(key, default)
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.as_dict())
+
+    def __len__(self) -> int:
+        return len(self.as_dict())
 
 
 @dataclass(frozen=True)

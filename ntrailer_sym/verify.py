@@ -262,7 +262,7 @@ def verify(scenario: Any, traj: Trajectory, summary: Any = None, module: Any = N
         "converged": traj.outcome == "converged",
         "time_to_converge": traj.t_end if traj.outcome == "converged" else None,
     }
-    if summary is not None and "trains" in (summary.as_dict() if hasattr(summary, "as_dict") else summary):
+    if summary is not None and "trains" in summary:
         row["trains"] = summary["trains"]
     for a in range(len(scenario.trains)):
         train = scenario.train_scenario(a)
