@@ -155,6 +155,35 @@ def test_unwritable_cache_is_a_one_line_kernel_error(clean_env, monkeypatch):
         kernels.resolve(Variant.single(0, 0, 0), quiet=True)
 
 
+def test_modules_are_written_through_temporary_files_unique_to_each_writer(tmp_path, monkeypatch):
+    """Two writers of the same module never share a temporary file (a fixed ``X.py.tmp`` name made
+    two processes generating the same shape clash): each writes its own, renamed into place whole."""
+    import threading
+
+    target = tmp_path / "lbcs_n0_q0_m0_exact.py"
+    fixed = tmp_path / "lbcs_n0_q0_m0_exact.py.tmp"
+    fixed.write_text("another writer's half-written file")
+    seen: list[str] = []
+    real_replace = os.replace
+
+    def spy(src, dst):  # noqa: ANN001
+        seen.append(str(src))
+        real_replace(src, dst)
+
+    payloads = [f"# writer {k}\n".encode() * 2000 for k in range(8)]
+    monkeypatch.setattr(os, "replace", spy)
+    threads = [threading.Thread(target=resources.write_atomic, args=(target, data)) for data in payloads]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    monkeypatch.undo()
+    assert len(set(seen)) == len(payloads) and str(fixed) not in seen
+    assert target.read_bytes() in payloads  # one whole module, never a mix
+    assert fixed.read_text() == "another writer's half-written file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([target.name, fixed.name])
+
+
 def test_scenarios_command_lists_and_copies_without_overwriting(tmp_path, capsys):
     from ntrailer_sym import cli
 
