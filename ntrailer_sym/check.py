@@ -6,11 +6,11 @@ close together where it has several, the generated module is compared with an in
 
 * each train's L_a(x_a, t) from SymPy (``symbolic.TimedSystem``: the static L with every obstacle
   at c + u t; u = 0 for a static scene), lambdified with its exact gradient and dL_a/dt. The
-  obstacles' poses and velocities at t come from ``moving.displacement`` / ``moving.velocity``
+  obstacles' poses and velocities at t come from ``scenario.motion.displacement`` / ``velocity``
   (numpy.interp), not from the kernels' knot scan;
 * the inter-train terms (F_a + F_b) rho / D_ij with D_ij = d_ij^2 / 2, d_ij the rectangle distance
-  of ``multi_geometry`` (separating axes and exact segment distances), their gradient by central
-  differences (so the joint gradient is checked to 1e-5, the rest to 1e-9);
+  of ``geometry.rectangle_rectangle_clearance_many`` (separating axes and exact segment
+  distances), their gradient by central differences (so the joint gradient is checked to 1e-5, the rest to 1e-9);
 * central finite differences of the generated L in x (and in t);
 * L-dot against the sum over trains of the one-train identity (``symbolic.derived_ldot``), with
   SymPy's dL_a/dt: -delta1 v^2 - delta2 omega^2 for a static scene.
