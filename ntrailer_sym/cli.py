@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 from . import __version__
 
 if TYPE_CHECKING:
-    from .scenario import Scenario
+    from .runner import Summary
 
 EXIT_BAD_INPUT = 2
 MAX_CHECK_STATES = 10_000
@@ -86,49 +86,49 @@ def output_folder(text: str, option: str = "--out") -> Path:
     return path
 
 
+def variant_of(args: argparse.Namespace, command: str):  # noqa: ANN201 - a Variant
+    """The Variant named by --n or --trains, --q, --m, --mdt and --moving (gen, check)."""
+    from .variant import Variant
+
+    if args.trains and args.n is not None:
+        raise InputError(f"{command}: give --n N (one train) or --trains N1,N2,..., not both")
+    if not args.trains and args.n is None:
+        raise InputError(f"{command}: give --n N (one train) or --trains N1,N2,...")
+    trains = tuple(args.trains) if args.trains else (args.n,)
+    return Variant(trains, args.q, args.m, args.mdt, args.moving)
+
+
 def cmd_gen(args: argparse.Namespace) -> int:
     from . import codegen, kernels
 
+    variant = variant_of(args, "gen")
     directory = output_folder(args.out) if args.out is not None else kernels.default_gen_dir()
     start = time.perf_counter()
-    if args.trains and args.moving:
-        raise InputError("gen: --moving and --trains cannot be combined (docs/trains.md)")
-    if args.trains:
-        from . import multi_kernels
-        directory = Path(args.out) if args.out else multi_kernels.trains_dir()
-        path = multi_kernels.write_module(args.trains, args.q, args.m, args.mdt, directory)
-    elif args.n is None:
-        raise InputError("gen: give --n N (one train) or --trains N1,N2,...")
-    elif args.moving:
-        from . import moving_codegen, moving_kernels
-        directory = Path(args.out) if args.out else moving_kernels.moving_dir()
-        path = moving_codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
-    else:
-        path = codegen.write_module(args.n, args.q, args.m, args.mdt, directory)
+    path = codegen.write_module(variant, directory)
     print(f"wrote {path} ({path.stat().st_size} bytes) in {time.perf_counter() - start:.2f} s")
     return 0
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from . import scenario  # no SymPy or numba import until the input has passed every check
+    from .integrate import OptionError, check_record_bytes
 
     sc = scenario.load(args.scenario)
     changes = {k: v for k, v in (("t_final", args.t_final), ("dt", args.dt)) if v is not None}
     if changes:  # held to exactly the rules of the file's [integration] table
         sc = scenario.override_integration(sc, {"t_final": "--t-final", "dt": "--dt"}, **changes)
-    if len(sc.trains) > 1:  # several trains (docs/trains.md)
-        return _run_trains(args, sc)
     out = output_folder(args.out)
+    try:  # wider records (several trains, moving obstacles) have their own bound, checked before any work
+        check_record_bytes(sc.integration, sc.variant)
+    except OptionError as err:
+        raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
     from . import runner
 
-    if sc.is_moving:  # its records are wider: their bound is checked before any work
-        from .integrate import OptionError, check_record_bytes
-        try:
-            check_record_bytes(sc.integration, sc.shape.state_size + 7)
-        except OptionError as err:
-            raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
-    module = runner.kernels_for(sc)
-    if not sc.is_moving:  # the first-step test uses the static integrator
+    try:
+        module = runner.kernels_for(sc)
+    except runner.UnsupportedScene as err:
+        raise InputError(f"{scenario.display_path(args.scenario)}: {err}") from None
+    if not (sc.variant.timed or sc.variant.several):  # the first-step test uses the one-train static integrator
         scenario.check_first_step(sc, module)
     with _staged(args.out) as staged:  # made now, after every check: refused input leaves nothing behind
         result = runner.run(sc, module=module)
@@ -136,14 +136,10 @@ def cmd_run(args: argparse.Namespace) -> int:
             written = list(runner.write_outputs(result, staged))
             if args.plot or args.animate:
                 from . import plots
-                figures = plots
-                if sc.is_moving:  # obstacles drawn where they are in time
-                    from . import moving_plots as figures
                 if args.plot:
-                    written += figures.write_figures(sc, result.trajectory, staged, fmt=args.format)
+                    written += plots.write_figures(sc, result.trajectory, staged, fmt=args.format)
                 if args.animate:
-                    written.append(figures.write_animation(sc, result.trajectory,
-                                                           staged / plots.animation_filename()))
+                    written.append(plots.write_animation(sc, result.trajectory, staged / plots.animation_filename()))
         except OSError as err:
             raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
     return _report_run(args, out, runner.one_line(result.summary), result.summary, written)
@@ -167,7 +163,7 @@ def _staged(out_text: str) -> Iterator[Path]:
         raise
 
 
-def _report_run(args: argparse.Namespace, out: Path, line: str, summary: dict, staged_files: list[Path]) -> int:
+def _report_run(args: argparse.Namespace, out: Path, line: str, summary: Summary, staged_files: list[Path]) -> int:
     """The one result line (with what the exit code is), where the files went, -v's details."""
     converged = summary["outcome"] == "converged"
     code = 0 if converged or not args.strict else 1
@@ -176,39 +172,12 @@ def _report_run(args: argparse.Namespace, out: Path, line: str, summary: dict, s
     print(line)
     written = [out / p.name for p in staged_files]
     if args.verbose:
-        print(json.dumps(summary, indent=2))
+        print(json.dumps(summary.as_dict(), indent=2))
         for path in written:
             print(f"wrote {path}")
     names = ", ".join(p.name for p in written)
     print(f"ntrailer: outputs in {out}{os.sep}: {names}", file=sys.stderr)
     return code
-
-
-def _run_trains(args: argparse.Namespace, ms: Scenario) -> int:
-    from . import multi_plots, multi_run, plots, runner, scenario
-    from .integrate import OptionError, check_record_bytes
-
-    if ms.is_moving:
-        raise InputError(f"{scenario.display_path(args.scenario)}: ellipses: running several trains among moving "
-                         "obstacles needs the joint timed kernels, which this version does not generate")
-    options = ms.integration
-    out = output_folder(args.out)  # checked before any work
-    try:  # several trains' records are wider: their bound is checked before any work
-        check_record_bytes(options, ms.initial_state().size + 4)
-    except OptionError as err:
-        raise InputError(f"{scenario.display_path(args.scenario)}: integration.{err.field}: {err.reason}") from None
-    with _staged(args.out) as staged:
-        result = multi_run.run(ms, options=options)
-        try:
-            written = list(runner.write_outputs(result, staged))
-            if args.plot:
-                written += multi_plots.write_figures(ms, result.trajectory, staged, fmt=args.format)
-            if args.animate:
-                written.append(multi_plots.write_animation(ms, result.trajectory,
-                                                           staged / plots.animation_filename()))
-        except OSError as err:
-            raise InputError(f"{scenario.display_path(args.out)}: --out: cannot write: {err.strerror or err}") from None
-    return _report_run(args, out, multi_run.one_line(result.summary), result.summary, written)
 
 
 def _trains(text: str) -> tuple[int, ...]:
@@ -225,70 +194,23 @@ def _trains(text: str) -> tuple[int, ...]:
     return values
 
 
-def _check_trains(args: argparse.Namespace) -> int:
-    from .multi_check import run_check
-
-    r = run_check(args.trains, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
-    print(f"check --trains {','.join(map(str, r.trains))} q={r.q} m={r.m} mdt={r.mdt}: {r.states} random admissible "
-          f"joint states, {r.seconds:.1f} s (smallest inter-train distance {r.smallest_pair_distance:.3g})")
-    rows = [("L            generated vs SymPy L_a + geometric pair terms", r.max_rel_L, "1e-9"),
-            ("D_ij         generated vs half squared geometric distance", r.max_rel_pair_barrier, "1e-9"),
-            ("grad L       generated vs SymPy grad L_a + FD of pair terms", r.max_rel_grad_independent, "1e-5"),
-            ("grad L       generated vs central FD of generated L", r.max_rel_grad_fd, "1e-5"),
-            ("L-dot        vs sum_a (-d1 v_a^2 - d2 w_a^2)", r.max_rel_ldot, "1e-9")]
-    for label, value, tol in rows:
-        print(f"  {label:<62} max rel error {value:.2e}  (tol {tol})")
-    ok = r.passed()
-    print("PASS" if ok else "FAIL")
-    return 0 if ok else 1
-
-
 def cmd_check(args: argparse.Namespace) -> int:
     from .check import run_check
 
-    if args.trains and args.moving:
-        raise InputError("check: --moving and --trains cannot be combined (docs/trains.md)")
-    if args.trains:
-        return _check_trains(args)
-    if args.n is None:
-        raise InputError("check: give --n N (one train) or --trains N1,N2,...")
-    if args.moving:
-        return _check_moving(args)
+    variant = variant_of(args, "check")
 
     def say(line: str) -> None:
         print(f"check: {line}", file=sys.stderr, flush=True)
 
-    report = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed, progress=say)
-    print(f"check n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {report.states} random admissible states, "
-          f"{report.seconds:.1f} s")
-    print(f"  L            generated vs SymPy          max rel error {report.max_rel_L:.2e}  (tol 1e-9)")
-    print(f"  grad L       generated vs SymPy diff     max rel error {report.max_rel_grad_sympy:.2e}  (tol 1e-9)")
-    print(f"  closed loop  generated vs SymPy rhs      max rel error {report.max_rel_rhs_sympy:.2e}  (tol 1e-9)")
-    print(f"  grad L       generated vs central FD     max rel error {report.max_rel_grad_fd:.2e}  (tol 1e-5)")
-    print(f"  L-dot        vs -d1 v^2 - d2 w^2         max error    {report.max_rel_ldot:.2e}  "
-          "(tol 1e-9 max(1, |target|))")
-    ok = report.passed()
-    print("PASS" if ok else "FAIL")
-    return 0 if ok else 1
-
-
-def _check_moving(args: argparse.Namespace) -> int:
-    from .moving_check import run_check
-
-    r = run_check(args.n, args.q, args.m, args.mdt, states=args.states, seed=args.seed)
-    print(f"check --moving n={args.n} q={args.q} m={args.m} mdt={args.mdt}: {r.states} random admissible states "
-          f"and times, moving obstacles, {r.seconds:.1f} s")
-    rows = [("L(x, t)      generated vs SymPy", r.max_rel_L, "1e-9"),
-            ("grad_x L     generated vs SymPy diff", r.max_rel_grad_sympy, "1e-9"),
-            ("dL/dt        generated vs SymPy diff", r.max_rel_Lt_sympy, "1e-9"),
-            ("closed loop  generated vs SymPy rhs", r.max_rel_rhs_sympy, "1e-9"),
-            ("grad_x L     generated vs central FD in x", r.max_rel_grad_fd, "1e-5"),
-            ("dL/dt        generated vs central FD in t", r.max_rel_Lt_fd, "1e-5"),
-            ("L-dot        vs derived expression", r.max_rel_ldot, "1e-9"),
-            ("L-dot        vs SymPy grad L . x' + dL/dt", r.max_rel_ldot_sympy, "1e-9"),
-            ("motion       kernel vs numpy.interp (abs)", r.max_abs_motion, "1e-9")]
-    for label, value, tol in rows:
-        print(f"  {label:<44} max error {value:.2e}  (tol {tol})")
+    r = run_check(variant, states=args.states, seed=args.seed, progress=say)
+    what = "joint states" if variant.several else "states"
+    print(f"check {variant.describe()}: {r.states} random admissible {what}"
+          f"{' and times' if variant.timed else ''}, {r.seconds:.1f} s"
+          + (f" (smallest inter-train distance {r.smallest_pair_distance:.3g})" if variant.several else ""))
+    width = max(len(row.label) for row in r.rows)
+    for row in r.rows:
+        print(f"  {row.label:<{width}}  max {'rel' if row.relative else 'abs'} error {row.value:.2e}  "
+              f"(tol {row.tol:.0e})")
     ok = r.passed()
     print("PASS" if ok else "FAIL")
     return 0 if ok else 1
@@ -422,19 +344,18 @@ def build_parser() -> argparse.ArgumentParser:
     gen = sub.add_parser("gen", help="generate the kernel module for a shape",
                          description="Generate lbcs_n{N}_q{Q}_m{M}_{MDT}.py from the SymPy model into --out, "
                                      "else $NTRAILER_GENERATED_DIR, else generated/ in a source checkout, else "
-                                     "the per-user cache folder (--moving: lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py "
-                                     "into generated/moving/; --trains: generated/trains/). Byte-identical on an "
-                                     "unchanged generator.")
+                                     "the per-user cache folder (--moving: lbcs_n{N}_q{Q}_m{M}_{MDT}_moving.py; "
+                                     "--trains: lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py; both: "
+                                     "lbcs_trains_..._moving.py). Byte-identical on an unchanged generator.")
     gen.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
     gen.add_argument("--trains", type=_trains, metavar="N1,N2,...",
-                     help="several trains with these trailer counts, obstacles shared: "
-                          "generated/trains/lbcs_trains_n{N1}-{N2}-..._q{Q}_m{M}_{MDT}.py (docs/trains.md)")
+                     help="several trains with these trailer counts, obstacles shared (docs/trains.md)")
     gen.add_argument("--q", type=q_type, default=6, help=f"number of ellipses (default 6, at most {MAX_ELLIPSES})")
     gen.add_argument("--m", type=m_type, default=5, help=f"number of line segments (default 5, at most {MAX_LINES})")
     gen.add_argument("--mdt", choices=("exact", "paper"), default="exact",
                      help="ellipse side parameter: exact minimiser of W (default) or the paper's projection")
     gen.add_argument("--moving", action="store_true",
-                     help="generate the moving-obstacle variant (time as a kernel input) into generated/moving/")
+                     help="obstacles may move: time and the motion vector are kernel inputs (docs/moving_obstacles.md)")
     gen.add_argument("--out", help="output folder (default: $NTRAILER_GENERATED_DIR, else generated/ in a "
                                    "source checkout, else the per-user cache folder)")
     gen.set_defaults(func=cmd_gen)
@@ -470,17 +391,19 @@ def build_parser() -> argparse.ArgumentParser:
                          description="Compare the generated gradient with SymPy's own derivative of L and with "
                                      "central finite differences of the generated L, and check "
                                      "L-dot = -delta1 v^2 - delta2 omega^2 to 1e-9 max(1, |target|) under the "
-                                     "generated controllers. Prints the largest errors; exit 1 on failure.")
+                                     "generated controllers (with moving obstacles: plus dL/dt and its compensation; "
+                                     "several trains: the sum over trains). Any shape: --n or --trains, with or "
+                                     "without --moving. Prints the largest errors; exit 1 on failure.")
     chk.add_argument("--n", type=n_type, help=f"number of trailers, one train (0..{MAX_TRAILERS})")
     chk.add_argument("--trains", type=_trains, metavar="N1,N2,...",
-                     help="check the several-trains kernels: joint L and gradient against SymPy per train plus "
-                          "the geometric inter-train terms, L-dot identity (docs/trains.md)")
+                     help="several trains: joint L and gradient against SymPy per train plus the geometric "
+                          "inter-train terms, L-dot identity (docs/trains.md)")
     chk.add_argument("--q", type=q_type, default=1, help=f"number of ellipses (default 1, at most {MAX_ELLIPSES})")
     chk.add_argument("--m", type=m_type, default=1, help=f"number of line segments (default 1, at most {MAX_LINES})")
     chk.add_argument("--mdt", choices=("exact", "paper"), default="exact", help="ellipse mode (default exact)")
     chk.add_argument("--moving", action="store_true",
-                     help="check the moving-obstacle kernels: L(x, t), grad_x L and dL/dt vs SymPy and finite "
-                          "differences in x and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
+                     help="obstacles move: L(x, t), grad_x L and dL/dt vs SymPy and finite differences in x "
+                          "and t, L-dot vs its derived expression (docs/moving_obstacles.md)")
     chk.add_argument("--states", type=_count(MAX_CHECK_STATES, minimum=1), default=20,
                      help=f"random states (default 20, 1..{MAX_CHECK_STATES})")
     chk.add_argument("--seed", type=_count(2**63 - 1), default=0, help="random seed (default 0, >= 0)")

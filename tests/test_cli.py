@@ -12,6 +12,7 @@ import pytest
 
 from ntrailer_sym import cli, codegen
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.variant import Variant
 
 TINY = """
 name = "tiny"
@@ -98,7 +99,7 @@ def test_gen_writes_a_byte_identical_module(tmp_path, capsys):
                            "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env,
                           cwd=PROJECT_ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    name = f"{codegen.module_name(2, 1, 1, 'exact')}.py"
+    name = f"{codegen.module_name(Variant.single(2, 1, 1))}.py"
     assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes()
 
 
@@ -120,7 +121,7 @@ def test_run_writes_npz_and_summary_and_prints_outcome(env, tiny, tmp_path, caps
                 "steps_rejected"):
         assert key in summary
     with np.load(out / "trajectory.npz", allow_pickle=False) as z:
-        assert z["x"].shape[1] == 6 and len(z["t"]) == summary["records"]
+        assert z["x"].shape[1] == len(z["state_names"]) == 6 and len(z["t"]) == summary["records"]  # n = 1
         assert z["lyapunov"][-1] < z["lyapunov"][0]
 
 

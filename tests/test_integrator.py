@@ -1,7 +1,7 @@
 """The guarded Runge-Kutta loop: convergence order, the guard, and every outcome.
 
-The loop in ``templates.RK_LOOP`` is compiled here against small test systems with known
-behaviour (same text as in every generated module, different ``_rhs``).
+The loop of ``codegen.loop.rk_loop`` (one train, static obstacles) is compiled here against small test systems
+with known behaviour (same text as in every generated module, different ``_rhs``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from ntrailer_sym import integrate, templates
+from ntrailer_sym import integrate
+from ntrailer_sym.codegen.loop import rk_loop
+from ntrailer_sym.variant import Variant
 
 # State layout the loop assumes: (x0, y0, ..., v, omega); position is x[0:2], speeds the last two.
 TEST_RHS = '''
@@ -70,7 +72,7 @@ def _rhs(x, p, grad, work, dx, bar_out):
 @pytest.fixture(scope="module")
 def loop_module(tmp_path_factory):
     path = tmp_path_factory.mktemp("rk") / "rk_test_module.py"
-    path.write_text(TEST_RHS + templates.RK_LOOP.replace("cache=True", "cache=False"))
+    path.write_text(TEST_RHS + rk_loop(STATIC).replace("cache=True", "cache=False"))
     spec = importlib.util.spec_from_file_location("rk_test_module", path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules["rk_test_module"] = mod
@@ -83,12 +85,15 @@ def run_loop(mod, x0, p, *, dt, t_final, dt_min=1e-9, tableau=integrate.RK4, tar
     a, b = tableau.arrays()
     record_dt = record_dt or dt
     cap = int(t_final / record_dt) + 3
-    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, 6)), np.zeros(16)
+    rec_t, rec_x, rec_s, counters = np.empty(cap), np.empty((cap, 4)), np.empty((cap, COLUMNS)), np.zeros(16)
     mod.integrate(np.asarray(x0, float), np.asarray(p, float), a, b, dt, t_final, dt_min, record_dt, l_rtol,
                   1e-15, 0.0, 0.0, target_radius, v_tol, w_tol, stall_time, 10**8, rec_t, rec_x, rec_s, counters)
     n = int(counters[2])
     return rec_t[:n], rec_x[:n], rec_s[:n], counters
 
+
+STATIC = Variant.single(0, 0, 0)
+COLUMNS = len(STATIC.record_columns)  # the static loop's record columns
 
 A_DAMPED = np.array([[-0.1, 1.0, 0.0, 0.0], [-1.0, -0.1, 0.0, 0.0], [0.0, 0.0, -0.3, 2.0], [0.0, 0.0, -2.0, -0.3]])
 

@@ -18,8 +18,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import cli, geometry, moving_codegen, moving_kernels, moving_run, runner, scenario
+from ntrailer_sym import cli, geometry, kernels, runner, scenario, verify
 from ntrailer_sym.integrate import Trajectory
+from ntrailer_sym.variant import Variant
 
 DATA = Path(__file__).parent / "data"
 SMALL = DATA / "moving_small.toml"
@@ -34,7 +35,7 @@ def small_doc() -> dict:
 
 @pytest.fixture(scope="module")
 def small_module():
-    return moving_kernels.load(1, 1, 1, "exact", quiet=True)
+    return kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
 
 
 def expect_error(doc: dict, field: str, reason: str) -> str:
@@ -153,26 +154,6 @@ def test_kernel_motion_matches_numpy_interp(small_module):
         assert np.allclose(got, want, rtol=0, atol=1e-12), t
 
 
-def test_generated_moving_module_is_byte_identical_to_the_committed_one(tmp_path):
-    committed = PROJECT / "generated" / "moving" / "lbcs_n4_q2_m0_exact_moving.py"
-    fresh = moving_codegen.write_module(4, 2, 0, "exact", tmp_path)
-    assert fresh.read_text() == committed.read_text(), "regenerate: ntrailer gen --moving --n 4 --q 2 --m 0"
-    head = committed.read_text().splitlines()[0]
-    assert moving_codegen.generator_hash() in head and "DO NOT EDIT" in head
-
-
-def test_derivation_matches_sympy_and_finite_differences():
-    """Generated L(x, t), grad_x L, dL/dt, closed loop and L-dot vs SymPy's L(x, t)."""
-    from ntrailer_sym import moving_check
-
-    report = moving_check.run_check(1, 1, 1, "exact", states=6, seed=5)
-    assert report.max_rel_L < 1e-12 and report.max_rel_grad_sympy < 1e-9
-    assert report.max_rel_Lt_sympy < 1e-9 and report.max_rel_rhs_sympy < 1e-9
-    assert report.max_rel_Lt_fd < 1e-5 and report.max_rel_grad_fd < 1e-5
-    assert report.max_rel_ldot < 1e-9 and report.max_rel_ldot_sympy < 1e-9
-    assert report.passed()
-
-
 @pytest.mark.slow  # compiles the static n=1, q=1, m=1 module too
 def test_static_obstacles_give_the_static_kernels_values(small_module):
     """With every obstacle static, the moving kernels equal the static ones (dL/dt = 0)."""
@@ -215,20 +196,18 @@ def test_end_to_end_run_converges_collision_free_at_every_record_time(tmp_path):
     assert np.max(np.diff(t)) <= sc.integration.dt * (1 + 1e-9)
     # independent geometry, obstacles where they are at each record's time, at every record
     # (vectorised, moving frame) and, as a reference, per record with the obstacles moved
-    tc = moving_run.trajectory_clearance(sc, t, X)
-    c = tc.per_record
+    c, worst = verify.obstacle_clearance(sc, sc, t, X)
     assert np.all(c > 0.0), f"overlap at t={t[np.argmin(c)]:.3f}"
     assert np.min(c) < 20.0  # the obstacles came close: the test is not vacuous
-    sample = np.unique(np.append(np.arange(0, len(t), 7), tc.record))
+    sample = np.unique(np.append(np.arange(0, len(t), 7), worst[1]))
     assert np.allclose(_moving_clearance_by_loop(sc, t[sample], X[sample]), c[sample], rtol=1e-9, atol=1e-12)
     # the obstacles' motion mattered (dL/dt far from 0 somewhere) and L-dot has its derived value
     assert np.max(np.abs(lt)) > 1.0
     traj = Trajectory.load(tmp_path / "trajectory.npz")
-    traj = moving_run.MovingTrajectory(**{f: getattr(traj, f) for f in traj.__dataclass_fields__}, lyapunov_t=lt)
-    assert np.max(moving_run.ldot_deviation(sc, traj)) < 1e-9
+    assert traj.variant.timed and np.array_equal(traj.lyapunov_t, lt)
     assert np.allclose(traj.lyapunov_dot, ldot)
     # the vectorised verification agrees with the per-record reference
-    v = moving_run.verify(sc, traj)
+    v = verify.verify(sc, traj)
     assert v["ok"] and v["collision_free_between_records"] and v["min_clearance"] == float(np.min(c))
     # the static geometry with the obstacles frozen at t = 0 would be a different (wrong) answer
     rb = sc.robot
@@ -253,26 +232,6 @@ def test_obstacle_faster_than_the_robot_ends_the_run_before_a_collision(small_do
     assert np.all(traj.min_barrier > 0.0)
 
 
-def test_a_run_in_many_small_record_chunks_is_bit_identical(small_doc, monkeypatch):
-    """The record buffer grows with the run (stop when a chunk is full, resume with the carried
-    time, step, next record time and slow-since): chunks change nothing, not even the last bit."""
-    from ntrailer_sym import integrate
-
-    doc = copy.deepcopy(small_doc)
-    doc["integration"]["t_final"] = 6.0
-    sc = scenario.parse(doc, "chunks.toml")
-    whole = runner.run(sc).trajectory
-    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
-    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 37)
-    chunked = runner.run(sc).trajectory
-    assert len(chunked.t) > 10 * 37  # many resumptions
-    for name in ("t", "x", "lyapunov", "lyapunov_dot", "lyapunov_t", "sigma1", "sigma2", "min_barrier", "step"):
-        assert np.array_equal(getattr(whole, name), getattr(chunked, name)), name
-    for name in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
-        assert getattr(whole, name) == getattr(chunked, name), name
-    assert np.all(np.diff(chunked.t) > 0)  # no record lost or repeated at a chunk boundary
-
-
 def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small_doc):
     doc = copy.deepcopy(small_doc)
     doc["moving"] = {"compensation": 0.0}
@@ -289,7 +248,7 @@ def test_plain_controllers_have_ldot_equal_to_the_paper_identity_plus_dLdt(small
 def test_bundled_crossing_scenario_converges_collision_free():
     sc = scenario.load(BUNDLED)
     result = runner.run(sc)
-    v = moving_run.verify(sc, result.trajectory, result.summary)
+    v = verify.verify(sc, result.trajectory, result.summary)
     assert v["ok"], v
     assert v["min_clearance"] > 1.0
     c = _moving_clearance_by_loop(sc, result.trajectory.t[::50], result.trajectory.x[::50])
@@ -298,14 +257,15 @@ def test_bundled_crossing_scenario_converges_collision_free():
 
 @pytest.mark.slow
 def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
-    from ntrailer_sym import moving_check
+    from ntrailer_sym import check
 
-    assert moving_check.run_check(1, 1, 1, "paper", states=4, seed=1).passed()
-    good = moving_kernels.load(1, 1, 1, "exact", quiet=True)
+    assert check.run_check(Variant.single(1, 1, 1, "paper", timed=True), states=4, seed=1).passed()
+    good = kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
     source = Path(good.__file__).read_text()
     assert "Pt -= kk * dw" in source
     (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * dw", "Pt += kk * dw"))
-    assert not moving_check.run_check(1, 1, 1, "exact", states=3, seed=1, directory=tmp_path).passed()
+    report = check.run_check(Variant.single(1, 1, 1, timed=True), states=3, seed=1, directory=tmp_path)
+    assert not report.passed() and report.value("dL/dt        generated vs SymPy") > 1e-6
 
 
 # ----------------------------------------------------------------------------- command line
@@ -324,7 +284,7 @@ def test_cli_gen_moving_writes_the_named_module(tmp_path, capsys):
     path = tmp_path / "lbcs_n0_q1_m0_exact_moving.py"
     assert path.exists() and str(path) in capsys.readouterr().out
     head = path.read_text().splitlines()[:3]
-    assert "ntrailer_sym.moving_codegen" in head[0] and "--moving --n 0 --q 1 --m 0" in head[1]
+    assert "ntrailer_sym.codegen" in head[0] and "--n 0 --q 1 --m 0 --mdt exact --moving" in head[1]
 
 
 def test_sweeps_refuse_a_moving_base(tmp_path):

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import copy
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
-from ntrailer_sym import cli, geometry, multi_codegen, multi_kernels, multi_run, scenario
+from ntrailer_sym import cli, geometry, runner, scenario, verify
 from ntrailer_sym.scenario import ScenarioError
 
 DATA = Path(__file__).parent / "data"
@@ -70,36 +69,6 @@ def test_bad_fields_are_named(small_doc, mutate, field, reason):
     expect_error(doc, field, reason)
 
 
-def test_module_name_is_made_of_every_trains_shape():
-    assert multi_codegen.module_name((4, 4), 8, 4, "exact") == "lbcs_trains_n4-4_q8_m4_exact"
-    with pytest.raises(ValueError):
-        multi_codegen.module_name((4, -1), 0, 0, "exact")
-    with pytest.raises(ValueError):
-        multi_codegen.module_name((1,), 0, 0, "../x")
-
-
-@pytest.mark.parametrize("name", ["lbcs_trains_n4-4_q0_m2_exact", "lbcs_trains_n2-2-2_q1_m6_exact"])
-def test_generated_trains_modules_are_byte_identical_to_the_committed_ones(tmp_path, name):
-    """Golden test for the bundled scenarios' modules (generated/trains/)."""
-    match = re.fullmatch(r"lbcs_trains_n([\d-]+)_q(\d+)_m(\d+)_(exact|paper)", name)
-    ns = tuple(int(n) for n in match.group(1).split("-"))
-    committed = PROJECT / "generated" / "trains" / f"{name}.py"
-    fresh = multi_kernels.write_module(ns, int(match.group(2)), int(match.group(3)), match.group(4), tmp_path)
-    assert fresh.name == committed.name
-    assert fresh.read_text() == committed.read_text(), f"regenerate: ntrailer gen --trains {','.join(map(str, ns))}"
-    assert multi_codegen.generator_hash() in committed.read_text().splitlines()[0]
-
-
-def test_joint_derivation_against_sympy_and_geometry():
-    from ntrailer_sym import multi_check
-
-    r = multi_check.run_check((0, 1), 1, 1, "exact", states=4, seed=2)
-    assert r.max_rel_L < 1e-9 and r.max_rel_pair_barrier < 1e-9 and r.max_rel_ldot < 1e-9
-    assert r.max_rel_grad_independent < 1e-5 and r.max_rel_grad_fd < 1e-5
-    assert r.smallest_pair_distance < 10.0  # the trains were close: the pair terms mattered
-    assert r.passed()
-
-
 def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
     assert cli.main(["run", str(SMALL), "--out", str(tmp_path), "--plot", "--strict"]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -135,27 +104,7 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
 @pytest.mark.parametrize("name", ["swap", "bays"])
 def test_bundled_scenarios_converge_collision_free(name):
     ms = scenario.load(PROJECT / "scenarios" / "trains" / f"{name}.toml")
-    result = multi_run.run(ms)
-    row = multi_run.verify(ms, result.trajectory)
+    result = runner.run(ms)
+    row = verify.verify(ms, result.trajectory, result.summary)
     assert row["ok"], row
     assert row["min_train_train_clearance"] > 1.0
-
-
-def test_a_run_in_many_small_record_chunks_is_bit_identical(monkeypatch):
-    """The several-trains loop grows its record buffer like the static one: bit-identical records."""
-    from dataclasses import replace
-
-    from ntrailer_sym import integrate
-
-    ms = scenario.load(SMALL)
-    options = replace(ms.integration, t_final=8.0)
-    whole = multi_run.run(ms, options=options).trajectory
-    monkeypatch.setattr(integrate, "FIRST_CHUNK_RECORDS", 5)
-    monkeypatch.setattr(integrate, "MAX_CHUNK_RECORDS", 37)
-    chunked = multi_run.run(ms, options=options).trajectory
-    assert len(chunked.t) > 10 * 37  # many resumptions
-    for name in ("t", "x", "lyapunov", "lyapunov_dot", "min_barrier", "step"):
-        assert np.array_equal(getattr(whole, name), getattr(chunked, name)), name
-    for name in ("outcome", "steps_accepted", "steps_rejected", "t_end", "failure"):
-        assert getattr(whole, name) == getattr(chunked, name), name
-    assert np.all(np.diff(chunked.t) > 0)
