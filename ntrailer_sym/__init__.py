@@ -13,32 +13,27 @@ below is called or a class is first looked up.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 __version__ = "0.1.0"
 __all__ = ["load", "run", "Scenario", "Trajectory", "RunResult", "ScenarioError"]
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .integrate import Trajectory
-    from .runner import RunResult
-    from .scenario import Scenario, ScenarioError
 
-
-def load(path: str) -> Scenario:
+def load(path: str) -> Any:
     """Read and validate a scenario file: ``scenario.load``. Bad input raises ``ScenarioError``
     whose message is the CLI's one line ``FILE: FIELD: REASON``."""
-    from .scenario import load as load_file
+    import importlib
 
-    return load_file(path)
+    return importlib.import_module(".scenario", __name__).load(path)
 
 
-def run(scenario: Scenario, **kwargs: Any) -> RunResult:
+def run(scenario: Any, **kwargs: Any) -> Any:
     """Run a scenario as ``ntrailer run`` does (escape strategy unless ``[escape] enabled = false``):
     ``runner.run``. Keyword arguments: ``options`` (an ``IntegrationOptions``), ``module``
     (a kernel module from ``runner.kernels_for``). Kernels for a new shape are generated on demand."""
-    from .runner import run as run_scenario
+    import importlib
 
-    return run_scenario(scenario, **kwargs)
+    return importlib.import_module(".runner", __name__).run(scenario, **kwargs)
 
 
 _LAZY = {"Scenario": "scenario", "ScenarioError": "scenario", "Trajectory": "integrate", "RunResult": "runner"}

@@ -15,13 +15,13 @@ from dataclasses import dataclass
 from .. import layout
 from ..layout import Shape
 from ..variant import Variant
-from . import templates
 from .api import public_api
 from .barriers import emit_term_kernel, emit_vertex_side, term_kernels, vertex_side_kernel
 from .identity import GENERATOR, generator_hash
 from .joint import JointLayout, emit_joint
 from .loop import rk_loop
 from .state import COORDINATE_SUFFIX, compensation_block, coordinate_code, state_code, state_names
+from .templates import HELPERS, MOTION, PAIR
 from .train import emit_chain, emit_evaluate, emit_kin, emit_rhs
 
 
@@ -70,7 +70,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
                 f"STATE = {names!r}", f"PARAM_SIZE = {layout.param_size(shape)}",
                 f"N_BARRIERS = {layout.barrier_count(shape)}", f"GENERATOR_HASH = {generator_hash()!r}",
                 f"OP_COUNTS = {ops!r}", f"MOTION_BASE = {6 * nb}", f"WORK_SIZE = {6 * nb + 4 * (q + m)}"]
-        src += templates.HELPERS.splitlines() + templates.MOTION.splitlines()
+        src += HELPERS.splitlines() + MOTION.splitlines()
         for kernel in kernels:
             src += emit_term_kernel(kernel)
         coord_blocks = {**blocks, **per_coords["direct"]}
@@ -104,7 +104,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         f"TARGET_OFFSET = {offs['target']}",
         f"LIMITS_OFFSET = {offs['limits']}",
     ]
-    src += templates.HELPERS.splitlines()
+    src += HELPERS.splitlines()
     for kernel in kernels:
         src += emit_term_kernel(kernel)
     for coords in coordinates:
@@ -165,14 +165,14 @@ def _several(variant: Variant) -> tuple[list[str], dict[str, int]]:
         f"OP_COUNTS = {ops!r}",
         f"WORK_SIZE = {jl.work_size}",
     ]
-    src += templates.HELPERS.splitlines()
+    src += HELPERS.splitlines()
     if timed:
-        src += templates.MOTION.splitlines()
+        src += MOTION.splitlines()
     for kernel in kernels:
         src += emit_term_kernel(kernel)
     for kernel in vs:
         src += emit_vertex_side(kernel)
-    src += templates.PAIR.splitlines()
+    src += PAIR.splitlines()
     for a, sh in enumerate(shapes):
         blocks = {**state_code(sh), **coordinate_code(sh, "direct")}  # the paper's state
         offs = {f.name: f.offset for f in layout.param_fields(sh)}

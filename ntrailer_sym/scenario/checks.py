@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -20,14 +20,13 @@ from ..layout import Shape
 from .motion import obstacles_at
 from .reader import ScenarioError, display_path
 
-if TYPE_CHECKING:
-    from .scene import Scenario
+Scene = Any  # scene.Scenario (not imported: scene imports these checks)
 
 TARGET_HEADINGS = 180  # target test: the tractor's rectangle at headings k * 1 deg, k < 180 (symmetric)
 TARGET_PAIR_STEP_DEG = 3  # targets of two trains: every pair of headings 3 deg apart
 
 
-def check_scene(scenario: Scenario) -> None:
+def check_scene(scenario: Scene) -> None:
     """Every train's start and target (fields ``trains[k].`` when there are several), then the
     starts and the targets of different trains apart."""
     several = len(scenario.trains) > 1
@@ -41,7 +40,7 @@ def check_scene(scenario: Scenario) -> None:
         check_targets_apart(scenario)
 
 
-def check_start(scenario: Scenario, prefix: str = "") -> None:
+def check_start(scenario: Scene, prefix: str = "") -> None:
     """Refuse a start (of a one-train scene) outside the admissible domain, naming what is
     violated: the limits directly, the obstacles and walls by their true clearance."""
     src = f"{display_path(scenario.source)}: {prefix}"
@@ -105,7 +104,7 @@ def _obstacles_near(ell: np.ndarray, lin: np.ndarray, boxes: np.ndarray) -> tupl
     return near(ell_boxes), near(lin_boxes)
 
 
-def check_target(scenario: Scenario, prefix: str = "") -> None:
+def check_target(scenario: Scene, prefix: str = "") -> None:
     """Refuse a target (of a one-train scene) the tractor cannot reach collision-free.
 
     Rule: the tractor's protective rectangle, centred at the target centre, must be clear of
@@ -131,7 +130,7 @@ def check_target(scenario: Scenario, prefix: str = "") -> None:
                       f" once the obstacles moving along waypoints have stopped (t >= {t_rest:g} s)")
 
 
-def _target_clear(scenario: Scenario, prefix: str, ell_all: np.ndarray, lin_all: np.ndarray, ell_index: np.ndarray,
+def _target_clear(scenario: Scene, prefix: str, ell_all: np.ndarray, lin_all: np.ndarray, ell_index: np.ndarray,
                   lin_index: np.ndarray, when: str) -> None:
     """The target test among the rows given (``*_index``: their indices in the file)."""
     rb = scenario.robot
@@ -163,7 +162,7 @@ def _target_clear(scenario: Scenario, prefix: str, ell_all: np.ndarray, lin_all:
         f"{180 / TARGET_HEADINGS:g} deg)")
 
 
-def check_starts_apart(scenario: Scenario) -> None:
+def check_starts_apart(scenario: Scene) -> None:
     """Refuse starts where a body of one train overlaps or touches a body of another."""
     rects = [train.robot.rectangles(train.initial_state()) for train in scenario.trains]
     for a in range(len(rects)):
@@ -176,7 +175,7 @@ def check_starts_apart(scenario: Scenario) -> None:
                     f"(with clearances) overlaps {layout.body_label(int(i))} of trains[{a}]")
 
 
-def check_targets_apart(scenario: Scenario) -> None:
+def check_targets_apart(scenario: Scene) -> None:
     """Refuse two targets so close that the two tractors cannot both stand on them: their
     rectangles (with clearances) overlap at every pair of headings, every 3 deg (symmetric
     under a half turn, so 0..177 deg each)."""
@@ -201,7 +200,7 @@ def check_targets_apart(scenario: Scenario) -> None:
                     f"of headings (tested every {TARGET_PAIR_STEP_DEG:g} deg)")
 
 
-def barrier_weights(scenario: Scenario) -> np.ndarray:
+def barrier_weights(scenario: Scene) -> np.ndarray:
     """The weight of every barrier term of a one-train scene in the kernels' order
     (``layout.barrier_name``)."""
     ct, shape = scenario.control, scenario.shape
@@ -235,7 +234,7 @@ def barrier_cause(shape: Shape, index: int) -> tuple[str, str]:
     return "start.position", f"the {who} is too close to the workspace walls"
 
 
-def check_first_step(scenario: Scenario, module: Any) -> None:
+def check_first_step(scenario: Scene, module: Any) -> None:
     """Refuse a start (of a one-train static scene) from which the guarded integrator cannot
     take a single step.
 

@@ -17,12 +17,14 @@ from typing import Any
 
 import numpy as np
 
+import ntrailer_sym.scenario.tables as tables  # the module itself (its parsers are named by table)
+
 from .. import layout
 from ..escape.options import ESCAPE_KEYS, EscapeOptions, parse_options
 from ..integrate import IntegrationOptions, OptionError
 from ..layout import Shape
 from ..variant import Variant
-from . import checks, tables
+from .checks import check_scene
 from .model import Control, Ellipse, Limits, Robot, Segment, Train, dotted_path, freeze, plain, set_path, thaw
 from .motion import Motion, MotionControl, motion_vector
 from .reader import (
@@ -187,7 +189,7 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
 
     Every size (trains, n, q, m) is checked against its limit before anything of that size is
     built, and every number against its documented range. ``check=False`` skips the start and
-    target tests (``checks.check_scene``), for callers such as sweeps that check each
+    target tests (``check_scene``), for callers such as sweeps that check each
     distinct start once themselves.
     """
     r = Reader(source)
@@ -233,7 +235,7 @@ def parse(data: dict, source: str = "<scenario>", *, check: bool = True) -> Scen
                         integration=integration, escape=escape, motions=motions, motion_control=motion_control,
                         trains=tuple(trains), interaction=rho, document=freeze(data))
     if check:
-        checks.check_scene(scenario)
+        check_scene(scenario)
     return scenario
 
 

@@ -29,7 +29,7 @@ from functools import cached_property
 import sympy as sp
 
 from ..layout import Shape
-from . import numeric
+from .numeric import lambdify as lambdify_exprs
 from .system import SymbolicSystem, auxiliary, build_system, controls
 from .terms import HALF
 
@@ -117,7 +117,7 @@ class TimedSystem:
 
     def lambdify(self, exprs) -> Callable:  # noqa: ANN001
         """f(x, t, p, u, kappa, eps) with NumPy; u holds (u_x, u_y) per obstacle (empty if static)."""
-        return numeric.lambdify(self.arguments(), exprs)
+        return lambdify_exprs(self.arguments(), exprs)
 
 
 def build_timed_system(n: int, q: int, m: int, mdt: str = "exact", *, moving: bool = True) -> TimedSystem:
