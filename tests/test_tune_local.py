@@ -206,7 +206,7 @@ def test_reclaim_fails_and_retries_only_this_machines_dead_trials(url):
     dead.wait()
     storage = st.open_storage(url)
     study = optuna.create_study(study_name="s", storage=storage)
-    owners = {"dead": f"{st._HOST}:{dead.pid}", "alive": f"{st._HOST}:{os.getpid()}", "elsewhere": "other-host:1",
+    owners = {"dead": f"{st.HOST}:{dead.pid}", "alive": f"{st.HOST}:{os.getpid()}", "elsewhere": "other-host:1",
               "none": None}
     trials = {}
     for name, owner in owners.items():

@@ -1,54 +1,67 @@
-"""Running a tune study on Optuna: storage, resume, local workers, progress.
+"""Running a tune study on Optuna: the study, resume, local workers, progress.
 
-The study lives in an Optuna RDB storage (``sqlite:///DIR/study.db`` unless ``--storage``
-names another URL), which is the only record: the trials table, the best scenario and the
-figures are derived from it at the end of every call.  ``--trials N`` is the number of
-finished trials the study should hold; running the command again continues a study that
-has fewer (and does nothing more for one that has N).
+The study lives in an Optuna storage (``storage``: ``sqlite:///DIR/study.db`` unless
+``--storage`` names another URL), which is the only record: the trials table, the best
+scenario and the figures are derived from it at the end of every call.  ``--trials N`` is
+the number of finished trials the study should hold; running the command again continues a
+study that has fewer (and does nothing more for one that has N).
 
-Every worker (a forked process, or this one for ``--workers 1``) loops: under a lock,
-reclaim dead trials, bring its in-memory copy of the study up to date and count (one SQL
-query), sample on the copy and create the trial RUNNING with its parameters and owner in one
-transaction (``local.LocalStudy``; WAITING trials are taken with Optuna's own ``study.ask()``
-on the storage); outside the lock, evaluate, then write the result and the final state.
-A trial in flight is RUNNING in the storage and sends Optuna heartbeats; one whose process
-died is failed and re-enqueued with the same parameters (``RetryFailedTrialCallback``):
-at once if the process ran on this machine (its pid is recorded), else when its heartbeat
-is older than ``GRACE_PERIOD``.  So a kill -9 loses only the trials in flight, and those are
-run again on resume.  Several ``ntrailer tune`` processes may share one study through one
-storage URL; on one machine they also share the lock (next to an SQLite file, else in DIR),
-so together they stop at exactly N; on several machines each checks the count before every
-trial, so the study can end up to one trial per process above N.
+Every worker (a forked process, or this one for ``--workers 1``) loops: under the study's
+lock, reclaim dead trials, count, and take the next trial with its parameters.  On an RDB
+storage the sampler works on the worker's in-memory copy of the study, brought up to date
+by one SQL query, and the trial is created RUNNING with its parameters and owner in one
+transaction (``local.LocalStudy``); WAITING trials (enqueued points, retries), and every
+trial of a journal storage (which keeps such a copy itself), are taken with Optuna's own
+``study.ask()``.  Outside the lock, evaluate, then write the result and the final state.
+A trial in flight is RUNNING in the storage (and sends Optuna heartbeats on an RDB); one
+whose process died is failed and re-enqueued with the same parameters (Optuna's retry
+callback): at once if the process ran on this machine (its pid is recorded), else when its
+heartbeat is older than ``GRACE_PERIOD``.  So a kill -9 loses only the trials in flight, and
+those are run again on resume.  Several ``ntrailer tune`` processes may share one study
+through one storage URL; they share its lock (``storage.study_lock``: a file next to an
+SQLite or journal file, a PostgreSQL advisory lock across machines), so together they stop
+at exactly N; on another server each machine checks the count before every trial, so the
+study can end up to one trial per process above N.
 """
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import hashlib
 import json
 import math
 import os
 import signal
-import socket
 import sys
 import threading
 import time
-import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from .. import kernels
 from . import evaluate as ev
 from .spec import Param, TuneError, TuneSpec, load_spec
+from .storage import (  # noqa: F401 - re-exported for the tests and the benchmark
+    GRACE_PERIOD,
+    HEARTBEAT_INTERVAL,
+    HOST,
+    STUDY_DB,
+    counts,
+    default_storage,
+    has_heartbeat,
+    journal_file,
+    open_storage,
+    quiet_optuna,
+    reclaim_dead_trials,
+    record_heartbeat,
+    release_connections,
+    sqlite_file,
+    state_counts,
+    study_lock,
+)
 
-STUDY_DB = "study.db"
-LOCK_NAME = ".tune.lock"
 DEFAULT_TRIALS = 50
-HEARTBEAT_INTERVAL = 2  # s between heartbeats of a trial in flight (Optuna RDB heartbeat)
-GRACE_PERIOD = 30  # s without a heartbeat before a trial of another machine counts as dead
-MAX_RETRY = 3  # a trial whose process died is re-enqueued at most this often
 MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crashes every time)
 NSGA2_POPULATION = 20
 RECLAIM_INTERVAL = 2.0  # s: a worker looks for dead trials at most this often (and before it stops)
@@ -60,84 +73,7 @@ def trial_result(trial: Any) -> dict:
     return trial.user_attrs.get(RESULT_ATTR, {})
 
 
-def _optuna():  # noqa: ANN202 - imported late: `ntrailer run` does not need it
-    import optuna
-
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    warnings.filterwarnings("ignore", category=optuna.exceptions.ExperimentalWarning)
-    # we run Optuna's heartbeat ourselves around ask/tell (study.optimize is not used)
-    warnings.filterwarnings("ignore", message="Heartbeat of storage is supposed to be used")
-    warnings.filterwarnings("ignore", message="PedAnovaImportanceEvaluator computes the importances")
-    return optuna
-
-
-# ============================================================================ storage and study
-def default_storage(out_dir: Path) -> str:
-    return f"sqlite:///{(out_dir / STUDY_DB).resolve()}"
-
-
-SCHEMA_RACE_RETRIES = 5
-
-
-def sqlite_file(url: str) -> Path | None:
-    if url.startswith("sqlite:///") and not url.startswith("sqlite:///:memory:"):
-        return Path(url[len("sqlite:///"):])
-    return None
-
-
-def open_storage(url: str, *, checked: bool = False):  # noqa: ANN201
-    """An Optuna RDBStorage with heartbeats and retry of dead trials; TuneError if unusable.
-    ``checked``: this call has opened ``url`` already (schema made, version checked), so a
-    worker skips both (Optuna's version check costs ~30 ms a process)."""
-    optuna = _optuna()
-    kwargs: dict[str, Any] = {"skip_table_creation": True, "skip_compatibility_check": True} if checked else {}
-    db = sqlite_file(url)
-    if db is not None:
-        if not db.parent.is_dir():
-            raise TuneError(f"--storage {url}: folder {db.parent} does not exist")
-        kwargs["engine_kwargs"] = {"connect_args": {"timeout": 60}}  # wait for another writer, not fail
-    import inspect
-
-    # Optuna >= 4.9 renamed the retry callback and its argument (the old names are deprecated)
-    retry_class = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None) or \
-        optuna.storages.RetryFailedTrialCallback
-    retry = retry_class(max_retry=MAX_RETRY)
-    names = inspect.signature(optuna.storages.RDBStorage).parameters
-    kwargs["heartbeat_stale_trial_callback" if "heartbeat_stale_trial_callback" in names
-           else "failed_trial_callback"] = retry
-    for attempt in range(SCHEMA_RACE_RETRIES + 1):
-        try:
-            storage = optuna.storages.RDBStorage(url, heartbeat_interval=HEARTBEAT_INTERVAL,
-                                                 grace_period=GRACE_PERIOD, **kwargs)
-            break
-        except Exception as err:  # noqa: BLE001 - any driver or URL problem is one line
-            # Two processes opening a new database at once both create the schema; the loser sees
-            # "table ... already exists". Opening again finds the schema made and goes on.
-            if "already exists" in str(err) and attempt < SCHEMA_RACE_RETRIES:
-                time.sleep(0.1 * (attempt + 1))
-                continue
-            raise TuneError(f"--storage {url}: cannot open the Optuna storage: "
-                            f"{' '.join(str(err).split())[:300]}") from None
-    if db is not None:
-        _sqlite_wal(storage)
-    return storage
-
-
-def _sqlite_wal(storage: Any) -> None:
-    """Write-ahead log, fsync at checkpoints: a commit survives a killed process (kill -9)
-    and costs no fsync of its own; only a crash of the machine can lose the last ones."""
-    from sqlalchemy import event
-
-    def pragmas(dbapi_connection: Any, _record: Any) -> None:
-        cursor = dbapi_connection.cursor()
-        cursor.execute("PRAGMA journal_mode=WAL")
-        cursor.execute("PRAGMA synchronous=NORMAL")
-        cursor.close()
-
-    event.listen(storage.engine, "connect", pragmas)
-    storage.engine.dispose()  # connections opened before the listener get the pragmas too
-
-
+# ============================================================================ study
 def fingerprint(spec: TuneSpec) -> str:
     """What makes two calls the same study: scenes, search space and objective."""
     blob = json.dumps({"scenes": [s.doc for s in spec.scenes],
@@ -149,7 +85,7 @@ def fingerprint(spec: TuneSpec) -> str:
 
 
 def make_sampler(spec: TuneSpec, seed: int):  # noqa: ANN201
-    optuna = _optuna()
+    optuna = quiet_optuna()
     if spec.sampler == "tpe":
         return optuna.samplers.TPESampler(seed=seed, multivariate=True, constant_liar=True)
     if spec.sampler == "cmaes":
@@ -166,27 +102,10 @@ def process_seed(spec: TuneSpec, trials_before: int, worker: int) -> int:
     return int.from_bytes(digest[:4], "little")
 
 
-@contextlib.contextmanager
-def file_lock(path: Path) -> Iterator[None]:
-    import fcntl
-
-    with open(path, "a+") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
-def lock_path(url: str, out_dir: Path) -> Path:
-    db = sqlite_file(url)
-    return db.with_name(db.name + ".lock") if db is not None else out_dir / LOCK_NAME
-
-
 def open_study(spec: TuneSpec, url: str, storage: Any, sampler: Any):  # noqa: ANN201
     """Create the study (enqueueing the spec's [[enqueue]] points) or load it; refuse a
     study of the same name made from a different spec."""
-    optuna = _optuna()
+    optuna = quiet_optuna()
     study = optuna.create_study(study_name=spec.name, storage=storage, sampler=sampler,
                                 directions=spec.directions, load_if_exists=True)
     attrs = study.user_attrs
@@ -206,109 +125,7 @@ def open_study(spec: TuneSpec, url: str, storage: Any, sampler: Any):  # noqa: A
     return study
 
 
-# ============================================================================ trial bookkeeping
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-_HOST = socket.gethostname()
-
-
-def reclaim_dead_trials(study: Any, storage: Any) -> int:
-    """Fail (and re-enqueue, via the storage's retry callback) RUNNING trials whose process
-    is gone: by pid for this machine, by heartbeat age for others (Optuna's
-    ``fail_stale_trials``).  Returns how many it failed by pid.  Reads only the RUNNING
-    trials' ids and owners (one SQL query on an RDB storage)."""
-    optuna = _optuna()
-    from optuna.trial import TrialState
-
-    count = 0
-    for trial_id, owner in _running_trial_owners(study, storage):
-        host, _, pid = owner.rpartition(":")
-        if host != _HOST or not pid.isdigit() or _alive(int(pid)):
-            continue
-        try:
-            if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
-                count += 1
-                getter = getattr(storage, "get_heartbeat_stale_trial_callback", None) or \
-                    storage.get_failed_trial_callback
-                callback = getter()
-                if callback is not None:
-                    callback(study, storage.get_trial(trial_id))
-        except optuna.exceptions.UpdateFinishedTrialError:
-            pass  # finished meanwhile (a trial is only ever failed while RUNNING)
-    optuna.storages.fail_stale_trials(study)
-    return count
-
-
-def _engine(storage: Any) -> Any:
-    return getattr(storage, "engine", None) or getattr(getattr(storage, "_backend", None), "engine", None)
-
-
-def _running_trial_owners(study: Any, storage: Any) -> list[tuple[int, str]]:
-    """(trial id, owner attribute or "") of the study's RUNNING trials."""
-    from optuna.trial import TrialState
-
-    engine = _engine(storage)
-    if engine is not None:
-        try:
-            from sqlalchemy import text
-
-            with engine.connect() as conn:
-                rows = conn.execute(text(
-                    "SELECT t.trial_id, a.value_json FROM trials t LEFT JOIN trial_user_attributes a "
-                    "ON a.trial_id = t.trial_id AND a.key = 'worker' WHERE t.study_id = :s AND t.state = :r"),
-                    {"s": study._study_id, "r": TrialState.RUNNING.name}).all()
-            owners = []
-            for tid, raw in rows:
-                owner = json.loads(raw) if raw else ""
-                owners.append((int(tid), owner if isinstance(owner, str) else ""))
-            return owners
-        except Exception:  # noqa: BLE001 - another schema: the slow way
-            pass
-    return [(t._trial_id, str(t.user_attrs.get("worker", "")))
-            for t in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))]
-
-
-def state_counts(study: Any, storage: Any = None) -> dict[str, int]:
-    """Trials per state name: one SQL COUNT on an RDB storage (Optuna's own schema) instead
-    of loading every trial; the loaded trials otherwise."""
-    by_state: dict[str, int] = {}
-    engine = _engine(storage)
-    if engine is not None:
-        try:
-            from sqlalchemy import text
-
-            with engine.connect() as conn:
-                rows = conn.execute(text("SELECT state, COUNT(*) FROM trials WHERE study_id = :s GROUP BY state"),
-                                    {"s": study._study_id}).all()
-            by_state = {str(state).split(".")[-1].upper(): int(n) for state, n in rows}
-            if by_state or not study.get_trials(deepcopy=False):
-                return by_state
-        except Exception:  # noqa: BLE001 - another schema: count the slow way
-            by_state = {}
-    for t in study.get_trials(deepcopy=False):
-        by_state[t.state.name] = by_state.get(t.state.name, 0) + 1
-    return by_state
-
-
-def counts(study: Any, storage: Any = None) -> tuple[int, int, int]:
-    """(done, running, waiting): done = complete trials plus pruned ones (a trial whose
-    objective raised is told PRUNED: finished, recorded, not retried); running = in flight
-    anywhere; waiting = enqueued or retries."""
-    from optuna.trial import TrialState
-
-    by_state = state_counts(study, storage)
-    done = by_state.get(TrialState.COMPLETE.name, 0) + by_state.get(TrialState.PRUNED.name, 0)
-    return done, by_state.get(TrialState.RUNNING.name, 0), by_state.get(TrialState.WAITING.name, 0)
-
-
+# ============================================================================ trials
 def suggest(trial: Any, params: tuple[Param, ...]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for p in params:
@@ -359,64 +176,79 @@ class _Heartbeat:
 
 
 # ============================================================================ workers
-def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Path, contexts: list[dict],
+def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Any, contexts: list[dict],
                 seed: int, report: Callable[[tuple], None], storage: Any = None) -> int:
     """Run trials until the study holds ``n_target`` done or in-flight trials.
 
-    The sampler works on this process's in-memory copy of the study (``local.LocalStudy``),
-    synchronised from the storage before every ask; WAITING trials (enqueued points, retries)
-    are taken with Optuna's own ask on the storage.  ``storage``: run_tune's storage object
-    for ``url`` (in a forked worker: its engine disposed just before the fork, so the worker
-    opens connections of its own), which saves opening another (~15-35 ms a worker)."""
-    from .local import LocalStudy
-
+    On an RDB storage the sampler works on this process's in-memory copy of the study
+    (``local.LocalStudy``), synchronised from the storage before every ask; WAITING trials
+    (enqueued points, retries), and all trials of a journal storage, are taken with Optuna's
+    own ask on the storage.  ``lock``: the study's lock (``storage.study_lock``).
+    ``storage``: run_tune's storage object for ``url`` (in a forked worker: its connections
+    released just before the fork, so the worker opens its own), which saves opening
+    another (~15-35 ms a worker)."""
     if storage is None:
         storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
-    # the storage's own sampler only fills what an enqueued point leaves open: another stream
-    study = _optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed ^ 0x5BD1E995))
-    local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
-    owner = f"{_HOST}:{os.getpid()}"
-    beat = _Heartbeat(storage)
+    local = None
+    if has_heartbeat(storage):  # an RDB storage
+        from .local import LocalStudy
+
+        # the storage's own sampler only fills what an enqueued point leaves open: another stream
+        study = quiet_optuna().load_study(study_name=spec.name, storage=storage,
+                                          sampler=make_sampler(spec, seed ^ 0x5BD1E995))
+        local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
+    else:
+        study = quiet_optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed))
+    owner = f"{HOST}:{os.getpid()}"
+    beat = _Heartbeat(storage) if has_heartbeat(storage) else None
     gc.freeze()  # what this process holds so far (kernels, modules) is not garbage: skip it in collections
     try:
         ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, local, owner, beat)
     finally:
-        beat.close()
+        if beat is not None:
+            beat.close()
         gc.unfreeze()
-    storage.remove_session()
+        lock.close()
+    release_connections(storage)
     return ran
 
 
-def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict], report: Callable[[tuple], None],
-                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat) -> int:
-    from optuna.trial import TrialState
+def _take_count(study: Any, storage: Any, local: Any) -> tuple[int, int, int]:
+    return local.sync() if local is not None else counts(study, storage)
+
+
+def _trial_loop(spec: TuneSpec, n_target: int, lock: Any, contexts: list[dict], report: Callable[[tuple], None],
+                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat | None) -> int:
+    optuna = quiet_optuna()
+    TrialState = optuna.trial.TrialState
 
     ran = 0
     reclaimed = -math.inf
     while True:
         mem_trial = None
-        with file_lock(lock):
+        with lock:
             if time.monotonic() - reclaimed >= RECLAIM_INTERVAL:
                 reclaim_dead_trials(study, storage)
                 reclaimed = time.monotonic()
-            done, running, waiting = local.sync()
+            done, running, waiting = _take_count(study, storage, local)
             if done + running >= n_target and reclaimed < time.monotonic() - 0.01:
                 reclaim_dead_trials(study, storage)  # before stopping: are those in flight alive?
                 reclaimed = time.monotonic()
-                done, running, waiting = local.sync()
+                done, running, waiting = _take_count(study, storage, local)
             if done + running >= n_target:
                 break
             # parameters chosen under the lock: the next ask sees them (constant liar), and a
             # trial killed in flight always has parameters to retry
-            if waiting:
+            if waiting or local is None:
                 trial = study.ask()
                 trial_id, number = trial._trial_id, trial.number
                 trial.set_user_attr("worker", owner)
                 params = suggest(trial, spec.params)
             else:
                 mem_trial, trial_id, number, params = local.ask(spec.params, suggest, owner)
-        storage.record_heartbeat(trial_id)  # from now on a trial of a dead process can be found
-        beat.trial_id = trial_id
+        record_heartbeat(storage, trial_id)  # from now on a trial of a dead process can be found
+        if beat is not None:
+            beat.trial_id = trial_id
         values, attrs = None, {}
         try:
             result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
@@ -427,17 +259,21 @@ def _trial_loop(spec: TuneSpec, n_target: int, lock: Path, contexts: list[dict],
         except Exception as err:  # noqa: BLE001 - recorded with the trial, which counts as done (PRUNED)
             attrs = {"error": f"{type(err).__name__}: {' '.join(str(err).split())[:300]}"}
         finally:
-            beat.trial_id = None
+            if beat is not None:
+                beat.trial_id = None
         if mem_trial is not None:
             if local.finish(mem_trial, trial_id, values, attrs) == "lost":
                 continue  # declared dead by another machine meanwhile: its retry runs it again
         else:
-            for key, value in attrs.items():
-                trial.set_user_attr(key, value)
-            if values is not None:
-                study.tell(trial, values)
-            else:
-                study.tell(trial, state=TrialState.PRUNED)
+            try:
+                for key, value in attrs.items():
+                    trial.set_user_attr(key, value)
+                if values is not None:
+                    study.tell(trial, values)
+                else:
+                    study.tell(trial, state=TrialState.PRUNED)
+            except optuna.exceptions.UpdateFinishedTrialError:
+                continue  # declared dead by another machine meanwhile: its retry runs it again
         if values is not None:
             report((number, values, result.reached, result.scenes, result.mean_time))
         else:
@@ -570,8 +406,8 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     except OSError as err:
         raise TuneError(f"{out_dir}: cannot create the output folder: {err.strerror or err}") from None
     t_start = time.perf_counter()
-    lock = lock_path(url, out_dir)
-    with file_lock(lock):  # two processes creating one SQLite file's tables at once would collide
+    lock = study_lock(url, out_dir, spec.name)
+    with lock:  # two processes creating one database's tables at once would collide
         storage = opened or open_storage(url)
         study = open_study(spec, url, storage, make_sampler(spec, spec.seed))
         reclaim_dead_trials(study, storage)
@@ -585,7 +421,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
         prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
     t_compile = time.perf_counter() - t_compile
     bar = Progress(spec, n_target, done0, best_summary(study, spec), progress and done0 < n_target)
-    storage.remove_session()
+    release_connections(storage)
     ran = 0
     t_trials, cpu_trials = time.perf_counter(), time.process_time()
     try:
@@ -596,7 +432,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
                 break
             if done + running >= n_target:  # in flight elsewhere, or dead and not yet reclaimed
                 time.sleep(0.5)
-                with file_lock(lock):
+                with lock:
                     reclaim_dead_trials(study, storage)
                 continue
             if rounds == MAX_ROUNDS:  # workers keep dying: leave the study incomplete
@@ -622,11 +458,12 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
                     trial_time_this_call=t_trials, trial_cpu_this_call=cpu_trials,
                     compile_time_this_call=t_compile, workers=n_workers)
     report.write_manifest(out_dir, manifest)
-    storage.remove_session()
+    lock.close()
+    release_connections(storage)
     return manifest
 
 
-def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: list[dict], bar: Progress,
+def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Any, contexts: list[dict], bar: Progress,
                 seeds: list[int], storage: Any) -> int:
     """Fork one worker per seed; read their events until every one has exited.
 
@@ -646,8 +483,8 @@ def _run_forked(spec: TuneSpec, url: str, n_target: int, lock: Path, contexts: l
 
     ctx = mp.get_context("fork")
     procs, readers = [], []
-    storage.remove_session()
-    storage.engine.dispose()  # no pooled connection crosses the fork
+    release_connections(storage, before_fork=True)  # no pooled connection crosses the fork
+    lock.close()  # nor the lock's own (PostgreSQL)
     gc.freeze()
     try:
         for w in range(len(seeds)):
