@@ -23,7 +23,7 @@ VENV_STAMP := $(VENV)/.ntrailer-installed
 # targets that run Python depend on the venv only while PYTHON is the venv's own python
 ENV_READY := $(if $(filter $(VENV)/bin/python,$(PYTHON)),$(VENV_STAMP))
 
-.PHONY: setup demo gen gen-all test test-slow mutation-check check lint bench scenarios fields moving moving-animate trains clean
+.PHONY: setup demo gen gen-all test test-slow test-servers mutation-check check lint bench scenarios fields moving moving-animate trains clean
 
 $(VENV_STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(BOOTSTRAP_PYTHON) -m venv $(VENV)
@@ -49,6 +49,10 @@ test: $(ENV_READY)  ## the default test suite (what CI runs): .venv/bin/python -
 
 test-slow: $(ENV_READY)  ## full scenario runs and other long tests
 	$(PYTHON) -m pytest -q -m slow
+
+test-servers: $(ENV_READY)  ## tune on a real PostgreSQL server, a sweep on a Dask cluster (docs/distributed.md)
+	$(PYTHON) -c "import psycopg, distributed" 2>/dev/null || $(PYTHON) -m pip install -e '.[$(EXTRAS),servers]'
+	$(PYTHON) -m pytest -q -m slow -rs tests/test_tune_postgres.py tests/test_sweep_dask.py
 
 mutation-check: $(ENV_READY)  ## three model mutations, each must fail a default-suite test (minutes; not in CI)
 	PYTHON=$(PYTHON) tests/mutation_check.sh

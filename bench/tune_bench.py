@@ -1,30 +1,35 @@
-"""Tune benchmarks: overhead per trial beyond the runs, and 2 workers against 1.
+"""Tune benchmarks, two storages side by side: overhead per trial beyond the runs, and 2
+workers against 1.
 
-Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others):
+Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others);
+a hand-written "### Notes on this section" at its end is kept.  Each measurement is made on
+both storages: SQLite (the default) with the worker's in-memory copy of the study
+(tune/local.py), and Optuna's JournalStorage on a file with Optuna's own ask/tell.
 
 1. overhead per trial: studies of Scenario 1 cut to 5 RK4 steps (a trial's run costs ~13 ms,
-   most of it the escape strategy's route planner), one worker, after a warm-up study (kernels
-   compiled); overhead = (wall time of the trial loop - wall time inside the runs, the sweeps'
-   one-run function timed around each call) / trials, and the same in CPU time.  This is
-   everything ntrailer tune adds: syncing the worker's in-memory copy, the sampler, creating
-   and finishing the trial in SQLite, heartbeats, counting and the lock.  TPE (the default) and
-   the random sampler (which shows the storage's share without TPE's model); then the CPU
-   time of each of those steps alone;
+   most of it the escape strategy's route planner), after a warm-up study (kernels compiled);
+   overhead = (workers x wall time of the trial loop - wall time inside the runs, the sweeps'
+   one-run function timed around each call in every worker) / trials, and with one worker
+   the same in CPU time.  This is everything ntrailer tune adds: the storage, the sampler,
+   heartbeats, counting and the lock.  TPE (the default) and the random sampler (which shows
+   the storage's share without TPE's model) with one worker, TPE with two; then the CPU
+   time of each of a worker's steps alone;
 2. speed-up: the same 40-trial study of Scenario 1 as it is (converges at 172 s: 17,211
    steps) over integration.l_atol, which leaves every run the same, so every trial costs the
-   same; 1 and 2 workers interleaved, median of 5; the trial loop's wall time (kernels
-   compiled before it); the same trials' runs alone in one and two processes; each
-   measurement starts on a quiet machine (other processes < 0.1 core over a second, waited
-   for up to 2 min), is made again if other processes used > 0.2 core meanwhile (at most 5
-   tries, 15 min of waiting and retries in all), and records what other processes used and
-   the steal time (/proc/stat).
+   same; 1 and 2 workers and both storages interleaved, median of --repeats; the trial loop's
+   wall time (kernels compiled before it); the same trials' runs alone in one and two
+   processes; each measurement starts on a quiet machine (other processes < 0.1 core over a
+   second, waited for up to 2 min), is made again if other processes used > 0.2 core
+   meanwhile (at most 5 tries, --wait-budget s of waiting and retries in all), and records
+   what other processes used and the steal time (/proc/stat).
 
-Usage: python3 bench/tune_bench.py [--quick] [--no-write]
+Usage: python3 bench/tune_bench.py [--quick] [--repeats N] [--wait-budget S] [--no-write]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -34,6 +39,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -82,14 +88,25 @@ trials = {trials}
 
 class RunClock:
     """Wall and CPU time spent inside the sweeps' one-run function (``result_row``) of this
-    process: what a trial's runs cost, measured around the call, so the overhead figures do
-    not depend on the runs' own timing."""
+    process and of the workers it forks (shared counters): what a trial's runs cost,
+    measured around the call, so the overhead figures do not depend on the runs' own timing."""
 
     def __init__(self) -> None:
+        import multiprocessing as mp
+
         from ntrailer_sym.tune import _sweep
 
         self.module, self.original = _sweep, _sweep.result_row
-        self.wall = self.cpu = 0.0
+        ctx = mp.get_context("fork")
+        self._wall, self._cpu = ctx.Value("d", 0.0), ctx.Value("d", 0.0)
+
+    @property
+    def wall(self) -> float:
+        return self._wall.value
+
+    @property
+    def cpu(self) -> float:
+        return self._cpu.value
 
     def __enter__(self) -> RunClock:
         def timed(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
@@ -97,8 +114,10 @@ class RunClock:
             try:
                 return self.original(*args, **kwargs)
             finally:
-                self.wall += time.perf_counter() - w
-                self.cpu += time.process_time() - c
+                with self._wall.get_lock():
+                    self._wall.value += time.perf_counter() - w
+                with self._cpu.get_lock():
+                    self._cpu.value += time.process_time() - c
 
         self.module.result_row = timed
         return self
@@ -107,19 +126,50 @@ class RunClock:
         self.module.result_row = self.original
 
 
+STORAGES = ("sqlite", "journal", "sqlite-plain")
+STORAGE_NAMES = {"sqlite": "SQLite (the default) with the worker's in-memory copy (`tune/local.py`)",
+                 "journal": "Optuna's JournalStorage on a file, Optuna's own ask/tell",
+                 "sqlite-plain": "SQLite with Optuna's own ask/tell (what the default would cost without "
+                                 "`tune/local.py`)"}
+
+
+def storage_url(tmp: Path, storage: str, name: str) -> str | None:
+    """None: the default, sqlite:///DIR/study.db; else a journal file of its own."""
+    return f"journal:///{tmp / (name + '.journal')}" if storage == "journal" else None
+
+
+@contextlib.contextmanager
+def storage_mode(storage: str) -> Iterator[None]:
+    """sqlite-plain: the SQLite storage without the in-memory copy (study.LOCAL_COPY off)."""
+    from ntrailer_sym.tune import study as st
+
+    st.LOCAL_COPY = storage != "sqlite-plain"
+    try:
+        yield
+    finally:
+        st.LOCAL_COPY = True
+
+
 def overhead(tmp: Path, trials: int) -> list[dict]:
+    """The same studies (200 trials of Scenario 1 cut to 5 steps) on each storage: TPE and
+    random with one worker, TPE with two."""
     warm = spec_file(tmp / "warm.toml", "warm", 0.05, 2, "tpe")
     run_tune(warm, tmp / "warm", progress=False)
     out = []
-    for sampler in ("tpe", "random"):
-        spec = spec_file(tmp / f"over_{sampler}.toml", f"over_{sampler}", 0.05, trials, sampler)
-        with RunClock() as runs:
-            m = run_tune(spec, tmp / f"over_{sampler}", workers=1, progress=False)
-        loop = m["trial_time_this_call"]
-        n = m["trials_this_call"]
-        out.append({"sampler": sampler, "trials": n, "loop": loop, "runs": runs.wall, "runs_cpu": runs.cpu,
-                    "per_trial": (loop - runs.wall) / n, "cpu_per_trial": (m["trial_cpu_this_call"] - runs.cpu) / n,
-                    "whole_call": m["wall_time_this_call"]})
+    for storage in STORAGES:
+        for sampler, workers in (("tpe", 1), ("random", 1), ("tpe", 2)):
+            name = f"over_{storage}_{sampler}_{workers}"
+            spec = spec_file(tmp / f"{name}.toml", name, 0.05, trials, sampler)
+            with RunClock() as runs, storage_mode(storage):
+                m = run_tune(spec, tmp / name, workers=workers, progress=False,
+                             storage_url=storage_url(tmp, storage, name))
+            loop = m["trial_time_this_call"]
+            n = m["trials_this_call"]
+            # worker time beyond the runs: each of the `workers` processes spends the loop's wall time
+            out.append({"storage": storage, "sampler": sampler, "workers": workers, "trials": n, "loop": loop,
+                        "runs": runs.wall, "runs_cpu": runs.cpu, "per_trial": (workers * loop - runs.wall) / n,
+                        "cpu_per_trial": (m["trial_cpu_this_call"] - runs.cpu) / n if workers == 1 else None,
+                        "whole_call": m["wall_time_this_call"], "done": m["trials_done"]})
     return out
 
 
@@ -170,6 +220,42 @@ def breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
         tick("result attribute + state, tell the copy", t)
     sampled = cost.pop("sample on the copy") - cost["create trial (one transaction)"]
     cost = {"sample on the copy, read the number": sampled, **cost}
+    return {k: v / trials for k, v in cost.items()}
+
+
+def journal_breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
+    """CPU time per trial of each step a worker takes on a journal storage (2 parameters,
+    Optuna's own ask/suggest/tell, the storage as ntrailer tune opens it), without runs."""
+    import optuna
+
+    from ntrailer_sym.tune import study as st
+    from ntrailer_sym.tune.spec import Param
+
+    storage = st.open_storage(f"journal:///{tmp / f'breakdown_{sampler}.journal'}")
+    sampler_obj = (optuna.samplers.TPESampler(seed=0, multivariate=True, constant_liar=True) if sampler == "tpe"
+                   else optuna.samplers.RandomSampler(seed=0))
+    study = optuna.create_study(storage=storage, study_name="b", sampler=sampler_obj)
+    params = tuple(Param(name=k, fields=(k,), kind="float", low=0.0, high=1.0, log=False, step=None, choices=())
+                   for k in ("a", "b"))
+    cost: dict[str, float] = {}
+
+    def tick(name: str, t0: float) -> float:
+        t = time.process_time()
+        cost[name] = cost.get(name, 0.0) + t - t0
+        return t
+
+    for _ in range(trials):
+        t = time.process_time()
+        st.counts(study, storage)
+        t = tick("count (replay the log)", t)
+        trial = study.ask()
+        trial.set_user_attr("worker", "host:1")
+        t = tick("ask, owner attribute", t)
+        values = st.suggest(trial, params)
+        t = tick("suggest (sample)", t)
+        trial.set_user_attr(st.RESULT_ATTR, {"reached": 1, "runs": [{"outcome": "converged"}]})
+        study.tell(trial, [values["a"] + values["b"]])
+        tick("result attribute + tell", t)
     return {k: v / trials for k, v in cost.items()}
 
 
@@ -319,8 +405,9 @@ class Outside:
 
 
 def speedup(tmp: Path, trials: int, repeats: int) -> dict:
-    times: dict[int, list[float]] = {1: [], 2: []}
-    cpu: dict[int, list[float]] = {1: [], 2: []}
+    """The heavy study with 1 and 2 workers on each storage, interleaved with the bare runs."""
+    times = {(st, w): [] for st in STORAGES for w in (1, 2)}
+    cpu = {(st, w): [] for st in STORAGES for w in (1, 2)}
     bare: dict[int, list[float]] = {1: [], 2: []}
     bare_cpu: dict[int, list[float]] = {1: [], 2: []}
     record: dict = {"others": [], "steal": [], "redone": 0}
@@ -331,26 +418,38 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
             wall, cpu_s = measured(lambda: bare_runs(spec, trials, workers), record)  # noqa: B023
             bare[workers].append(wall)
             bare_cpu[workers].append(cpu_s)
+            for storage in STORAGES:
+                def study() -> tuple[dict, float]:
+                    out = tmp / f"speed{k}_{workers}_{storage}"  # noqa: B023
+                    shutil.rmtree(out, ignore_errors=True)  # a study made again starts empty
+                    url = storage_url(tmp, storage, f"speed{k}_{workers}")  # noqa: B023
+                    if url is not None:
+                        Path(url[len("journal:///"):]).unlink(missing_ok=True)
+                    c0 = own_cpu()
+                    with storage_mode(storage):  # noqa: B023
+                        m = run_tune(spec, out, workers=workers, progress=False, storage_url=url)  # noqa: B023
+                    return m, own_cpu() - c0
 
-            def study() -> tuple[dict, float]:
-                out = tmp / f"speed{k}_{workers}"  # noqa: B023
-                shutil.rmtree(out, ignore_errors=True)  # a study made again starts empty
-                c0 = own_cpu()
-                m = run_tune(spec, out, workers=workers, progress=False)  # noqa: B023
-                return m, own_cpu() - c0
-
-            m, cpu_s = measured(study, record)
-            times[workers].append(m["trial_time_this_call"])
-            cpu[workers].append(cpu_s)
-    t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+                m, cpu_s = measured(study, record)
+                times[(storage, workers)].append(m["trial_time_this_call"])
+                cpu[(storage, workers)].append(cpu_s)
     b1, b2 = statistics.median(bare[1]), statistics.median(bare[2])
     available = [machine_parallelism() for _ in range(3)]
-    return {"available": statistics.median(available), "trials": trials, "repeats": repeats, "t1": t1, "t2": t2,
-            "speedup": t1 / t2, "times": times, "cpu": {w: statistics.median(v) for w, v in cpu.items()},
+    med = {key: statistics.median(v) for key, v in times.items()}
+    return {"available": statistics.median(available), "trials": trials, "repeats": repeats,
+            "median": {f"{st}/{w}": t for (st, w), t in med.items()},
+            "speedup": {st: med[(st, 1)] / med[(st, 2)] for st in STORAGES},
+            "times": {f"{st}/{w}": v for (st, w), v in times.items()},
+            "cpu": {f"{st}/{w}": statistics.median(v) for (st, w), v in cpu.items()},
             "bare": bare, "bare1": b1, "bare2": b2, "bare_speedup": b1 / b2,
             "bare_cpu": {w: statistics.median(v) for w, v in bare_cpu.items()},
             "others": record["others"], "steal": record["steal"], "redone": record["redone"],
             "waited": SPENT["wait"]}
+
+
+def _meets(over: list[dict], sp: dict, storage: str) -> bool:
+    return all(o["per_trial"] <= 0.020 for o in over if o["storage"] == storage and o["workers"] == 1) \
+        and sp["speedup"][storage] >= 1.8
 
 
 def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], parts_trials: int, load0: tuple,
@@ -358,74 +457,100 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
     lines = [MARK, "",
              f"Written by `python3 bench/tune_bench.py` (`make bench`) on {date}; {platform.machine()}, "
              f"{os.cpu_count()} cores; load average (1/5/15 min) {load0[0]:.2f} / {load0[1]:.2f} / {load0[2]:.2f} "
-             f"at the start, {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} at the end.", "",
+             f"at the start, {load1[0]:.2f} / {load1[1]:.2f} / {load1[2]:.2f} at the end. Two storages side by "
+             "side, from this one run: " + "; ".join(f"**{k}**: {v}" for k, v in STORAGE_NAMES.items()) + ".", "",
              "**Overhead per trial beyond the runs.** Studies over delta1, delta2 of Scenario 1 cut to 5 RK4 steps, "
-             "one worker, SQLite storage in the output folder, after a warm-up study: (trial loop wall time - wall "
-             "time inside the runs) / trials, the runs being the sweeps' one-run function (scenario parse and checks, "
-             "integration, true clearance), timed around each call. The CPU column is the same difference in this "
-             "process's CPU time: it does not grow with other jobs on the machine as the wall time does.", "",
-             "| sampler | trials | trial loop | runs | overhead per trial | CPU per trial beyond runs | target |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+             "after a warm-up study, the storage in the output folder (SQLite) or a journal file beside it: (workers x "
+             "trial loop wall time - wall time inside the runs, summed over the workers) / trials, the runs being the "
+             "sweeps' one-run function (scenario parse and checks, integration, true clearance), timed around each "
+             "call. With 2 workers this is worker time per trial, waiting for the study's lock included. The CPU "
+             "column (1 worker) is the same difference in this process's CPU time: it does not grow with other jobs "
+             "on the machine as the wall time does. The 2-worker speed-up here is the 1-worker TPE loop over the "
+             "2-worker one: with runs of ~15 ms a trial, the storage's share decides it.", "",
+             "| storage | sampler | workers | trials | trial loop | runs | overhead per trial | CPU per trial beyond "
+             "runs | speed-up | target |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+    one = {o["storage"]: o["loop"] for o in over if o["sampler"] == "tpe" and o["workers"] == 1}
     for o in over:
-        verdict = "met" if o["per_trial"] <= 0.020 else "**missed**"
-        lines.append(f"| {o['sampler']} | {o['trials']} | {o['loop']:.2f} s | {o['runs']:.2f} s | "
-                     f"{o['per_trial'] * 1e3:.1f} ms | {o['cpu_per_trial'] * 1e3:.1f} ms | <= 20 ms: {verdict} |")
-    lines += ["", "Where it goes (CPU time per trial of each step of a worker, no runs, 2 parameters, "
-              f"{parts_trials}-trial studies): the sampler works on the "
-              "worker's in-memory copy of the study (`ntrailer_sym/tune/local.py`), each trial is created in the "
-              "SQLite study RUNNING with its parameters and owner in one transaction, and finished with its result "
-              "attribute and state:", ""]
-    for sampler, steps in parts.items():
-        lines.append(f"- {sampler}: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in steps.items())
+        if o["workers"] == 1:
+            verdict = "<= 20 ms: " + ("met" if o["per_trial"] <= 0.020 else "**missed**")
+            speed, cpu = "", f"{o['cpu_per_trial'] * 1e3:.1f} ms"
+        else:
+            verdict, speed, cpu = "", f"{one[o['storage']] / o['loop']:.2f}x", ""
+        lines.append(f"| {o['storage']} | {o['sampler']} | {o['workers']} | {o['trials']} | {o['loop']:.2f} s | "
+                     f"{o['runs']:.2f} s | {o['per_trial'] * 1e3:.1f} ms | {cpu} | {speed} | {verdict} |")
+    lines += ["", f"Where it goes (CPU time per trial of each step of a worker, no runs, 2 parameters, "
+              f"{parts_trials}-trial studies). SQLite: the sampler works on the worker's in-memory copy of the study "
+              "(`ntrailer_sym/tune/local.py`), each trial is created in the SQLite study RUNNING with its parameters "
+              "and owner in one transaction, and finished with its result attribute and state. Journal: Optuna's "
+              "own ask, suggest and tell; every read first replays the log lines it has not seen (Optuna keeps the "
+              "replayed study in memory), every write appends one line under the journal's file lock:", ""]
+    for key, steps in parts.items():
+        lines.append(f"- {key}: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in steps.items())
                      + f"; total {sum(steps.values()) * 1e3:.1f} ms.")
-    verdict = "met" if sp["speedup"] >= 1.8 else "**missed**"
     others, steal = sp["others"], sp["steal"]
     lines += ["", f"**2 workers against 1.** The same {sp['trials']}-trial TPE study of Scenario 1 as it is "
                   "(converged at 172.1 s) over `integration.l_atol` in [1e-12, 1e-11], which leaves the trajectory "
-                  "unchanged, so every trial costs the same; 1 and 2 workers interleaved, median of "
+                  "unchanged, so every trial costs the same; 1 and 2 workers and both storages interleaved, median of "
                   f"{sp['repeats']}; wall time of the trial loop (kernels compiled before it; the 2 workers are "
-                  "forked processes sharing the SQLite study). The machine is shared: each measurement (these and "
+                  "forked processes sharing the study). The machine is shared: each measurement (these and "
                   f"the bare runs below) started once other processes had used less than {QUIET} core over one "
                   f"second (waiting at most {QUIET_WAIT:.0f} s), and one during which they used more than "
-                  f"{DISTURBED} core was made again (at most {ATTEMPTS} tries; {sp['redone']} made again, "
-                  f"{sp['waited']:.0f} s spent waiting and on tries not kept); during the kept "
-                  f"measurements other processes used {min(others):.2f}-{max(others):.2f} cores (median "
-                  f"{statistics.median(others):.2f}; in the order run, bare 1 / study 1 / bare 2 / study 2 per "
-                  f"repeat: {', '.join(f'{o:.2f}' for o in others)}) and the hypervisor stole "
+                  f"{DISTURBED} core was made again (at most {ATTEMPTS} tries, within a budget of "
+                  f"{WAIT_BUDGET:.0f} s; {sp['redone']} made again, {sp['waited']:.0f} s spent waiting and on tries "
+                  f"not kept); during the kept measurements other processes used {min(others):.2f}-{max(others):.2f} "
+                  f"cores (median {statistics.median(others):.2f}) and the hypervisor stole "
                   f"{min(steal):.2f}-{max(steal):.2f} cores (from /proc/stat: the machine's busy time less this "
                   "process tree's).", "",
-              "| workers | trial loop (median) | all repeats | CPU time of the call | speed-up | target |",
-              "| ---: | ---: | --- | ---: | ---: | --- |",
-              f"| 1 | {sp['t1']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][1])} | {sp['cpu'][1]:.2f} s "
-              f"| 1.00x | |",
-              f"| 2 | {sp['t2']:.2f} s | {', '.join(f'{t:.2f}' for t in sp['times'][2])} | {sp['cpu'][2]:.2f} s "
-              f"| {sp['speedup']:.2f}x | >= 1.8x: {verdict} |", "",
-              f"Parallelism the machine offered in the same run: the same {sp['trials']} trials' runs alone (no "
+              "| storage | workers | trial loop (median) | all repeats | CPU time of the call | speed-up | target |",
+              "| --- | ---: | ---: | --- | ---: | ---: | --- |"]
+    for storage in STORAGES:
+        for w in (1, 2):
+            key = f"{storage}/{w}"
+            speed = "1.00x" if w == 1 else f"{sp['speedup'][storage]:.2f}x"
+            verdict = "" if w == 1 else ">= 1.8x: " + ("met" if sp["speedup"][storage] >= 1.8 else "**missed**")
+            lines.append(f"| {storage} | {w} | {sp['median'][key]:.2f} s | "
+                         f"{', '.join(f'{t:.2f}' for t in sp['times'][key])} | {sp['cpu'][key]:.2f} s | {speed} | "
+                         f"{verdict} |")
+    meets = [st for st in STORAGES if _meets(over, sp, st)]
+    lines += ["", f"Parallelism the machine offered in the same run: the same {sp['trials']} trials' runs alone (no "
               f"Optuna, no storage; interleaved with the studies, median of {sp['repeats']}) took {sp['bare1']:.2f} s "
               f"in one process and {sp['bare2']:.2f} s split over two forked processes: "
               f"**{sp['bare_speedup']:.2f}x** (all repeats: {', '.join(f'{t:.2f}' for t in sp['bare'][1])} / "
               f"{', '.join(f'{t:.2f}' for t in sp['bare'][2])} s; CPU time {sp['bare_cpu'][1]:.2f} s / "
-              f"{sp['bare_cpu'][2]:.2f} s), the reference for the 2-worker study (a fixed split, half the runs "
-              "each, where the study hands trials out as workers free up, so on unequal cores it can do a little "
-              f"better); two pure-Python CPU loops at once ran {sp['available']:.2f}x as fast as one (2.00x on two "
-              "free cores; median of 3). Relative to the bare runs, the 2-worker study's speed-up is "
-              f"{sp['speedup'] / sp['bare_speedup']:.2f} of theirs.",
-              ""]
+              f"{sp['bare_cpu'][2]:.2f} s), the reference for the 2-worker studies; two pure-Python CPU loops at "
+              f"once ran {sp['available']:.2f}x as fast as one (2.00x on two free cores; median of 3). Relative to "
+              "the bare runs, the 2-worker speed-up is "
+              + ", ".join(f"{sp['speedup'][st] / sp['bare_speedup']:.2f} of theirs ({st})" for st in STORAGES) + ".",
+              "", "**Targets in this run** (<= 20 ms per trial beyond the runs with one worker, >= 1.8x with two): "
+              + ("met by " + " and ".join(meets) if meets else "met by neither storage") + ". What is kept and why: "
+              "docs/distributed.md.", ""]
     return "\n".join(lines)
 
 
+NOTES = "\n### Notes on this section"  # hand-written, after the generated part: kept when it is written again
+
+
 def main() -> int:
+    global WAIT_BUDGET
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer trials")
+    parser.add_argument("--repeats", type=int, default=REPEATS, help=f"of the 2-worker comparison (default {REPEATS})")
+    parser.add_argument("--wait-budget", type=float, default=WAIT_BUDGET,
+                        help="s spent at most waiting for a quiet machine and on tries not kept "
+                             f"(default {WAIT_BUDGET:.0f})")
     parser.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
     args = parser.parse_args()
+    WAIT_BUDGET = args.wait_budget
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         over = overhead(tmp, 60 if args.quick else 200)
         parts_trials = 40 if args.quick else 100
-        parts = {sampler: breakdown(tmp, parts_trials, sampler) for sampler in ("tpe", "random")}
-        sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else REPEATS)
+        parts = {f"SQLite, {sampler}": breakdown(tmp, parts_trials, sampler) for sampler in ("tpe", "random")}
+        parts.update({f"journal, {sampler}": journal_breakdown(tmp, parts_trials, sampler)
+                      for sampler in ("tpe", "random")})
+        sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else args.repeats)
     load1 = os.getloadavg()
     text = section(over, sp, parts, parts_trials, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))
     print(text)
@@ -434,12 +559,16 @@ def main() -> int:
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
         old = path.read_text()
+        notes = ""
         if MARK in old:
             start = old.index(MARK)
             rest = old[start + len(MARK):]
             nxt = rest.find("\n## ")
+            body = rest[:nxt] if nxt >= 0 else rest
+            if NOTES in body:
+                notes = body[body.index(NOTES):].strip("\n")
             old = old[:start].rstrip() + "\n" + (rest[nxt:] if nxt >= 0 else "")
-        path.write_text(old.rstrip() + "\n\n" + text)
+        path.write_text(old.rstrip() + "\n\n" + text + ("\n" + notes + "\n" if notes else ""))
     return 0
 
 

@@ -469,7 +469,10 @@ def build_parser() -> argparse.ArgumentParser:
     tu.add_argument("--out", required=True, help="output folder (holds the study unless --storage)")
     tu.add_argument("--trials", type=int, help="finished trials the study should hold (default: the spec's, else 50)")
     tu.add_argument("--workers", type=int, help="parallel worker processes on this machine (default 1)")
-    tu.add_argument("--storage", help="Optuna RDB URL shared by several processes (default sqlite:///DIR/study.db)")
+    tu.add_argument("--storage", help="where the study lives, shared by several processes: sqlite:///PATH (default "
+                                      "sqlite:///DIR/study.db), journal:///PATH (Optuna's journal file), or a "
+                                      "server, e.g. postgresql://user@host/db (pip install 'ntrailer_sym[postgres]'; "
+                                      "docs/distributed.md)")
     tu.add_argument("--no-progress", action="store_true", help="no progress bar")
     tu.set_defaults(func=cmd_tune)
 

@@ -28,6 +28,15 @@ import pytest
 LOOPBACK = "127.0.0.1"
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: end when the test process ends, however it ends (Linux), so
+    no server outlives a killed test run.  Runs after the switch to the server's user."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGINT)  # PR_SET_PDEATHSIG: fast shutdown
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind((LOOPBACK, 0))
@@ -114,7 +123,8 @@ def start_postgres() -> Postgres:
     proc = subprocess.Popen([str(bindir / "postgres"), "-D", str(data), "-p", str(port), "-c",
                              f"listen_addresses={LOOPBACK}", "-c", f"unix_socket_directories={data}", "-c",
                              "fsync=off", "-c", "max_connections=50"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, user=user, env=env, cwd="/")
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, user=user, env=env, cwd="/",
+                            preexec_fn=_die_with_parent)
     url = f"postgresql://ntrailer@{LOOPBACK}:{port}/postgres"
     import psycopg
 
@@ -164,20 +174,23 @@ def _dask_command(name: str) -> list[str]:
     return [sys.executable, "-m", f"distributed.cli.dask_{name}"]
 
 
-def start_dask(workers: int, logs: Path, env: dict) -> DaskCluster:
+def start_dask(workers: int, logs: Path, env: dict, preload: Path | None = None) -> DaskCluster:
     """A scheduler and ``workers`` single-threaded worker processes (no nanny: a killed worker
-    stays dead), all on 127.0.0.1."""
+    stays dead), all on 127.0.0.1; ``preload``: a module file every worker imports first."""
     pytest.importorskip("distributed", reason="no Dask: pip install 'ntrailer_sym[dask]'")
     logs.mkdir(parents=True, exist_ok=True)
     port = free_port()
     address = f"tcp://{LOOPBACK}:{port}"
     scheduler = subprocess.Popen([*_dask_command("scheduler"), "--host", LOOPBACK, "--port", str(port),
                                   "--dashboard-address", ":0", "--no-show"],
-                                 stdout=subprocess.DEVNULL, stderr=open(logs / "scheduler.log", "w"), env=env)
+                                 stdout=subprocess.DEVNULL, stderr=open(logs / "scheduler.log", "w"), env=env,
+                                 preexec_fn=_die_with_parent)
     procs = [subprocess.Popen([*_dask_command("worker"), address, "--nthreads", "1", "--nworkers", "1",
                                "--no-nanny", "--host", LOOPBACK, "--dashboard-address", ":0",
-                               "--name", f"w{k}", "--memory-limit", "0"],
-                              stdout=subprocess.DEVNULL, stderr=open(logs / f"worker{k}.log", "w"), env=env)
+                               "--name", f"w{k}", "--memory-limit", "0",
+                               *(["--preload", str(preload)] if preload is not None else [])],
+                              stdout=subprocess.DEVNULL, stderr=open(logs / f"worker{k}.log", "w"), env=env,
+                              preexec_fn=_die_with_parent)
              for k in range(workers)]
     cluster = DaskCluster(address=address, scheduler=scheduler, workers=procs, logs=logs)
     from distributed import Client

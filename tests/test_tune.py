@@ -421,25 +421,32 @@ def _env() -> dict:
     return dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
 
 
-def _complete(url: str, name: str = "tiny_ellipse") -> list:
-    if not Path(url[len("sqlite:///"):]).exists():
-        return []
+def _load(url: str, name: str = "tiny_ellipse"):  # noqa: ANN202
+    """The study at ``url`` (SQLite or journal file) as a fresh process would see it, or None
+    while it does not exist yet."""
     import sqlalchemy.exc
 
+    path = tune_study.sqlite_file(url) or tune_study.journal_file(url)
+    if not path.exists():
+        return None
     try:
-        study = optuna.load_study(study_name=name, storage=url)
+        return optuna.load_study(study_name=name, storage=tune_study.open_storage(url))
     except KeyError:
-        return []
+        return None
     except sqlalchemy.exc.OperationalError:  # the tune process is creating the schema right now
-        return []
-    return [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+        return None
+
+
+def _complete(url: str, name: str = "tiny_ellipse") -> list:
+    study = _load(url, name)
+    return [] if study is None else [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
 
 
 def _in_flight(url: str, name: str = "tiny_ellipse") -> bool:
     """A trial has been running for at least 0.1 s (well inside its 0.4 s delay)."""
     import datetime
 
-    study = optuna.load_study(study_name=name, storage=url)
+    study = _load(url, name)
     now = datetime.datetime.now()
     return any(t.state == optuna.trial.TrialState.RUNNING and t.datetime_start is not None
                and 0.1 <= (now - t.datetime_start).total_seconds() <= 0.3 for t in study.trials)
@@ -449,13 +456,15 @@ FORKED = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork a
 
 
 @FORKED
-def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
+@pytest.mark.parametrize("storage", ["sqlite", "journal"])
+def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels, storage):
     script = tmp_path / "slow.py"
     script.write_text(SLOW_SCRIPT.format(delay=0.4))
     out = tmp_path / "out"
-    url = f"sqlite:///{out / 'study.db'}"
+    url = f"sqlite:///{out / 'study.db'}" if storage == "sqlite" else f"journal:///{tmp_path / 'study.journal'}"
+    given = [] if storage == "sqlite" else [url]  # the default storage, or --storage
     # asked for far more trials than it can finish before the kill, however slow this machine is
-    proc = subprocess.Popen([sys.executable, str(script), str(TINY_SPEC), str(out), "200", "2"], env=_env(),
+    proc = subprocess.Popen([sys.executable, str(script), str(TINY_SPEC), str(out), "200", "2", *given], env=_env(),
                             stderr=subprocess.PIPE)
     deadline = time.monotonic() + 300
     # kill once 3 trials are done and one is surely in flight (each trial sleeps 0.4 s first)
@@ -467,12 +476,12 @@ def test_resume_after_kill_9_loses_and_repeats_nothing(tmp_path, tiny_kernels):
     proc.wait(timeout=30)
     before = {t.number: (t.params, t.values) for t in _complete(url)}
     time.sleep(0.5)  # the workers die with their parent (PR_SET_PDEATHSIG)
-    study = optuna.load_study(study_name="tiny_ellipse", storage=url)
+    study = _load(url)
     running = [t for t in study.trials if t.state == optuna.trial.TrialState.RUNNING]
     assert 1 <= len(running) <= 2  # in flight when killed
     target = len(before) + 4  # room for the retries of the in-flight trials and new ones
-    m = run_tune(TINY_SPEC, out, trials=target, workers=2, progress=False)
-    study = optuna.load_study(study_name="tiny_ellipse", storage=url)
+    m = run_tune(TINY_SPEC, out, trials=target, workers=2, progress=False, storage_url=given[0] if given else None)
+    study = _load(url)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     failed = [t for t in study.trials if t.state == optuna.trial.TrialState.FAIL]
     assert m["trials_done"] == len(complete) == target

@@ -66,6 +66,9 @@ MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crash
 NSGA2_POPULATION = 20
 RECLAIM_INTERVAL = 2.0  # s: a worker looks for dead trials at most this often (and before it stops)
 RESULT_ATTR = "ntrailer"  # the trial's user attribute holding its scenes' results
+# an RDB storage's sampler works on the worker's in-memory copy (local.LocalStudy); False: on the
+# storage with Optuna's own ask/tell, as on a journal (bench/tune_bench.py measures both)
+LOCAL_COPY = True
 
 
 def trial_result(trial: Any) -> dict:
@@ -95,10 +98,22 @@ def make_sampler(spec: TuneSpec, seed: int):  # noqa: ANN201
     return optuna.samplers.RandomSampler(seed=seed)
 
 
-def process_seed(spec: TuneSpec, trials_before: int, worker: int) -> int:
-    """A fresh random stream per process and call: a resumed or second process must not
-    replay the first one's random start-up points."""
-    digest = hashlib.sha256(f"{spec.seed}:{trials_before}:{worker}".encode()).digest()
+CALLS_ATTR = "ntrailer_calls"  # study attribute: how many ntrailer tune calls have opened the study
+
+
+def claim_call(study: Any) -> int:
+    """This call's number among all calls on the study (under the study's lock): two
+    processes started at once on an empty study, on one machine or two, get different ones."""
+    call = int(study.user_attrs.get(CALLS_ATTR, 0))
+    study.set_user_attr(CALLS_ATTR, call + 1)
+    return call
+
+
+def process_seed(spec: TuneSpec, call: int, worker: int) -> int:
+    """A fresh random stream per call and worker process: a resumed or second process must
+    not replay another one's random start-up points; the same spec seed and calls in the
+    same order give the same streams."""
+    digest = hashlib.sha256(f"{spec.seed}:{call}:{worker}".encode()).digest()
     return int.from_bytes(digest[:4], "little")
 
 
@@ -190,7 +205,7 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Any,
     if storage is None:
         storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
     local = None
-    if has_heartbeat(storage):  # an RDB storage
+    if has_heartbeat(storage) and LOCAL_COPY:  # an RDB storage
         from .local import LocalStudy
 
         # the storage's own sampler only fills what an enqueued point leaves open: another stream
@@ -392,8 +407,8 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     n_workers = workers or spec.workers or 1
     url = storage_url or default_storage(out_dir)
     if storage_url is not None and "://" not in storage_url:
-        raise TuneError(f"--storage: {storage_url!r} is not a database URL (e.g. sqlite:///path/study.db, "
-                        f"postgresql://user@host/db)")
+        raise TuneError(f"--storage: {storage_url!r} is not a storage URL (e.g. sqlite:///path/study.db, "
+                        f"journal:///path/study.journal, postgresql://user@host/db)")
     db = sqlite_file(url)
     opened = None
     if storage_url is not None:  # a bad --storage is refused before anything is written
@@ -411,7 +426,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
         storage = opened or open_storage(url)
         study = open_study(spec, url, storage, make_sampler(spec, spec.seed))
         reclaim_dead_trials(study, storage)
-    trials_before = len(study.get_trials(deepcopy=False))
+        call = claim_call(study)
     done0, _, _ = counts(study, storage)
 
     gdir = kernels.generated_dir()
@@ -439,7 +454,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
                 break
             want = n_target - done - running
             k = max(1, min(n_workers, want))
-            seeds = [process_seed(spec, trials_before, rounds * 1000 + w) for w in range(k)]
+            seeds = [process_seed(spec, call, rounds * 1000 + w) for w in range(k)]
             rounds += 1
             if k == 1:
                 ran += worker_loop(spec, url, n_target, 0, lock, contexts, seeds[0], bar.update, storage)
