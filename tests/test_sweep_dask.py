@@ -48,8 +48,6 @@ import sys
 import time
 import types
 
-from distributed import get_worker
-
 # distributed imports a preload file more than once (and reloads it): patch only the first time
 STATE = sys.modules.setdefault("ntrailer_probe_state", types.ModuleType("ntrailer_probe_state"))
 if not hasattr(STATE, "imports"):
@@ -72,15 +70,16 @@ if not hasattr(STATE, "imports"):
     worker.run_task = run_task
 
 
-def report():
-    """pid, tasks run, modules imported, kernels, their signatures, loads from numba's
-    cache and compilations in this process."""
+def report(dask_worker):
+    """pid, tasks run, modules imported, kernels (numba dispatchers) in them, those called from
+    Python, their signatures, loads from numba's cache and compilations in this process."""
     import os
     from numba.core.registry import CPUDispatcher
 
     seen = [v for m in STATE.imports for v in vars(m).values() if isinstance(v, CPUDispatcher)]
-    return {{"pid": os.getpid(), "tasks": get_worker().state.executed_count, "modules": len(STATE.imports),
-            "kernels": len(seen), "signatures": sum(len(d.signatures) for d in seen),
+    return {{"pid": os.getpid(), "tasks": dask_worker.state.executed_count, "modules": len(STATE.imports),
+            "kernels": len(seen), "called": sum(1 for d in seen if d.signatures),
+            "signatures": sum(len(d.signatures) for d in seen),
             "cache_loads": sum(sum(d.stats.cache_hits.values()) for d in seen),
             "compiled": sum(sum(d.stats.cache_misses.values()) for d in seen)}}
 '''
@@ -125,7 +124,7 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _reports(client) -> dict[str, dict]:
-    return client.run(lambda: __import__("ntrailer_probe").report())
+    return client.run(lambda dask_worker: __import__("ntrailer_probe").report(dask_worker))
 
 
 def test_sweep_survives_a_killed_worker_and_compiles_once_per_worker(cluster):
@@ -143,8 +142,9 @@ def test_sweep_survives_a_killed_worker_and_compiles_once_per_worker(cluster):
         assert sorted(r["tasks"] for r in first.values())[0] >= 2  # both workers ran several runs
         assert sum(r["tasks"] for r in first.values()) == RUNS
         for r in first.values():
-            assert r["modules"] == 1 and r["kernels"] >= 3
-            assert r["signatures"] == r["kernels"] == r["cache_loads"] + r["compiled"]  # once each, not per run
+            assert r["modules"] == 1 and r["called"] >= 1  # the kernels called from Python (the rest inlined)
+            # each called kernel compiled or loaded from numba's cache once, for one signature: not per run
+            assert r["signatures"] == r["called"] == r["cache_loads"] + r["compiled"]
 
         # 2. the same sweep again, one worker killed with SIGKILL once it has run 3 of its runs
         victim_address, victim = next(iter(first.items()))
@@ -155,7 +155,7 @@ def test_sweep_survives_a_killed_worker_and_compiles_once_per_worker(cluster):
         while True:
             assert killed.poll() is None, killed.stderr.read().decode()
             assert time.monotonic() < deadline
-            tasks = client.run(lambda: __import__("ntrailer_probe").report()["tasks"], workers=[victim_address])
+            tasks = client.run(lambda dask_worker: dask_worker.state.executed_count, workers=[victim_address])
             if tasks[victim_address] >= victim["tasks"] + 3:
                 break
             time.sleep(0.05)
@@ -167,7 +167,7 @@ def test_sweep_survives_a_killed_worker_and_compiles_once_per_worker(cluster):
         survivor_before, survivor_after = first[survivor_address], after[survivor_address]
         assert survivor_after["tasks"] > survivor_before["tasks"]  # it took over the rest
         # no module imported, no kernel loaded or compiled again for a second sweep
-        for key in ("modules", "kernels", "signatures", "cache_loads", "compiled"):
+        for key in ("modules", "kernels", "called", "signatures", "cache_loads", "compiled"):
             assert survivor_after[key] == survivor_before[key], key
 
     plain_rows, killed_rows = _rows(tmp / "plain"), _rows(tmp / "killed")
