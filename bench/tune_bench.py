@@ -3,8 +3,8 @@ workers against 1.
 
 Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others);
 a hand-written "### Notes on this section" at its end is kept.  Each measurement is made on
-both storages: SQLite (the default) with the worker's in-memory copy of the study
-(tune/local.py), and Optuna's JournalStorage on a file with Optuna's own ask/tell.
+both storages of one machine, with Optuna's own ask/suggest/tell: SQLite (the default) and
+Optuna's JournalStorage on a file.
 
 1. overhead per trial: studies of Scenario 1 cut to 5 RK4 steps (a trial's run costs ~13 ms,
    most of it the escape strategy's route planner), after a warm-up study (kernels compiled);
@@ -29,7 +29,6 @@ Usage: python3 bench/tune_bench.py [--quick] [--repeats N] [--wait-budget S] [--
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -39,7 +38,6 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -126,28 +124,14 @@ class RunClock:
         self.module.result_row = self.original
 
 
-STORAGES = ("sqlite", "journal", "sqlite-plain")
-STORAGE_NAMES = {"sqlite": "SQLite (the default) with the worker's in-memory copy (`tune/local.py`)",
-                 "journal": "Optuna's JournalStorage on a file, Optuna's own ask/tell",
-                 "sqlite-plain": "SQLite with Optuna's own ask/tell (what the default would cost without "
-                                 "`tune/local.py`)"}
+STORAGES = ("sqlite", "journal")
+STORAGE_NAMES = {"sqlite": "SQLite (the default), Optuna's own ask/tell",
+                 "journal": "Optuna's JournalStorage on a file, Optuna's own ask/tell"}
 
 
 def storage_url(tmp: Path, storage: str, name: str) -> str | None:
     """None: the default, sqlite:///DIR/study.db; else a journal file of its own."""
     return f"journal:///{tmp / (name + '.journal')}" if storage == "journal" else None
-
-
-@contextlib.contextmanager
-def storage_mode(storage: str) -> Iterator[None]:
-    """sqlite-plain: the SQLite storage without the in-memory copy (study.LOCAL_COPY off)."""
-    from ntrailer_sym.tune import study as st
-
-    st.LOCAL_COPY = storage != "sqlite-plain"
-    try:
-        yield
-    finally:
-        st.LOCAL_COPY = True
 
 
 def overhead(tmp: Path, trials: int) -> list[dict]:
@@ -160,7 +144,7 @@ def overhead(tmp: Path, trials: int) -> list[dict]:
         for sampler, workers in (("tpe", 1), ("random", 1), ("tpe", 2)):
             name = f"over_{storage}_{sampler}_{workers}"
             spec = spec_file(tmp / f"{name}.toml", name, 0.05, trials, sampler)
-            with RunClock() as runs, storage_mode(storage):
+            with RunClock() as runs:
                 m = run_tune(spec, tmp / name, workers=workers, progress=False,
                              storage_url=storage_url(tmp, storage, name))
             loop = m["trial_time_this_call"]
@@ -173,65 +157,16 @@ def overhead(tmp: Path, trials: int) -> list[dict]:
     return out
 
 
-def breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
-    """CPU time per trial of each storage step a worker takes (2 parameters, the SQLite
-    storage as ntrailer tune opens it, the worker's in-memory copy), without runs."""
-    import optuna
-
-    from ntrailer_sym.tune import study as st
-    from ntrailer_sym.tune.local import LocalStudy
-    from ntrailer_sym.tune.spec import Param
-
-    storage = st.open_storage(f"sqlite:///{tmp / f'breakdown_{sampler}.db'}")
-    rdb = optuna.create_study(storage=storage, study_name="b")
-    sampler_obj = (optuna.samplers.TPESampler(seed=0, multivariate=True, constant_liar=True) if sampler == "tpe"
-                   else optuna.samplers.RandomSampler(seed=0))
-    local = LocalStudy(storage, rdb, sampler_obj, ["minimize"])
-    params = tuple(Param(name=k, fields=(k,), kind="float", low=0.0, high=1.0, log=False, step=None, choices=())
-                   for k in ("a", "b"))
-    cost: dict[str, float] = {}
-    create = storage.create_new_trial
-
-    def timed_create(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
-        t = time.process_time()
-        try:
-            return create(*args, **kwargs)
-        finally:
-            cost["create trial (one transaction)"] = cost.get("create trial (one transaction)", 0.0) + \
-                time.process_time() - t
-
-    storage.create_new_trial = timed_create
-
-    def tick(name: str, t0: float) -> float:
-        t = time.process_time()
-        cost[name] = cost.get(name, 0.0) + t - t0
-        return t
-
-    for _ in range(trials):
-        t = time.process_time()
-        local.sync()
-        t = tick("sync (SQL)", t)
-        trial, trial_id, _number, values = local.ask(params, st.suggest, "host:1")
-        t = tick("sample on the copy", t)
-        storage.record_heartbeat(trial_id)
-        t = tick("heartbeat", t)
-        local.finish(trial, trial_id, [values["a"] + values["b"]],
-                     {st.RESULT_ATTR: {"reached": 1, "runs": [{"outcome": "converged"}]}})
-        tick("result attribute + state, tell the copy", t)
-    sampled = cost.pop("sample on the copy") - cost["create trial (one transaction)"]
-    cost = {"sample on the copy, read the number": sampled, **cost}
-    return {k: v / trials for k, v in cost.items()}
-
-
-def journal_breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
-    """CPU time per trial of each step a worker takes on a journal storage (2 parameters,
-    Optuna's own ask/suggest/tell, the storage as ntrailer tune opens it), without runs."""
+def breakdown(tmp: Path, trials: int, sampler: str, storage_kind: str) -> dict[str, float]:
+    """CPU time per trial of each step a worker takes (2 parameters, Optuna's own
+    ask/suggest/tell, the storage as ntrailer tune opens it, its heartbeat), without runs."""
     import optuna
 
     from ntrailer_sym.tune import study as st
     from ntrailer_sym.tune.spec import Param
 
-    storage = st.open_storage(f"journal:///{tmp / f'breakdown_{sampler}.journal'}")
+    storage = st.open_storage(f"journal:///{tmp / f'breakdown_{sampler}.journal'}" if storage_kind == "journal"
+                              else f"sqlite:///{tmp / f'breakdown_{sampler}.db'}")
     sampler_obj = (optuna.samplers.TPESampler(seed=0, multivariate=True, constant_liar=True) if sampler == "tpe"
                    else optuna.samplers.RandomSampler(seed=0))
     study = optuna.create_study(storage=storage, study_name="b", sampler=sampler_obj)
@@ -247,12 +182,14 @@ def journal_breakdown(tmp: Path, trials: int, sampler: str) -> dict[str, float]:
     for _ in range(trials):
         t = time.process_time()
         st.counts(study, storage)
-        t = tick("count (replay the log)", t)
+        t = tick("count", t)
         trial = study.ask()
         trial.set_user_attr("worker", "host:1")
         t = tick("ask, owner attribute", t)
         values = st.suggest(trial, params)
         t = tick("suggest (sample)", t)
+        st.record_heartbeat(storage, trial._trial_id)
+        t = tick("heartbeat (SQLite only)", t)
         trial.set_user_attr(st.RESULT_ATTR, {"reached": 1, "runs": [{"outcome": "converged"}]})
         study.tell(trial, [values["a"] + values["b"]])
         tick("result attribute + tell", t)
@@ -426,8 +363,7 @@ def speedup(tmp: Path, trials: int, repeats: int) -> dict:
                     if url is not None:
                         Path(url[len("journal:///"):]).unlink(missing_ok=True)
                     c0 = own_cpu()
-                    with storage_mode(storage):  # noqa: B023
-                        m = run_tune(spec, out, workers=workers, progress=False, storage_url=url)  # noqa: B023
+                    m = run_tune(spec, out, workers=workers, progress=False, storage_url=url)  # noqa: B023
                     return m, own_cpu() - c0
 
                 m, cpu_s = measured(study, record)
@@ -480,11 +416,10 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
         lines.append(f"| {o['storage']} | {o['sampler']} | {o['workers']} | {o['trials']} | {o['loop']:.2f} s | "
                      f"{o['runs']:.2f} s | {o['per_trial'] * 1e3:.1f} ms | {cpu} | {speed} | {verdict} |")
     lines += ["", f"Where it goes (CPU time per trial of each step of a worker, no runs, 2 parameters, "
-              f"{parts_trials}-trial studies). SQLite: the sampler works on the worker's in-memory copy of the study "
-              "(`ntrailer_sym/tune/local.py`), each trial is created in the SQLite study RUNNING with its parameters "
-              "and owner in one transaction, and finished with its result attribute and state. Journal: Optuna's "
-              "own ask, suggest and tell; every read first replays the log lines it has not seen (Optuna keeps the "
-              "replayed study in memory), every write appends one line under the journal's file lock:", ""]
+              f"{parts_trials}-trial studies; Optuna's own ask, suggest and tell on both). SQLite: every read and "
+              "write is SQL through Optuna's RDB storage (its cache keeps finished trials). Journal: every read "
+              "first replays the log lines it has not seen (Optuna keeps the replayed study in memory), every "
+              "write appends one line under the journal's file lock:", ""]
     for key, steps in parts.items():
         lines.append(f"- {key}: " + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in steps.items())
                      + f"; total {sum(steps.values()) * 1e3:.1f} ms.")
@@ -547,9 +482,8 @@ def main() -> int:
         tmp = Path(tmp)
         over = overhead(tmp, 60 if args.quick else 200)
         parts_trials = 40 if args.quick else 100
-        parts = {f"SQLite, {sampler}": breakdown(tmp, parts_trials, sampler) for sampler in ("tpe", "random")}
-        parts.update({f"journal, {sampler}": journal_breakdown(tmp, parts_trials, sampler)
-                      for sampler in ("tpe", "random")})
+        parts = {f"{kind}, {sampler}": breakdown(tmp, parts_trials, sampler, kind)
+                 for kind in STORAGES for sampler in ("tpe", "random")}
         sp = speedup(tmp, 20 if args.quick else 40, 1 if args.quick else args.repeats)
     load1 = os.getloadavg()
     text = section(over, sp, parts, parts_trials, load0, load1, datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"))

@@ -2,7 +2,9 @@
 
 - ``spec``: the spec file (scenes, search space, objective, study options) -> TuneSpec
 - ``evaluate``: one trial = every scene run once, scored lexicographically
-- ``study``: Optuna storage, resume, local workers, progress
+- ``storage``: the study's Optuna storage (SQLite, journal file, PostgreSQL), its lock, counts
+  and reclaiming dead trials
+- ``study``: the study, resume, local workers, progress
 - ``report``: best scenario TOML, trials table, figures, held-out check
 - ``_sweep``: the only place the sweep code is imported from
 """

@@ -18,14 +18,12 @@ exactly N trials.  The server drops the lock with the connection of a killed pro
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import os
 import socket
 import time
 import warnings
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -244,18 +242,16 @@ class AdvisoryLock:
 
 
 def study_lock(url: str, out_dir: Path, study_name: str) -> FileLock | AdvisoryLock:
+    """The lock of the study at ``url``: on the server for PostgreSQL, else a file next to the
+    SQLite or journal file (not the journal's own ``.lock``), else in the output folder."""
     if is_postgresql(url):
         return AdvisoryLock(url, study_name)
-    for file in (sqlite_file(url), journal_file(url)):
-        if file is not None:
-            return FileLock(file.with_name(file.name + ".tune-lock" if journal_file(url) else file.name + ".lock"))
+    db, journal = sqlite_file(url), journal_file(url)
+    if db is not None:
+        return FileLock(db.with_name(db.name + ".lock"))
+    if journal is not None:
+        return FileLock(journal.with_name(journal.name + ".tune-lock"))
     return FileLock(out_dir / LOCK_NAME)
-
-
-@contextlib.contextmanager
-def file_lock(path: Path) -> Iterator[None]:
-    with FileLock(path):
-        yield
 
 
 # ============================================================================ trial bookkeeping

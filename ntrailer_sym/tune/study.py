@@ -7,21 +7,19 @@ the number of finished trials the study should hold; running the command again c
 study that has fewer (and does nothing more for one that has N).
 
 Every worker (a forked process, or this one for ``--workers 1``) loops: under the study's
-lock, reclaim dead trials, count, and take the next trial with its parameters.  On an RDB
-storage the sampler works on the worker's in-memory copy of the study, brought up to date
-by one SQL query, and the trial is created RUNNING with its parameters and owner in one
-transaction (``local.LocalStudy``); WAITING trials (enqueued points, retries), and every
-trial of a journal storage (which keeps such a copy itself), are taken with Optuna's own
-``study.ask()``.  Outside the lock, evaluate, then write the result and the final state.
-A trial in flight is RUNNING in the storage (and sends Optuna heartbeats on an RDB); one
-whose process died is failed and re-enqueued with the same parameters (Optuna's retry
-callback): at once if the process ran on this machine (its pid is recorded), else when its
-heartbeat is older than ``GRACE_PERIOD``.  So a kill -9 loses only the trials in flight, and
-those are run again on resume.  Several ``ntrailer tune`` processes may share one study
-through one storage URL; they share its lock (``storage.study_lock``: a file next to an
-SQLite or journal file, a PostgreSQL advisory lock across machines), so together they stop
-at exactly N; on another server each machine checks the count before every trial, so the
-study can end up to one trial per process above N.
+lock, reclaim dead trials, count, and take the next trial with Optuna's own ``study.ask()``
+(a WAITING trial first: an enqueued point, the retry of a dead trial) and its parameters;
+outside the lock, evaluate, then write the result and tell the final state.  A trial in
+flight is RUNNING in the storage (and sends Optuna heartbeats on an RDB storage); one whose
+process died is failed and re-enqueued with the same parameters (Optuna's retry callback):
+at once if the process ran on this machine (its pid is recorded), else when its heartbeat is
+older than ``GRACE_PERIOD``.  So a kill -9 loses only the trials in flight, and those are run
+again on resume.  Several ``ntrailer tune`` processes may share one study through one
+storage URL; they share its lock (``storage.study_lock``: a file next to an SQLite or
+journal file, a PostgreSQL advisory lock across machines), so together they stop at exactly
+N; on another server each machine checks the count before every trial, so the study can end
+up to one trial per process above N.  The per-trial cost of each storage:
+BENCHMARKS.md, section 6; which storage to use when: docs/distributed.md.
 """
 
 from __future__ import annotations
@@ -66,9 +64,6 @@ MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crash
 NSGA2_POPULATION = 20
 RECLAIM_INTERVAL = 2.0  # s: a worker looks for dead trials at most this often (and before it stops)
 RESULT_ATTR = "ntrailer"  # the trial's user attribute holding its scenes' results
-# an RDB storage's sampler works on the worker's in-memory copy (local.LocalStudy); False: on the
-# storage with Optuna's own ask/tell, as on a journal (bench/tune_bench.py measures both)
-LOCAL_COPY = True
 
 
 def trial_result(trial: Any) -> dict:
@@ -193,32 +188,19 @@ class _Heartbeat:
 # ============================================================================ workers
 def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Any, contexts: list[dict],
                 seed: int, report: Callable[[tuple], None], storage: Any = None) -> int:
-    """Run trials until the study holds ``n_target`` done or in-flight trials.
-
-    On an RDB storage the sampler works on this process's in-memory copy of the study
-    (``local.LocalStudy``), synchronised from the storage before every ask; WAITING trials
-    (enqueued points, retries), and all trials of a journal storage, are taken with Optuna's
-    own ask on the storage.  ``lock``: the study's lock (``storage.study_lock``).
+    """Run trials until the study holds ``n_target`` done or in-flight trials, with Optuna's
+    own ask/suggest/tell on the storage.  ``lock``: the study's lock (``storage.study_lock``).
     ``storage``: run_tune's storage object for ``url`` (in a forked worker: its connections
     released just before the fork, so the worker opens its own), which saves opening
     another (~15-35 ms a worker)."""
     if storage is None:
         storage = open_storage(url, checked=True)  # run_tune opened it and checked the study before any worker
-    local = None
-    if has_heartbeat(storage) and LOCAL_COPY:  # an RDB storage
-        from .local import LocalStudy
-
-        # the storage's own sampler only fills what an enqueued point leaves open: another stream
-        study = quiet_optuna().load_study(study_name=spec.name, storage=storage,
-                                          sampler=make_sampler(spec, seed ^ 0x5BD1E995))
-        local = LocalStudy(storage, study, make_sampler(spec, seed), spec.directions)
-    else:
-        study = quiet_optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed))
+    study = quiet_optuna().load_study(study_name=spec.name, storage=storage, sampler=make_sampler(spec, seed))
     owner = f"{HOST}:{os.getpid()}"
     beat = _Heartbeat(storage) if has_heartbeat(storage) else None
     gc.freeze()  # what this process holds so far (kernels, modules) is not garbage: skip it in collections
     try:
-        ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, local, owner, beat)
+        ran = _trial_loop(spec, n_target, lock, contexts, report, storage, study, owner, beat)
     finally:
         if beat is not None:
             beat.close()
@@ -228,39 +210,32 @@ def worker_loop(spec: TuneSpec, url: str, n_target: int, worker: int, lock: Any,
     return ran
 
 
-def _take_count(study: Any, storage: Any, local: Any) -> tuple[int, int, int]:
-    return local.sync() if local is not None else counts(study, storage)
-
-
 def _trial_loop(spec: TuneSpec, n_target: int, lock: Any, contexts: list[dict], report: Callable[[tuple], None],
-                storage: Any, study: Any, local: Any, owner: str, beat: _Heartbeat | None) -> int:
+                storage: Any, study: Any, owner: str, beat: _Heartbeat | None) -> int:
     optuna = quiet_optuna()
     TrialState = optuna.trial.TrialState
 
     ran = 0
     reclaimed = -math.inf
     while True:
-        mem_trial = None
         with lock:
             if time.monotonic() - reclaimed >= RECLAIM_INTERVAL:
                 reclaim_dead_trials(study, storage)
                 reclaimed = time.monotonic()
-            done, running, waiting = _take_count(study, storage, local)
+            done, running, _ = counts(study, storage)
             if done + running >= n_target and reclaimed < time.monotonic() - 0.01:
                 reclaim_dead_trials(study, storage)  # before stopping: are those in flight alive?
                 reclaimed = time.monotonic()
-                done, running, waiting = _take_count(study, storage, local)
+                done, running, _ = counts(study, storage)
             if done + running >= n_target:
                 break
             # parameters chosen under the lock: the next ask sees them (constant liar), and a
-            # trial killed in flight always has parameters to retry
-            if waiting or local is None:
-                trial = study.ask()
-                trial_id, number = trial._trial_id, trial.number
-                trial.set_user_attr("worker", owner)
-                params = suggest(trial, spec.params)
-            else:
-                mem_trial, trial_id, number, params = local.ask(spec.params, suggest, owner)
+            # trial killed in flight always has parameters to retry; ask takes a WAITING trial
+            # (an enqueued point, the retry of a dead trial) first
+            trial = study.ask()
+            trial_id, number = trial._trial_id, trial.number
+            trial.set_user_attr("worker", owner)
+            params = suggest(trial, spec.params)
         record_heartbeat(storage, trial_id)  # from now on a trial of a dead process can be found
         if beat is not None:
             beat.trial_id = trial_id
@@ -276,19 +251,15 @@ def _trial_loop(spec: TuneSpec, n_target: int, lock: Any, contexts: list[dict], 
         finally:
             if beat is not None:
                 beat.trial_id = None
-        if mem_trial is not None:
-            if local.finish(mem_trial, trial_id, values, attrs) == "lost":
-                continue  # declared dead by another machine meanwhile: its retry runs it again
-        else:
-            try:
-                for key, value in attrs.items():
-                    trial.set_user_attr(key, value)
-                if values is not None:
-                    study.tell(trial, values)
-                else:
-                    study.tell(trial, state=TrialState.PRUNED)
-            except optuna.exceptions.UpdateFinishedTrialError:
-                continue  # declared dead by another machine meanwhile: its retry runs it again
+        try:
+            for key, value in attrs.items():
+                trial.set_user_attr(key, value)
+            if values is not None:
+                study.tell(trial, values)
+            else:
+                study.tell(trial, state=TrialState.PRUNED)
+        except optuna.exceptions.UpdateFinishedTrialError:
+            continue  # declared dead by another machine meanwhile: its retry runs it again
         if values is not None:
             report((number, values, result.reached, result.scenes, result.mean_time))
         else:
