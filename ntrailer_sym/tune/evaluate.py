@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from .. import kernels
 from ._sweep import run_scene, scene_context
 from .spec import Scene, TuneSpec
 
@@ -75,3 +76,33 @@ def evaluate(spec: TuneSpec, scene_contexts: list[dict], scenes: tuple[Scene, ..
     clearances = [r["min_clearance"] for r in rows if r.get("min_clearance") is not None
                   and math.isfinite(r["min_clearance"])]
     return Evaluation(tuple(rows), n_ok, len(rows), mean_time, min(clearances) if clearances else None, value)
+
+
+RESULT_ATTR = "ntrailer"  # the trial's user attribute holding its scenes' results
+
+
+def trial_result(trial: Any) -> dict:
+    """What a finished trial recorded: reached, scenes, mean_time, min_clearance, runs."""
+    return trial.user_attrs.get(RESULT_ATTR, {})
+
+
+def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: bool) -> None:
+    """Generate (if missing), import and compile every shape in this process before any
+    worker is forked, so each worker starts with its kernels compiled."""
+    mdt_choices: list[Any] = [None]
+    for p in spec.params:
+        if "mdt" in p.fields:
+            mdt_choices = list(p.choices)
+    seen: set[tuple] = set()
+    for scene, ctx in zip(scenes, contexts):
+        for mdt in mdt_choices:
+            doc = scene.doc
+            key = (doc["robot"]["trailers"], len(doc.get("ellipses", [])), len(doc.get("lines", [])),
+                   mdt or doc.get("mdt", "exact"))
+            if key in seen:
+                continue
+            seen.add(key)
+            kernels.load(*key, quiet=quiet)
+            dt = float(doc["integration"]["dt"])
+            warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
+            run_scene(ctx, "warm-up", warm)

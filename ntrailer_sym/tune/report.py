@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from ._sweep import RESULT_COLUMNS
+from .evaluate import trial_result
 from .spec import Scene, TuneSpec
-from .study import trial_result
 
 TRIALS_CSV = "trials.csv"
 TRIALS_PARQUET = "trials.parquet"
@@ -333,14 +333,13 @@ def holdout_check(spec: TuneSpec, trial: Any, out_dir: Path, fp: str, contexts_f
                 return old
         except ValueError:
             pass
-    from . import evaluate as ev
-    from .study import prepare_kernels
+    from .evaluate import evaluate, prepare_kernels
 
     contexts = contexts_for(spec, spec.holdout, generated_dir)
     prepare_kernels(spec, contexts, spec.holdout, quiet=True)
     t0 = time.perf_counter()
-    results = {"defaults": ev.evaluate(spec, contexts, spec.holdout, [], "defaults"),
-               "tuned": ev.evaluate(spec, contexts, spec.holdout, spec.assignment(trial.params), f"t{trial.number}")}
+    results = {"defaults": evaluate(spec, contexts, spec.holdout, [], "defaults"),
+               "tuned": evaluate(spec, contexts, spec.holdout, spec.assignment(trial.params), f"t{trial.number}")}
     wall = time.perf_counter() - t0
     columns = ["setting", "scene", "run_id", *RESULT_COLUMNS]
     buf = io.StringIO()
@@ -392,7 +391,8 @@ def write_outputs(spec: TuneSpec, study: Any, out_dir: Path, *, url: str, n_targ
                   generated_dir: str | None, holdout: bool = True) -> dict:
     """Every output rebuilt from the storage; ``holdout=False`` skips the held-out runs (after
     Ctrl-C: they are runs, and the study is not finished)."""
-    from .study import counts, fingerprint
+    from .spec import fingerprint
+    from .storage import counts
 
     done, running, waiting = counts(study, study._storage)
     best = best_trial(study, spec)

@@ -38,6 +38,8 @@ Parsed as data with tomllib, never evaluated; anything wrong is a ``TuneError``
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -588,3 +590,13 @@ def _resize_ellipse_weights(doc: dict, q: int) -> None:
         if isinstance(value, list):
             control[key] = [[(side[:q] + [side[-1]] * (q - len(side)))[:q] if side else side for side in body]
                             for body in value]
+
+
+def fingerprint(spec: TuneSpec) -> str:
+    """What makes two calls the same study: scenes, search space and objective."""
+    blob = json.dumps({"scenes": [s.doc for s in spec.scenes],
+                       "params": [[p.name, p.fields, p.kind, p.low, p.high, p.log, p.step, list(p.choices)]
+                                  for p in spec.params],
+                       "objective": [spec.clearance_mode, spec.min_clearance, spec.time_scale]},
+                      sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]

@@ -27,7 +27,6 @@ from __future__ import annotations
 import contextlib
 import gc
 import hashlib
-import json
 import math
 import os
 import signal
@@ -39,8 +38,9 @@ from pathlib import Path
 from typing import Any
 
 from .. import kernels
-from . import evaluate as ev
-from .spec import Param, TuneError, TuneSpec, load_spec
+from .evaluate import RESULT_ATTR, evaluate, prepare_kernels, trial_result  # noqa: F401 - RESULT_ATTR for the tests
+from .evaluate import contexts as scene_contexts
+from .spec import Param, TuneError, TuneSpec, fingerprint, load_spec
 from .storage import (  # noqa: F401 - re-exported for the tests and the benchmark
     GRACE_PERIOD,
     HEARTBEAT_INTERVAL,
@@ -64,25 +64,9 @@ DEFAULT_TRIALS = 50
 MAX_ROUNDS = 4  # rounds of workers when workers die (a parameter set that crashes every time)
 NSGA2_POPULATION = 20
 RECLAIM_INTERVAL = 2.0  # s: a worker looks for dead trials at most this often (and before it stops)
-RESULT_ATTR = "ntrailer"  # the trial's user attribute holding its scenes' results
-
-
-def trial_result(trial: Any) -> dict:
-    """What a finished trial recorded: reached, scenes, mean_time, min_clearance, runs."""
-    return trial.user_attrs.get(RESULT_ATTR, {})
 
 
 # ============================================================================ study
-def fingerprint(spec: TuneSpec) -> str:
-    """What makes two calls the same study: scenes, search space and objective."""
-    blob = json.dumps({"scenes": [s.doc for s in spec.scenes],
-                       "params": [[p.name, p.fields, p.kind, p.low, p.high, p.log, p.step, list(p.choices)]
-                                  for p in spec.params],
-                       "objective": [spec.clearance_mode, spec.min_clearance, spec.time_scale]},
-                      sort_keys=True, default=str)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-
 def make_sampler(spec: TuneSpec, seed: int):  # noqa: ANN201
     optuna = quiet_optuna()
     if spec.sampler == "tpe":
@@ -247,7 +231,7 @@ def _trial_loop(spec: TuneSpec, n_target: int, lock: Any, contexts: list[dict], 
         values, attrs = None, {}
         try:
             with runs():  # Ctrl-C here leaves the trial RUNNING: released by run_tune, run again on resume
-                result = ev.evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
+                result = evaluate(spec, contexts, spec.scenes, spec.assignment(params), f"t{number}")
             values = result.values(spec)
             attrs = {RESULT_ATTR: {"reached": result.reached, "scenes": result.scenes,
                                    "mean_time": result.mean_time, "min_clearance": result.min_clearance,
@@ -294,30 +278,6 @@ def _child_main(conn: Any, args: tuple, storage: Any) -> None:
 
 
 # ============================================================================ kernels
-def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: bool) -> None:
-    """Generate (if missing), import and compile every shape in this process before any
-    worker is forked, so each worker starts with its kernels compiled."""
-    from ._sweep import run_scene
-
-    mdt_choices: list[Any] = [None]
-    for p in spec.params:
-        if "mdt" in p.fields:
-            mdt_choices = list(p.choices)
-    seen: set[tuple] = set()
-    for scene, ctx in zip(scenes, contexts):
-        for mdt in mdt_choices:
-            doc = scene.doc
-            key = (doc["robot"]["trailers"], len(doc.get("ellipses", [])), len(doc.get("lines", [])),
-                   mdt or doc.get("mdt", "exact"))
-            if key in seen:
-                continue
-            seen.add(key)
-            kernels.load(*key, quiet=quiet)
-            dt = float(doc["integration"]["dt"])
-            warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
-            run_scene(ctx, "warm-up", warm)
-
-
 # ============================================================================ progress
 class Progress:
     def __init__(self, spec: TuneSpec, total: int, initial: int, best: str, enabled: bool) -> None:
@@ -358,9 +318,9 @@ class Progress:
 
 
 def best_summary(study: Any, spec: TuneSpec) -> str:
-    from . import report
+    from .report import best_trial
 
-    best = report.best_trial(study, spec)
+    best = best_trial(study, spec)
     if best is None:
         return "no finished trial yet"
     ua = trial_result(best)
@@ -407,7 +367,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     done0, _, _ = counts(study, storage)
 
     gdir = kernels.generated_dir()
-    contexts = ev.contexts(spec, spec.scenes, str(gdir) if gdir else None)
+    contexts = scene_contexts(spec, spec.scenes, str(gdir) if gdir else None)
     t_compile = time.perf_counter()
     if done0 < n_target:
         if progress:
@@ -421,8 +381,8 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     ran = 0
     interrupted = False
     t_trials, cpu_trials = time.perf_counter(), time.process_time()
-    from . import report
     from ._sweep import Interrupts
+    from .report import write_manifest, write_outputs
 
     # Ctrl-C interrupts a trial's runs (or the forked workers) at once, never a storage write;
     # afterwards the outputs are rebuilt from the storage, which a second Ctrl-C cannot stop
@@ -461,7 +421,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
             release_connections(storage)
             with lock:
                 reclaim_dead_trials(study, storage, own=True)
-        manifest = report.write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=ev.contexts,
+        manifest = write_outputs(spec, study, out_dir, url=url, n_target=n_target, contexts_for=scene_contexts,
                                         generated_dir=str(gdir) if gdir else None, holdout=not interrupted)
         done, running, _ = counts(study, storage)
         manifest.update(trials_this_call=ran, wall_time_this_call=time.perf_counter() - t_start,
@@ -469,7 +429,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
                         compile_time_this_call=t_compile, workers=n_workers)
         if interrupted:
             manifest["status"] = "interrupted"
-        report.write_manifest(out_dir, manifest)
+        write_manifest(out_dir, manifest)
     lock.close()
     release_connections(storage)
     if interrupted:
