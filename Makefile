@@ -63,6 +63,8 @@ bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
 	$(PYTHON) bench/tune_bench.py
+	$(PYTHON) bench/compile_bench.py
+	$(PYTHON) bench/compile_bench.py --shape 12,6,5 --only before,current
 
 scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce

@@ -113,11 +113,13 @@ def _with_crossing_test(kernel: TermKernel) -> TermKernel:
 
     Where a side properly crosses a segment the distance is 0 but the rounded closest-pair
     formula can return a tiny positive value; only the value is overridden (the gradient
-    there is never used: a step with a zero barrier is rejected).
+    there is never used: a step with a zero barrier is rejected).  The side number is passed as
+    a float: numba compiles a callee once per integer literal it is called with (four compiles
+    of the exact test and its helpers instead of one).
     """
     post = ("if _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):",) + tuple(
         line for k in range(kernel.count) for line in (
-            f"    if _side_meets_segment(X, Y, c, s, A, B, {k}, a1, b1, a2, b2):", f"        v{k} = 0.0"))
+            f"    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, a1, b1, a2, b2):", f"        v{k} = 0.0"))
     return TermKernel(kernel.name, kernel.args, kernel.doc, kernel.count, kernel.block, post, kernel.timed)
 
 

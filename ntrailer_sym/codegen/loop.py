@@ -182,7 +182,8 @@ def _loop_text(variant: LoopVariant) -> str:
 @njit(cache=True, nogil=True, error_model='numpy')
 def _record(rec_t, rec_x, rec_s, i, t, x, {', '.join(columns)}):
     rec_t[i] = t
-    rec_x[i, :] = x
+    for q in range(x.shape[0]):
+        rec_x[i, q] = x[q]
 {record_body}
 
 
@@ -229,7 +230,7 @@ stall_time, max_steps,
         counters[6] = 0 if not (minb > 0.0) else 1
         counters[7] = 0.0
         return
-    {record("0", "start", "dt")}
+    {record("nrec", "start", "dt")}
     nrec = 1
     next_rec = record_dt
     h = dt
@@ -294,8 +295,9 @@ stall_time, max_steps,
                 fail_rise = rise
                 break
             continue
-        x[:] = xn
-        k[0, :] = knew
+        for q in range(nx):
+            x[q] = xn[q]
+            k[0, q] = knew[q]
         L = Ln{extra["accept"]}
         t += hh
         accepted += 1
