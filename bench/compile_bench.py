@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 SHAPES = {(4, 8, 4): "scenario1.toml", (12, 6, 5): "scenario3.toml"}
+TARGETS = {(4, 8, 4): 5.0, (12, 6, 5): 8.0}  # issue 21: cold compile of the run path, seconds
 BIG_KERNELS = ("_ellipse", "_line", "_walls")
 
 
@@ -47,8 +48,9 @@ BASELINE_REV = "74ce7ab"
 LEVERS = {
     # name: (what it changes, which module text, transform, environment)
     "before": (f"the module as generated at {BASELINE_REV} (before the compile levers)", "before", lambda t: t, {}),
-    "current": ("the committed module: one overload per callee (no integer-literal arguments), no slice "
-                "assignments in the loop", "current", lambda t: t, {}),
+    "current": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
+                "overload per callee (no integer-literal arguments), no slice assignments in the loop", "current",
+                lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
     "opt0": ("current, LLVM -O0 (NUMBA_OPT=0)", "current", lambda t: t, {"NUMBA_OPT": "0"}),
     "noinline": ("current, _ellipse/_line/_walls not inlined at numba-IR level (LLVM still may)", "current",
@@ -186,6 +188,12 @@ def section(out: dict, command: str) -> str:
         lines.append(f"| {name} | {r['what']} | {r['compile_cpu_s']:.2f} s | {ratio} | {r['compile_wall_s']:.1f} s "
                      f"| {r['llvm_lock_wall_s']:.1f} s | {sum(r['overloads'].values())} | "
                      f"{step * 1e6:.2f} us{where} | {sratio} | {same} |")
+    target, cur = TARGETS.get(tuple(out["shape"])), rows.get("current")
+    if target and cur:
+        met = "met" if cur["compile_cpu_s"] <= target else "**not met**"
+        lines += ["", f"Target: cold compile of this shape's run path <= {target:g} s: {met} (current: "
+                  f"{cur['compile_cpu_s']:.1f} s CPU, {cur['compile_wall_s']:.1f} s wall on the loaded machine "
+                  "below)."]
     loads = "; ".join(f"{k}: {v['load']}" for k, v in rows.items())
     lines += ["", f"*Machine: {m.get('cpu', '')}, {m.get('cores', '')} cores, Python {m.get('python', '')}, "
               f"numba {m.get('numba', '')}. Command: `{command}`. Date: {out['date']}; load average (1/5/15 min) "
@@ -200,15 +208,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--from-json", action="store_true", help="rewrite the section from --json, measure nothing")
     ap.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
-    ap.add_argument("--json", type=Path, default=common.BENCH / "compile_last_run.json")
+    ap.add_argument("--json", type=Path, default=None, help="raw results (default bench/compile_last_run_N-Q-M.json)")
     args = ap.parse_args(argv)
     shape = tuple(int(v) for v in args.shape.split(","))
+    args.json = args.json or common.BENCH / "compile_last_run_{}-{}-{}.json".format(*shape)
     if args.from_json:
         out = json.loads(args.json.read_text())
     else:
         out = measure(shape, args.only.split(","), args.rounds)
+        out["command"] = " ".join(["python bench/compile_bench.py", *(argv if argv is not None else sys.argv[1:])])
         args.json.write_text(json.dumps(out, indent=1))
-    text = section(out, "python bench/compile_bench.py " + " ".join(argv if argv is not None else sys.argv[1:]))
+    text = section(out, out.get("command", "python bench/compile_bench.py"))
     print(text)
     if not args.no_write:
         path = common.ROOT / "BENCHMARKS.md"

@@ -29,6 +29,7 @@ from types import ModuleType
 import numpy as np
 
 from . import layout
+from .compile_notice import announce_compile
 from .layout import Shape
 
 OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
@@ -389,9 +390,10 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target:
     counters = np.zeros(16)
     # A zero-length run first, so numba's compile or cache load is not counted as run time.
     start = time.perf_counter()
-    run(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
-        options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1,
-        *_record_buffers(2, shape.state_size), counters, 0.0)
+    with announce_compile(f"the kernels for {shape.n} trailers, {shape.q} ellipses, {shape.m} segments"):
+        run(x0, params, tab_a, tab_b, options.dt, 0.0, options.dt_min, record_dt, options.l_rtol,
+            options.l_atol, 0.0, 0.0, 0.0, v_tol, w_tol, options.stall_time, 1,
+            *_record_buffers(2, shape.state_size), counters, 0.0)
     compile_time = time.perf_counter() - start
 
     def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202

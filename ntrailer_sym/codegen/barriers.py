@@ -123,6 +123,10 @@ def _with_crossing_test(kernel: TermKernel) -> TermKernel:
     return TermKernel(kernel.name, kernel.args, kernel.doc, kernel.count, kernel.block, post, kernel.timed)
 
 
+# the kernels term_kernels emits; their call sites are written in place (codegen.inline)
+TERM_KERNEL_NAMES = ("_ellipse", "_line", "_walls")
+
+
 def outputs_of(kernel: TermKernel, k: int) -> str:
     """The names one barrier's results are unpacked into."""
     return f"v{k}, dx{k}, dy{k}, dt{k}" + (f", dw{k}" if kernel.timed else "")

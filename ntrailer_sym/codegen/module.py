@@ -17,8 +17,9 @@ from ..layout import Shape
 from ..variant import Variant
 from . import templates
 from .api import public_api
-from .barriers import emit_term_kernel, emit_vertex_side, term_kernels, vertex_side_kernel
+from .barriers import TERM_KERNEL_NAMES, emit_term_kernel, emit_vertex_side, term_kernels, vertex_side_kernel
 from .identity import GENERATOR, generator_hash
+from .inline import inline_calls
 from .joint import JointLayout, emit_joint
 from .loop import rk_loop
 from .state import COORDINATE_SUFFIX, compensation_block, coordinate_code, state_code, state_names
@@ -35,7 +36,7 @@ class GeneratedModule:
 def generate(variant: Variant) -> GeneratedModule:
     """The module of ``variant`` (byte-identical on every run and machine: no timestamps, sorted output)."""
     src, ops = _several(variant) if variant.several else _single(variant)
-    text = "\n".join(src).rstrip() + "\n"
+    text = inline_calls("\n".join(src).rstrip() + "\n", TERM_KERNEL_NAMES)
     text = re.sub(r"[ \t]+\n", "\n", text)
     return GeneratedModule(variant.module_name, text, ops)
 
