@@ -53,8 +53,8 @@ LEVERS = {
                 lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
     "opt0": ("current, LLVM -O0 (NUMBA_OPT=0)", "current", lambda t: t, {"NUMBA_OPT": "0"}),
-    "noinline": ("current, _ellipse/_line/_walls not inlined at numba-IR level (LLVM still may)", "current",
-                 _no_ir_inlining, {}),
+    "noinline": ("before, with _ellipse/_line/_walls called, not inlined at numba-IR level (LLVM still may)",
+                 "before", _no_ir_inlining, {}),
 }
 
 _CHILD = r"""
@@ -171,7 +171,18 @@ def section(out: dict, command: str) -> str:
              "process, interleaved (the figure shown; *own process* where a setting is process-wide). "
              "*LLVM* is the wall time spent under numba's LLVM lock (optimiser and code emission); the "
              "rest of the compile is numba's own passes (bytecode analysis, type inference, numba-IR inlining, "
-             "lowering to LLVM IR). CPU time is the figure to compare on a loaded machine.", "",
+             "lowering to LLVM IR). CPU time is the figure to compare on a loaded machine; each row is one "
+             "process, and on a shared machine one module's compile CPU time varies by up to ~20% between "
+             "runs, so ratios under 0.8x or over 1.2x are the ones to trust.", "",
+             "What the levers found (cProfile of a cold compile and numba's pass times): numba's own passes, not "
+             "LLVM, take most of it (opt0: LLVM -O0 saves a minority and makes the step several times slower); "
+             "`inline='always'` on the barrier kernels deep-copies each callee's numba IR at its call site (about a "
+             "third of the compile), while a plain call (noinline) makes the step slower because the kernel's 16-32 "
+             "results go through memory: writing the kernel bodies in place of the calls (codegen.inline) keeps "
+             "the step and drops the copies; a callee called with integer literals is compiled once per literal "
+             "(the side number of the exact segment test: 4 compiles); every slice assignment in the RK loop "
+             "compiled a shape-mismatch error helper of its own. What remains is mostly type inference and "
+             "lowering of the one large `_evaluate`.", "",
              "| lever | what it changes | compile CPU | vs before | compile wall | LLVM (wall) | overloads compiled "
              "| guarded step (CPU) | vs before | run (vs before) |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
