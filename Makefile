@@ -59,7 +59,7 @@ check: $(ENV_READY)  ## derivation check at random states: make check N=2 [CHECK
 lint: $(ENV_READY)
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
 
-bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 20 minutes; needs the bench extra for JAX/CasADi)
+bench: $(ENV_READY)  ## benchmarks -> BENCHMARKS.md (about 30 minutes; needs the bench extra for JAX/CasADi)
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
 	$(PYTHON) bench/tune_bench.py
