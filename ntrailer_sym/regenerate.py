@@ -17,32 +17,14 @@ from .variant import Variant
 SCENARIO_DIR = resources.scenarios_dir()
 
 
-def bundled_shapes(scenario_dir: Path = SCENARIO_DIR) -> list[tuple[int, int, int, str]]:
-    shapes = set()
-    for path in sorted(scenario_dir.glob("*.toml")):
-        sc = scenario.load(path)
-        shapes.add((sc.shape.n, sc.shape.q, sc.shape.m, sc.mdt))
-    return sorted(shapes)
+BUNDLED_FOLDERS = ("", "moving", "trains")  # scenario folders whose scenes get committed modules
 
 
-def bundled_moving_shapes(scenario_dir: Path = SCENARIO_DIR / "moving") -> list[tuple[int, int, int, str]]:
-    """Shapes of the moving-obstacle scenarios ."""
-    return sorted({(sc.shape.n, sc.shape.q, sc.shape.m, sc.mdt)
-                   for sc in map(scenario.load, sorted(scenario_dir.glob("*.toml")))})
-
-
-def bundled_train_shapes(scenario_dir: Path = SCENARIO_DIR / "trains") -> list[tuple[tuple[int, ...], int, int, str]]:
-    """Shapes of the static several-trains scenarios (the timed joint modules of trains among moving
-    obstacles are not generated here)."""
-    found = (v for v in (scenario.load(p).variant for p in sorted(scenario_dir.glob("*.toml"))) if not v.timed)
-    return sorted({(v.trains, v.q, v.m, v.mdt) for v in found})
-
-
-def bundled_variants() -> list[Variant]:
-    """Every variant a bundled scenario uses: one committed module each, all in generated/."""
-    variants = {Variant.single(*shape) for shape in bundled_shapes()}
-    variants |= {Variant.single(*shape, timed=True) for shape in bundled_moving_shapes()}
-    variants |= {Variant(tuple(ns), q, m, mdt) for ns, q, m, mdt in bundled_train_shapes()}
+def bundled_variants(scenario_dir: Path = SCENARIO_DIR) -> list[Variant]:
+    """Every variant a bundled scene uses (one train or several, static or moving obstacles):
+    one committed module each, all in generated/."""
+    variants = {scenario.load(path).variant for folder in BUNDLED_FOLDERS
+                for path in sorted((scenario_dir / folder).glob("*.toml"))}
     return sorted(variants, key=lambda v: (v.several, v.timed, v.trains, v.q, v.m, v.mdt))
 
 
