@@ -42,10 +42,11 @@ def _dist_name(requirement: str) -> tuple[str, list[str]]:
 
 def _declared_distributions() -> set[str]:
     """Distributions that `pip install -e '.[dev,dask,parquet]'` (make setup) asks for, with the
-    distributions an extra like dask[distributed] pulls in."""
+    distributions an extra like dask[distributed] pulls in; and the `servers` extra that
+    `make test-servers` installs (the server tests skip, saying why, without it)."""
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     requirements = list(project["dependencies"])
-    for extra in ("dev", "dask", "parquet"):
+    for extra in ("dev", "dask", "parquet", "servers"):
         requirements += project["optional-dependencies"][extra]
     declared = set()
     for requirement in requirements:

@@ -10,8 +10,9 @@ import pytest
 from ntrailer_sym import metrics, runner
 from ntrailer_sym.integrate import Trajectory
 from ntrailer_sym.kernels import PROJECT_ROOT
-from ntrailer_sym.layout import Shape, state_names
+from ntrailer_sym.layout import state_names
 from ntrailer_sym.scenario import parse, read_toml
+from ntrailer_sym.variant import Variant
 
 ROBOTS = PROJECT_ROOT / "scenarios" / "maps"
 
@@ -26,7 +27,8 @@ def _scenario(n: int, lines: list | None = None):
 def _trajectory(sc, t: np.ndarray, x: np.ndarray, outcome: str = "converged") -> Trajectory:
     size = len(t)
     zeros = np.zeros(size)
-    return Trajectory(sc.shape if sc else Shape(0, 0, 0), state_names(sc.robot.trailers), t, x, zeros + 1.0, zeros,
+    variant = sc.variant if sc else Variant.single(0, 0, 0)
+    return Trajectory(variant, state_names(sc.robot.trailers), t, x, zeros + 1.0, zeros,
                       zeros, zeros, zeros + 1.0, zeros + 0.01, outcome, size, 0, float(t[-1]), wall_time=0.25)
 
 

@@ -32,8 +32,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ntrailer_sym import check, geometry, integrate, kernels, layout, moving, runner, scenario
+from ntrailer_sym import check, geometry, integrate, kernels, layout, runner, scenario
 from ntrailer_sym.kernels import PROJECT_ROOT
+from ntrailer_sym.scenario import motion as moving
 from ntrailer_sym.variant import Variant
 
 SCENARIOS = PROJECT_ROOT / "scenarios"

@@ -508,12 +508,7 @@ def test_start_check_is_cached_when_parse_can_skip_it(monkeypatch):
     real_parse, real_check = scenario.parse, scenario.check_start
 
     def parse(data, source="<scenario>", *, check=True):
-        saved = scenario.check_start
-        scenario.check_start = (lambda sc: None) if not check else saved
-        try:
-            return real_parse(data, source)
-        finally:
-            scenario.check_start = saved
+        return real_parse(data, source, check=check)
 
     def check_start(sc):
         calls.append(sc.start_position)
