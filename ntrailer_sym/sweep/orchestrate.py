@@ -9,64 +9,62 @@ finished is in the table, the manifest says ``interrupted`` and the same command
 
 from __future__ import annotations
 
+import itertools
 import sys
 import time
-from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
 from .. import kernels
-from ..integrate import integrate
 from .errors import SweepError
 from .execute import EXECUTORS, Interrupts, default_workers, execute
-from .paths import TRAILERS
+from .paths import is_trailers
 from .progress import Progress
-from .results import RESULTS_CSV, RESULTS_PARQUET, FolderLock, ResultsTable, read_json, write_json, write_parquet
+from .results import (
+    RESULTS_CSV,
+    RESULTS_PARQUET,
+    FolderLock,
+    ResultsTable,
+    read_json,
+    string_columns,
+    write_json,
+    write_parquet,
+)
 from .spec import MAX_WORKERS, Run, SweepSpec, load_spec
 from .summary import MANIFEST
-from .worker import error_row, install_context, make_context, remember_module, run_task, smallest_clearance
+from .worker import error_row, install_context, make_context, remember_module, run_task, warm_up
 
-_PREPARE_TRIES = 20  # runs tried per shape to find one that parses, for the first compile
+_PREPARE_TRIES = 20  # runs tried per variant to find one that parses, for the first compile
+_MAX_VARIANTS = 64  # trailer-count combinations prepared up front (the others compile in the workers)
 
 
 def prepare_kernels(spec: SweepSpec, quiet: bool) -> None:
-    """Generate (if missing), import and compile the kernels of every shape of the sweep in
+    """Generate (if missing), import and compile the kernels of every variant of the sweep in
     this process, so forked workers inherit them and other workers load numba's cache.
-    Shapes come from the trailer-count axis (if any) without walking the grid."""
-    doc = spec.base_doc
-    q, m, mdt = len(doc.get("ellipses", [])), len(doc.get("lines", [])), doc.get("mdt", "exact")
+    Variants come from the trailer-count axes (if any: one per train) without walking the grid."""
     sizes = [len(points) for _, points in spec.factors]
-    by_n: dict[int, list[int]] = {}  # trailer count -> a factor index vector with it
-    where = next(((fi, idxs.index(i)) for fi, (idxs, _) in enumerate(spec.factors)
-                  for i, a in enumerate(spec.axes) if a.path == TRAILERS and i in idxs), None)
-    n_factor = where[0] if where is not None else -1
-    if where is None:
-        by_n[int(doc["robot"]["trailers"])] = [0] * len(sizes)
-    else:
-        fi, j = where
-        for k, point in enumerate(spec.factors[fi][1]):
-            index = [0] * len(sizes)
-            index[fi] = k
-            by_n.setdefault(int(point[j]), index)
-    for n, index in by_n.items():
-        key = (n, q, m, mdt)
-        try:
-            module = kernels.load(*key, quiet=quiet)
-        except Exception:  # noqa: BLE001 - the runs will report it as error rows
-            continue
-        remember_module(key, module)
-        for t in range(_PREPARE_TRIES):  # compile with the first run of this shape that parses
-            run = spec.run_at([k if f == n_factor else t % size for f, (k, size) in enumerate(zip(index, sizes))])
+    n_factors = sorted({fi for fi, (idxs, _) in enumerate(spec.factors)
+                        for i, a in enumerate(spec.axes) if is_trailers(a.path) and i in idxs})
+    combos = itertools.islice(itertools.product(*(range(sizes[fi]) for fi in n_factors)), _MAX_VARIANTS)
+    seen: set = set()
+    for combo in combos:
+        fixed = dict(zip(n_factors, combo))
+        for t in range(_PREPARE_TRIES):  # compile with the first run of this variant that parses
+            run = spec.run_at([fixed.get(f, t % size) for f, size in enumerate(sizes)])
             try:
                 sc = spec.scenario_for(run)
             except Exception:  # noqa: BLE001
                 continue
-            opts = dc_replace(sc.integration, t_final=2 * sc.integration.dt)
+            if sc.variant in seen:
+                break
+            seen.add(sc.variant)
             try:
-                traj = integrate(module, sc.initial_state(), sc.params(), target=sc.target,
-                                 target_radius=sc.target_radius, options=opts)
-                if spec.clearance:
-                    smallest_clearance(sc, traj.x)
+                module = kernels.load(sc.variant, quiet=quiet)
+            except Exception:  # noqa: BLE001 - the runs will report it as error rows
+                break
+            remember_module(sc.variant, module)
+            try:
+                warm_up(sc, module, spec.clearance)
             except Exception:  # noqa: BLE001
                 pass
             break
@@ -179,7 +177,7 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
                             finished=time.strftime("%Y-%m-%dT%H:%M:%S"), runs_done=done,
                             runs_this_call=emitted, wall_time_this_call=wall)
             try:
-                write_parquet(out_dir)
+                write_parquet(out_dir, strings=string_columns(spec.columns))
             except Exception as err:  # noqa: BLE001 - the CSV is the record; Parquet is a convenience
                 print(f"sweep: could not write {RESULTS_PARQUET}: {err}", file=sys.stderr)
             write_json(manifest_path, manifest)

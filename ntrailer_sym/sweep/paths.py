@@ -1,7 +1,8 @@
 """Field paths into a scenario TOML document: parse, look up, assign, resize for n.
 
 A field path names one value of the scenario document (``control.xi``,
-``start.position[0]``, ``ellipses[2].semi_axes[0]``).  Sweeps, tune and the fields
+``start.position[0]``, ``ellipses[2].semi_axes[0]``, ``trains[1].control.delta1``,
+``ellipses[0].motion.velocity[0]``): the same dotted paths as ``Scenario.with_changes``.  Sweeps, tune and the fields
 benchmark all address scenario parameters this way, so a path means the same thing in
 every spec.
 """
@@ -22,6 +23,24 @@ Path_ = tuple[str | int, ...]
 #: fields that take integers (their values are kept as int)
 INTEGER_FIELDS = {("robot", "trailers"), ("integration", "record_every"), ("integration", "max_steps")}
 TRAILERS = ("robot", "trailers")
+
+
+def train_prefix(path: Sequence[str | int]) -> tuple:
+    """``("trains", k)`` for a path into train k of a file with ``[[trains]]``, else ``()``."""
+    if len(path) >= 2 and path[0] == "trains" and isinstance(path[1], int):
+        return tuple(path[:2])
+    return ()
+
+
+def is_trailers(path: Sequence[str | int]) -> bool:
+    """A trailer count: ``robot.trailers`` or ``trains[k].robot.trailers``."""
+    return tuple(path[len(train_prefix(path)):]) == TRAILERS
+
+
+def is_integer_field(path: Sequence[str | int]) -> bool:
+    """A field that takes integers (of the file or of one train)."""
+    return tuple(path) in INTEGER_FIELDS or (bool(train_prefix(path))
+                                             and tuple(path[2:]) in INTEGER_FIELDS and is_trailers(path))
 
 _SEGMENT = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[\d+\])*)")
 _MAX_PATH = 200  # characters: a longer path cannot name a scenario field
@@ -74,8 +93,10 @@ def check_path(doc: dict, path: Path_) -> Any:
             if not isinstance(node, dict):
                 raise ValueError(f"{where} is not a table")
             if key not in node:
-                table = path[0] if depth == 1 and isinstance(path[0], str) else (
-                    path[0] if depth == 2 and isinstance(path[1], int) else None)
+                inner = len(train_prefix(path))  # trains[k].control.xi: the table is control
+                rel = depth - inner
+                table = path[inner] if rel == 1 and isinstance(path[inner], str) else (
+                    path[inner] if rel == 2 and isinstance(path[inner + 1], int) else None)
                 if last and table is not None and key in _optional_keys(str(table)):
                     return None
                 if last and depth == 0 and key in getattr(scenario, "_TOP", ()):
@@ -118,7 +139,8 @@ def _fit(values: list, length: int, pad: Any) -> list:
 
 
 def resize_for_trailers(doc: dict, n: int) -> None:
-    """Keep a document consistent after its trailer count became ``n``.
+    """Keep a document (or one train's tables of a file with ``[[trains]]``) consistent after
+    its trailer count became ``n``.
 
     ``start.angles_deg`` is fitted to n+1 entries, a list ``robot.trailer_lengths`` to n,
     ``control.alpha`` (a list) to n+2 and the per-body control weights (lists) to n+1 bodies:
@@ -148,9 +170,16 @@ def apply_assignments(doc: dict, items: Iterable[tuple[Path_, Any]]) -> dict:
     document resized for it (``resize_for_trailers``), so explicit values still win."""
     items = list(items)
     for path, value in items:
-        if tuple(path) == TRAILERS:
-            resize_for_trailers(doc, int(value))
+        if is_trailers(path):
+            prefix = train_prefix(path)
+            table = doc
+            if prefix:
+                trains = doc.get("trains")
+                if not isinstance(trains, list) or prefix[1] >= len(trains) or not isinstance(trains[prefix[1]], dict):
+                    raise ScenarioError(f"{format_path(path)}: no such field (the file has no {format_path(prefix)})")
+                table = trains[prefix[1]]
+            resize_for_trailers(table, int(value))
     for path, value in items:
-        if tuple(path) != TRAILERS:
+        if not is_trailers(path):
             assign(doc, tuple(path), value)
     return doc

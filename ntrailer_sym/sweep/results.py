@@ -40,6 +40,21 @@ RESULT_COLUMNS = ("outcome", "time_to_converge", "final_distance", "min_barrier"
                   "path_length", "steps_accepted", "steps_rejected", "sim_time", "integrate_time",
                   *PLANNER_COLUMNS, "wall_time", "message")
 STRING_COLUMNS = ("run_id", "outcome", "message")  # typed as strings in the Parquet copy
+#: each train's outcome (``runner.TrainOutcome``) in a scene with several trains, as columns
+TRAIN_FIELDS = ("status", "final_distance", "final_v", "final_omega", "path_length")
+
+
+def train_columns(trains: int) -> tuple[str, ...]:
+    """Per-train result columns after ``RESULT_COLUMNS``: ``train1_status``, ``train1_final_distance``,
+    ... for trains 1..``trains`` (numbered as in the file, from 1); none for one train."""
+    if trains <= 1:
+        return ()
+    return tuple(f"train{k + 1}_{f}" for k in range(trains) for f in TRAIN_FIELDS)
+
+
+def string_columns(columns: Sequence[str]) -> tuple[str, ...]:
+    """The columns typed as strings in the Parquet copy: ``STRING_COLUMNS`` and train statuses."""
+    return (*STRING_COLUMNS, *(c for c in columns if c.startswith("train") and c.endswith("_status")))
 
 
 def cell(value: Any) -> str:

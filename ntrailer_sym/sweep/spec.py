@@ -27,8 +27,17 @@ import numpy as np
 from .. import scenario
 from ..layout import MAX_TRAILERS
 from .errors import SweepError
-from .paths import INTEGER_FIELDS, TRAILERS, apply_assignments, check_path, format_path, parse_path, resize_for_trailers
-from .results import RESULT_COLUMNS
+from .paths import (
+    apply_assignments,
+    check_path,
+    format_path,
+    is_integer_field,
+    is_trailers,
+    parse_path,
+    resize_for_trailers,
+    train_prefix,
+)
+from .results import RESULT_COLUMNS, train_columns
 
 MAX_RUNS = 10_000_000  # runs of one sweep (the grid is streamed; this bounds its id space and run time)
 MAX_AXIS_VALUES = 1_000_000  # values of one axis (each axis's values are held in memory)
@@ -161,13 +170,13 @@ def field_value(r: SpecReader, path: tuple, value: Any, where: str, *, rounding:
             raise r.fail(where, f"must be a finite number or a list of finite numbers, got {_short(value)}")
         return json.loads(json.dumps(value))
     r.number(value, where)
-    if path in INTEGER_FIELDS:
+    if is_integer_field(path):
         if rounding:
             value = int(round(value))
         elif float(value) != int(value):
             raise r.fail(where, f"{format_path(path)} takes integers, got {value!r}")
         value = int(value)
-        if path == TRAILERS:
+        if is_trailers(path):
             check_trailers(r, value, where)
         return value
     return float(value)
@@ -291,10 +300,11 @@ class SweepSpec:
     name: str = ""
     overrides: tuple[tuple[str, Any], ...] = ()
     factors: tuple[Factor, ...] = dc_field(default=(), repr=False)
+    trains: int = 1  # trains of the base scene (no axis changes it): several get per-train columns
 
     @property
     def columns(self) -> tuple[str, ...]:
-        return ("run_id", *(a.field for a in self.axes), *RESULT_COLUMNS)
+        return ("run_id", *(a.field for a in self.axes), *RESULT_COLUMNS, *train_columns(self.trains))
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -377,6 +387,11 @@ def read_base(r: SpecReader, spec_path: Path, value: Any, where: str = "base") -
     robot = doc.get("robot")
     if isinstance(robot, dict):  # before anything of size n is built from the base
         check_trailers(r, robot.get("trailers"), f"{where} ({base_path.name}: robot.trailers)")
+    trains = doc.get("trains")
+    for k, train in enumerate(trains if isinstance(trains, list) else []):
+        robot = train.get("robot") if isinstance(train, dict) else None
+        if isinstance(robot, dict):
+            check_trailers(r, robot.get("trailers"), f"{where} ({base_path.name}: trains[{k}].robot.trailers)")
     return base_path, doc
 
 
@@ -393,7 +408,7 @@ def parse_overrides(r: SpecReader, raw: Any, base_doc: dict, where: str = "overr
             check_path(base_doc, fpath)
         except ValueError as err:
             raise r.fail(_short(here, 120), str(err)) from None
-        if fpath in INTEGER_FIELDS:
+        if is_integer_field(fpath):
             value = field_value(r, fpath, value, here)
         out.append((format_path(fpath), value))
     return out
@@ -454,14 +469,10 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
     except Exception as err:  # noqa: BLE001 - a loader that trips over a hostile base: still one line
         raise r.fail("base", f"the base scenario with the overrides is invalid: {type(err).__name__}: "
                              f"{_short(str(err), 200)}") from None
-    if base_scenario.is_moving:  # the sweep's clearance column uses static geometry
-        raise r.fail("base", "scenarios with moving obstacles cannot be swept (docs/moving_obstacles.md)")
-    if len(base_scenario.trains) > 1:  # the sweep's runs and columns are one train's
-        raise r.fail("base", "scenarios with several trains cannot be swept (docs/trains.md)")
-
     axes, factors = _parse_axes(r, data.get("axes", []), base_doc)
     return SweepSpec(str(spec_path), base_path, base_doc, axes, workers=workers, clearance=clearance,
-                     name=name, overrides=tuple(overrides), factors=factors)
+                     name=name, overrides=tuple(overrides), factors=factors,
+                     trains=len(base_scenario.trains))
 
 
 def _trailer_bounds(r: SpecReader, ax: dict, kind: str, where: str) -> list[Any]:
@@ -484,7 +495,7 @@ def _trailer_bounds(r: SpecReader, ax: dict, kind: str, where: str) -> list[Any]
 def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axis, ...], tuple[Factor, ...]]:
     if not isinstance(axes_raw, list):
         raise r.fail("axes", "must be an array of tables ([[axes]])")
-    n_values: list[Any] = []
+    n_values: dict[tuple, list[Any]] = {}  # trailer-count axes by train prefix: their extreme values
     pending: list[dict] = []
     seen_fields: dict[tuple, int] = {}
     for k, raw in enumerate(axes_raw):
@@ -512,14 +523,18 @@ def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axi
         if "note" in ax:
             r.string(ax["note"], f"{where}.note")
         pending.append({"k": k, "where": where, "path": fpath, "kind": kind, "raw": ax, "group": group})
-        if fpath == TRAILERS:
-            n_values.extend(_trailer_bounds(r, ax, kind, where))
+        if is_trailers(fpath):
+            n_values.setdefault(train_prefix(fpath), []).extend(_trailer_bounds(r, ax, kind, where))
     # field paths are checked against the base with the largest trailer count of an n axis,
     # so that e.g. start.angles_deg[3] is accepted when some runs have 3 trailers
     probe = base_doc
-    if n_values:
+    if any(n_values.values()):
         probe = copy.deepcopy(base_doc)
-        resize_for_trailers(probe, int(max(n_values)))
+        for prefix, values in n_values.items():
+            table = probe if not prefix else probe.get("trains", [])[prefix[1]] if (
+                isinstance(probe.get("trains"), list) and prefix[1] < len(probe["trains"])) else None
+            if values and isinstance(table, dict):
+                resize_for_trailers(table, int(max(values)))
     axes: list[dict] = []
     for item in pending:
         where, fpath = item["where"], item["path"]

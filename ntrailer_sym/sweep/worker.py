@@ -24,16 +24,17 @@ from typing import Any
 
 import numpy as np
 
-from .. import geometry, kernels, runner, scenario
+from .. import geometry, kernels, runner, scenario, verify
 from ..scenario import ScenarioError
 from .paths import apply_assignments, parse_path
-from .results import PLANNER_COLUMNS, RESULT_COLUMNS
+from .results import PLANNER_COLUMNS, RESULT_COLUMNS, TRAIN_FIELDS
 
 _MESSAGE_LIMIT = 400
 _CTX: dict[str, Any] = {}  # per process: the sweep context (base document, options)
 _MODULES: dict[tuple, Any] = {}  # per process: kernel modules by shape
 _START_CHECKS: dict[str, str | None] = {}  # per process: start-validity verdicts by start-relevant data
-_START_KEYS = ("start", "robot", "limits", "workspace", "ellipses", "lines")
+_START_KEYS = ("start", "robot", "limits", "workspace", "ellipses", "lines", "moving")
+_TRAIN_START_KEYS = ("start", "robot", "limits", "target")  # of each train, with several: their targets too
 
 
 def make_context(spec: Any, generated: Path | None) -> dict:
@@ -53,30 +54,36 @@ def install_context(context: dict) -> None:
 
 
 def module_for(sc: scenario.Scenario) -> Any:
-    """The kernel module of ``sc``'s shape, loaded once per process."""
-    shape = sc.shape
-    key = (shape.n, shape.q, shape.m, sc.mdt)
+    """The kernel module of ``sc``'s variant (trains, obstacles, mdt, moving or not), loaded once per process."""
+    key = sc.variant
     module = _MODULES.get(key)
     if module is None:
         gdir = _CTX.get("generated_dir")
         directory = Path(gdir) if gdir and Path(gdir).is_dir() else None
-        module = kernels.load(*key, directory=directory, quiet=True)
+        module = kernels.load(key, directory=directory, quiet=True)
         _MODULES[key] = module
     return module
 
 
-def remember_module(key: tuple, module: Any) -> None:
+def remember_module(key: Any, module: Any) -> None:
     """Keep a module loaded by the parent (forked workers then inherit it compiled)."""
     _MODULES[key] = module
 
 
 def parse_run(doc: dict, source: str) -> scenario.Scenario:
-    """``scenario.parse`` with the start check done once per distinct start in this process."""
-    key = json.dumps([doc.get(k) for k in _START_KEYS], sort_keys=True, default=str)
+    """``scenario.parse`` with the start check done once per distinct start in this process
+    (several trains: every train's start and target, and the trains apart, as ``ntrailer run``)."""
+    trains = doc.get("trains")
+    per_train = [{k: t.get(k) for k in _TRAIN_START_KEYS} if isinstance(t, dict) else t
+                 for t in (trains if isinstance(trains, list) else [])]
+    key = json.dumps([doc.get(k) for k in _START_KEYS] + per_train, sort_keys=True, default=str)
     sc = scenario.parse(doc, source, check=False)
     if key not in _START_CHECKS:
         try:
-            scenario.check_start(sc)
+            if len(sc.trains) > 1:
+                scenario.check_scene(sc)
+            else:
+                scenario.check_start(sc)
             _START_CHECKS[key] = None
         except ScenarioError as err:
             _START_CHECKS[key] = str(err)
@@ -91,6 +98,40 @@ def smallest_clearance(sc: scenario.Scenario, X: np.ndarray) -> float:
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     return geometry.min_trajectory_clearance(X, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+
+
+def true_clearance(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> float:
+    """Smallest true clearance over the records (times t, joint states X) of any scene: every
+    train's bodies against every obstacle where it is at t and the walls, and against every other
+    train's bodies (``verify``'s independent geometry).  One train among static obstacles takes
+    ``smallest_clearance`` (the same number, without the per-record table)."""
+    if len(sc.trains) == 1 and not sc.is_moving:
+        return smallest_clearance(sc, X)
+    offsets = sc.state_offsets()
+    parts = [X[:, offsets[a]:offsets[a + 1]] for a in range(len(sc.trains))]
+    smallest = np.inf
+    rects = []
+    for a, xa in enumerate(parts):
+        train = sc.train_scenario(a)
+        _, worst = verify.obstacle_clearance(sc, train, t, xa)
+        smallest = min(smallest, worst[0]) if not np.isnan(worst[0]) else np.nan
+        rects.append(verify.body_rectangles(train, xa))
+    for a in range(len(rects)):
+        for b in range(a + 1, len(rects)):
+            pair = verify.rectangle_rectangle_clearance(rects[a][:, :, None], rects[b][:, None, :])
+            smallest = min(smallest, float(np.min(pair)))
+    return float(smallest)
+
+
+def warm_up(sc: scenario.Scenario, module: Any, clearance: bool) -> None:
+    """Compile ``module``'s kernels (and the clearance routines) with a two-step run of ``sc``."""
+    from dataclasses import replace
+
+    short = replace(sc, integration=replace(sc.integration, t_final=2 * sc.integration.dt),
+                    escape=replace(sc.escape, enabled=False))
+    traj = runner.run(short, module=module).trajectory
+    if clearance:
+        true_clearance(short, traj.t, traj.x)
 
 
 def one_line(text: str) -> str:
@@ -108,22 +149,36 @@ def _simulate(sc: scenario.Scenario, clearance: bool = True) -> tuple[dict, floa
     traj = result.trajectory
     if not np.all(np.isfinite(traj.x)):
         raise _NonFinite("non-finite state in the recorded trajectory")
-    return result.summary, (smallest_clearance(sc, traj.x) if clearance else None)
+    return result.summary, (true_clearance(sc, traj.t, traj.x) if clearance else None)
+
+
+def _message(s: Any) -> str:
+    """The failure, and why escape was not used where the scene asked for it (several trains,
+    moving obstacles: the summary's escape note)."""
+    esc = s.get("escape") or {}
+    note = esc.get("note", "") if not esc.get("used", True) else ""
+    return "; ".join(text for text in (s.get("failure") or "", note) if text)
 
 
 def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
-    """``RESULT_COLUMNS`` of the scenario document ``doc`` (consumed): an ``error`` row with
-    a one-line message if it is invalid or its run fails in any way."""
+    """``RESULT_COLUMNS`` of the scenario document ``doc`` (consumed), and with several trains
+    each train's ``trainK_*`` columns: an ``error`` row with a one-line message if it is invalid
+    or its run fails in any way.  With several trains ``final_distance`` is the farthest train's
+    and ``path_length`` the trains' total; ``outcome`` is converged only when every train arrived."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {}
     try:
         sc = parse_run(doc, source)
         s, smallest = _simulate(sc) if clearance else _simulate(sc, False)
+        trains = s.get("trains")  # several trains: their outcomes (runner.TrainOutcome.as_dict)
         row.update(outcome=s["outcome"], time_to_converge=s["time_to_converge"],
-                   final_distance=s["final_distance"], min_barrier=s["min_barrier"], min_clearance=smallest,
-                   path_length=s["path_length"], steps_accepted=s["steps_accepted"],
-                   steps_rejected=s["steps_rejected"], sim_time=s["time"], integrate_time=s["wall_time"],
-                   message=s.get("failure") or "", **{k: s.get(k) for k in PLANNER_COLUMNS})
+                   final_distance=max(t["final_distance"] for t in trains) if trains else s["final_distance"],
+                   min_barrier=s["min_barrier"], min_clearance=smallest,
+                   path_length=sum(t["path_length"] for t in trains) if trains else s["path_length"],
+                   steps_accepted=s["steps_accepted"], steps_rejected=s["steps_rejected"], sim_time=s["time"],
+                   integrate_time=s["wall_time"], message=_message(s), **{k: s.get(k) for k in PLANNER_COLUMNS})
+        for k, outcome in enumerate(trains or ()):
+            row.update({f"train{k + 1}_{f}": outcome[f] for f in TRAIN_FIELDS})
         for key in ("time_to_converge", "final_distance", "min_barrier", "min_clearance", "path_length", "sim_time"):
             value = row[key]
             if value is not None and not math.isfinite(value):

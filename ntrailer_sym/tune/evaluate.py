@@ -5,19 +5,22 @@ where time_scale is a little more than the longest horizon, so the time term sta
 one more scene reached always beats any saving in time, and among equal counts the shorter
 mean time wins (floor(score) is the number of scenes missed).  With no scene reached the time
 term is its largest value (every scene as if it took the whole horizon).  A scene counts as
-reached if its run converged and, with ``clearance = "constraint"``, its smallest true
-clearance (the sweeps' ``min_clearance``: independent geometry over the recorded states) is
+reached if its run converged with every train at its target and, with ``clearance = "constraint"``, its smallest true
+clearance (the sweeps' ``min_clearance``: independent geometry over the recorded states,
+every train against the obstacles where they are at that time and against the other trains) is
 at least ``min_clearance``.  With ``clearance = "maximize"`` the smallest clearance over the
 scenes is a second objective (-1 when no run produced a trajectory).
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Any
 
-from .. import kernels
+from .. import kernels, scenario
+from ..scenario import ScenarioError
 from ._sweep import run_scene, scene_context
 from .spec import Scene, TuneSpec
 
@@ -45,7 +48,11 @@ def contexts(spec: TuneSpec, scenes: tuple[Scene, ...], generated_dir: str | Non
 
 
 def reached(spec: TuneSpec, row: dict) -> bool:
+    """Converged, every train arrived (several trains: each ``trainK_status``), and enough clearance
+    if the objective constrains it (the smallest true clearance, between trains included)."""
     if row.get("outcome") != "converged":
+        return False
+    if any(row[k] != "arrived" for k in row if k.startswith("train") and k.endswith("_status")):
         return False
     if spec.clearance_mode == "constraint":
         c = row.get("min_clearance")
@@ -93,16 +100,20 @@ def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: 
     for p in spec.params:
         if "mdt" in p.fields:
             mdt_choices = list(p.choices)
-    seen: set[tuple] = set()
+    seen: set = set()
     for scene, ctx in zip(scenes, contexts):
         for mdt in mdt_choices:
-            doc = scene.doc
-            key = (doc["robot"]["trailers"], len(doc.get("ellipses", [])), len(doc.get("lines", [])),
-                   mdt or doc.get("mdt", "exact"))
-            if key in seen:
+            doc = copy.deepcopy(scene.doc)
+            if mdt is not None:
+                doc["mdt"] = mdt
+            try:
+                variant = scenario.parse(doc, scene.source, check=False).variant
+            except ScenarioError:
+                continue  # the trials report it as error rows
+            if variant in seen:
                 continue
-            seen.add(key)
-            kernels.load(*key, quiet=quiet)
-            dt = float(doc["integration"]["dt"])
+            seen.add(variant)
+            kernels.load(variant, quiet=quiet)
+            dt = float(scene.doc["integration"]["dt"])
             warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
             run_scene(ctx, "warm-up", warm)

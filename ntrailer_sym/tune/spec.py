@@ -52,11 +52,12 @@ from .. import scenario
 from ..scenario import ScenarioError
 from ._sweep import (
     DEFAULT_RECORD_EVERY,
-    INTEGER_FIELDS,
     SweepError,
     apply_assignments,
     check_path,
     format_path,
+    is_integer_field,
+    is_trailers,
     parse_path,
 )
 
@@ -232,11 +233,9 @@ def _read_scenario(r: _Reader, value: Any, where: str, anchor: Path) -> tuple[Pa
 
 def _validated(r: _Reader, doc: dict, source: Path, where: str) -> None:
     try:
-        sc = scenario.parse(copy.deepcopy(doc), str(source))
+        scenario.parse(copy.deepcopy(doc), str(source))  # any scene: one train or several, static or moving
     except ScenarioError as err:
         raise r.fail(where, f"the scenario with the spec's overrides is invalid: {err}") from None
-    if len(sc.trains) > 1:  # the tuned runs and their scores are one train's
-        raise r.fail(where, "scenarios with several trains cannot be tuned (docs/trains.md)")
 
 
 def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
@@ -264,7 +263,7 @@ def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
             fpath = parse_path(fname)
         except ValueError as err:
             raise r.fail(where, str(err)) from None
-        if fpath in INTEGER_FIELDS and (isinstance(value, bool) or not isinstance(value, int)):
+        if is_integer_field(fpath) and (isinstance(value, bool) or not isinstance(value, int)):
             raise r.fail(where, f"{format_path(fpath)} takes integers, got {value!r}")
         overrides.append((fpath, value, where))
     run_tab = r.table(data.get("run", {}), "run", _RUN_KEYS)
@@ -420,8 +419,8 @@ def _parse_param(r: _Reader, raw: Any, where: str, scenes: list[Scene], seen: di
             raise r.fail(fwhere, f"{format_path(fpath)} is already set by parameter {seen[fpath]!r}")
         if fpath in paths:
             raise r.fail(fwhere, f"{format_path(fpath)} is listed twice")
-        if fpath == ("robot", "trailers"):
-            raise r.fail(fwhere, "robot.trailers cannot be tuned (the scenes fix the train)")
+        if is_trailers(fpath):
+            raise r.fail(fwhere, f"{format_path(fpath)} cannot be tuned (the scenes fix the train)")
         for sc in scenes:
             try:
                 current = check_path(sc.doc, fpath)
@@ -438,7 +437,7 @@ def _parse_param(r: _Reader, raw: Any, where: str, scenes: list[Scene], seen: di
         raise r.fail(f"{where}.name", "must be a non-empty string")
     for p in paths:
         seen[p] = pname
-    integer_field = any(p in INTEGER_FIELDS for p in paths)
+    integer_field = any(is_integer_field(p) for p in paths)
     if "choices" in tab:
         for k in ("low", "high", "log", "int", "step"):
             if k in tab:
@@ -537,7 +536,7 @@ def _parse_family(r: _Reader, raw: Any, anchor: Path) -> tuple[Family, Path, dic
         if not all(isinstance(e, (int, float)) and not isinstance(e, bool) and e > hi for e in (eta1, eta2)):
             raise r.fail(f"{w}.region", "missing, and the base's workspace cannot provide it")
         region = ((-eta1 + hi, eta1 - hi), (-eta2 + hi, eta2 - hi))
-    robot = doc.get("robot", {})
+    robot = (_train_tables(doc) or [{}])[0].get("robot", {})
     l0 = robot.get("tractor_length", 1.0) if isinstance(robot, dict) else 1.0
     default_clear = 2.0 * float(l0) if isinstance(l0, (int, float)) and not isinstance(l0, bool) else 2.0
     keep = r.number(tab.get("keep_clear", default_clear), f"{w}.keep_clear")
@@ -552,8 +551,7 @@ def _family_scene(r: _Reader, fam: Family, base_doc: dict, base_path: Path, k: i
     ``keep_clear`` of the start or target position, and the whole set if the start is not
     admissible; the same (spec, k) always gives the same scene."""
     rng = np.random.default_rng([fam.seed, k])
-    start = base_doc["start"]["position"]
-    target = base_doc["target"]["position"]
+    keep_away = [part[key]["position"] for part in _train_tables(base_doc) for key in ("start", "target")]
     (x0, x1), (y0, y1) = fam.region
     for _ in range(MAX_FAMILY_ATTEMPTS):
         ellipses = []
@@ -563,7 +561,7 @@ def _family_scene(r: _Reader, fam: Family, base_doc: dict, base_path: Path, k: i
             a = float(rng.uniform(fam.semi_low, fam.semi_high))
             b = float(rng.uniform(fam.semi_low, a)) if a > fam.semi_low else a
             cx, cy = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
-            if any(math.hypot(cx - p[0], cy - p[1]) <= max(a, b) + fam.keep_clear for p in (start, target)):
+            if any(math.hypot(cx - p[0], cy - p[1]) <= max(a, b) + fam.keep_clear for p in keep_away):
                 continue
             ellipses.append({"centre": [round(cx, 3), round(cy, 3)], "semi_axes": [round(a, 3), round(b, 3)]})
         if len(ellipses) < fam.ellipses:
@@ -582,14 +580,21 @@ def _family_scene(r: _Reader, fam: Family, base_doc: dict, base_path: Path, k: i
                                   f"{MAX_FAMILY_ATTEMPTS} attempts (region too small or keep_clear too large)")
 
 
+def _train_tables(doc: dict) -> list[dict]:
+    """Each train's tables: the document itself for a one-train file, else its ``[[trains]]``."""
+    trains = doc.get("trains")
+    return [t for t in trains if isinstance(t, dict)] if isinstance(trains, list) else [doc]
+
+
 def _resize_ellipse_weights(doc: dict, q: int) -> None:
-    """Per-ellipse weight lists ([n+1][2][q]) follow the family's ellipse count."""
-    control = doc.get("control", {})
-    for key in ("xi", "xi_star"):
-        value = control.get(key)
-        if isinstance(value, list):
-            control[key] = [[(side[:q] + [side[-1]] * (q - len(side)))[:q] if side else side for side in body]
-                            for body in value]
+    """Per-ellipse weight lists ([n+1][2][q]) of every train follow the family's ellipse count."""
+    for part in _train_tables(doc):
+        control = part.get("control", {})
+        for key in ("xi", "xi_star"):
+            value = control.get(key)
+            if isinstance(value, list):
+                control[key] = [[(side[:q] + [side[-1]] * (q - len(side)))[:q] if side else side for side in body]
+                                for body in value]
 
 
 def fingerprint(spec: TuneSpec) -> str:
