@@ -9,12 +9,18 @@ segments) so that a handful of kernel modules serve every scene (one per family 
 * ``narrow`` (q=0, m=8): two walls with a corridor each (some too narrow for the train);
 * ``bay`` (q=0, m=8): the target inside a three-sided bay, with five wall pieces around;
 * ``s1-random`` (the Scenario 1 shape, n=4 only): Scenario 1 with its eight ellipses at
-  random places in [-45, 45]^2 (sizes, square and parameters unchanged).
+  random places in [-45, 45]^2 (sizes, square and parameters unchanged);
+* ``crossing`` (q=1 moving, m=0): one ellipse crossing the straight route at ``level * v_max``;
+* ``passing`` (two 4-trailer trains, q=0, m=2): swap.toml's trains through a ``level``-wide gap
+  (``encounters``).
 
 Every scene is a scenario document run through the ordinary loader (so the start pose is
 checked by the independent geometry), then run twice: pure LbCS (``[escape] enabled =
-false``) and the escape strategy. Collisions are counted with
-``geometry.min_trajectory_clearance``, independent of the barrier functions.
+false``) and the escape strategy (which says itself where it is not used:
+``runner.escape_not_used``). Collisions are counted with ``geometry.min_trajectory_clearance``
+(one train, static obstacles) or ``verify.verify``'s clearance (obstacles where they are at each
+record, other trains), independent of the barrier functions; with several trains a scene is
+reached only when every train arrived.
 """
 
 from __future__ import annotations
@@ -30,18 +36,21 @@ from pathlib import Path
 
 import numpy as np
 
-from . import geometry, runner
+from . import encounters, geometry, runner, verify
 from .kernels import PROJECT_ROOT
 from .scenario import Scenario, parse, read_toml
 
-FAMILIES = ("ellipses", "walls", "maze", "narrow", "bay", "s1-random")
-SHAPES = {"ellipses": (8, 0), "walls": (0, 8), "maze": (0, 8), "narrow": (0, 8), "bay": (0, 8)}
+FAMILIES = ("ellipses", "walls", "maze", "narrow", "bay", "s1-random", "crossing", "passing")
+SHAPES = {"ellipses": (8, 0), "walls": (0, 8), "maze": (0, 8), "narrow": (0, 8), "bay": (0, 8), "crossing": (1, 0),
+          "passing": (0, 2)}
+FIXED_TRAILERS = {"s1-random": 4, "passing": 4}  # families of one train shape (Scenario 1's, swap.toml's)
 TRAILERS = (1, 4, 8, 12)
 LEVELS = {"ellipses": (0.04, 0.08, 0.12, 0.16), "walls": (14.0, 11.0, 8.0), "maze": (20.0, 28.0),
-          "narrow": (8.0, 6.0, 3.0), "bay": (12.0, 10.0), "s1-random": (0.0,)}
+          "narrow": (8.0, 6.0, 3.0), "bay": (12.0, 10.0), "s1-random": (0.0,), "crossing": (0.25, 0.5, 1.0),
+          "passing": (30.0, 24.0)}
 LEVEL_MEANING = {"ellipses": "ellipse area / region area", "walls": "gap width", "maze": "largest piece length",
                  "narrow": "corridor width (3.0: narrower than the train)", "bay": "bay width",
-                 "s1-random": "-"}
+                 "s1-random": "-", "crossing": "ellipse speed / v_max", "passing": "gap width"}
 ETA = (100.0, 60.0)  # workspace of the generated families: the 53-unit 12-trailer train fits at the start
 REGION = (-25.0, 75.0, -55.0, 55.0)  # obstacles go here (x0, x1, y0, y1)
 START_X, TARGET_X = -40.0, 85.0
@@ -203,16 +212,20 @@ GENERATORS = {"ellipses": _ellipse_field, "walls": _walls, "maze": _maze, "narro
 
 def scene_document(spec: SceneSpec) -> dict:
     """The scenario document of one scene (deterministic in the spec)."""
+    if spec.family in FIXED_TRAILERS and spec.n != FIXED_TRAILERS[spec.family]:
+        raise ValueError(f"{spec.family} has {FIXED_TRAILERS[spec.family]}-trailer trains only")
     if spec.family == "s1-random":
-        if spec.n != 4:
-            raise ValueError("s1-random is Scenario 1's 4-trailer train")
         return _scenario1_random(spec.seed)
-    if spec.family not in GENERATORS:
-        raise ValueError(f"unknown family {spec.family!r}; one of {', '.join(FAMILIES)}")
     rng = np.random.default_rng([spec.seed, FAMILIES.index(spec.family), spec.n, int(spec.level * 1000)])
+    if spec.family == "passing":
+        return encounters.passing(rng, spec.level, spec.label)
+    if spec.family not in GENERATORS and spec.family != "crossing":
+        raise ValueError(f"unknown family {spec.family!r}; one of {', '.join(FAMILIES)}")
     start = (START_X, round(float(rng.uniform(-30.0, 30.0)), 2))
     target = (TARGET_X, round(float(rng.uniform(-30.0, 30.0)), 2))
     doc = _base(spec.n, start, target)
+    if spec.family == "crossing":
+        return encounters.crossing_document(doc, rng, spec.level, spec.label)
     GENERATORS[spec.family](rng, spec.level, doc)
     doc["name"] = spec.label
     return doc
@@ -222,9 +235,12 @@ def scene(spec: SceneSpec) -> Scenario:
     return parse(scene_document(spec), f"fields:{spec.label}")
 
 
-def occupied_fraction(sc: Scenario) -> float:
+def occupied_fraction(sc: Scenario) -> float | None:
     """Share of the workspace within the bodies' half width of an obstacle (shapely areas):
-    the density axis that fits every family."""
+    the density axis that fits every family of one train among static obstacles (None otherwise:
+    obstacles that move have no one area, several trains no one half width)."""
+    if len(sc.trains) > 1 or sc.is_moving:
+        return None
     import shapely
     from shapely.geometry import box
 
@@ -248,7 +264,7 @@ def evaluate(spec: SceneSpec) -> list[dict]:
     """Pure LbCS and the escape strategy on one scene: two rows."""
     try:
         sc = scene(spec)
-    except ValueError as err:  # a generator that cannot place a valid start: reported, not hidden
+    except ValueError as err:  # a generator that cannot place a valid start (ScenarioError): reported
         return [{"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed,
                  "strategy": s, "outcome": "invalid-scene", "note": str(err)} for s in ("pure", "escape")]
     return evaluate_scene(sc, {"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level,
@@ -260,8 +276,7 @@ def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
     (scene, family, n, level, seed), shared with ``ntrailer fields --maps``."""
     module = runner.kernels_for(sc, quiet=True)
     density = occupied_fraction(sc)
-    rb = sc.robot
-    robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+    density = round(density, 4) if density is not None else None
     rows = []
     for strategy, enabled in (("pure", False), ("escape", True)):
         case = replace(sc, escape=replace(sc.escape, enabled=enabled))
@@ -269,28 +284,42 @@ def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
         try:
             result = runner.run(case, module=module)
         except Exception as err:  # noqa: BLE001 - a failing run is a row, not a lost benchmark
-            rows.append({**labels, "density": round(density, 4), "strategy": strategy, "outcome": "error",
+            rows.append({**labels, "density": density, "strategy": strategy, "outcome": "error",
                          "reached": False, "note": f"{type(err).__name__}: {err}"[:120]})
             continue
         compute = time.perf_counter() - started
         s = result.summary
-        clear = geometry.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
-                                                  *sc.workspace)
+        clear = true_clearance(case, result, module)
         esc = s.get("escape") or {}
         search = esc.get("search") or {}
+        unused = esc.get("note", "") if not esc.get("used", True) else ""  # runner.escape_not_used
+        note = esc.get("no_route", "") or s["failure"][:80] or unused
         rows.append({
-            **labels, "density": round(density, 4), "strategy": strategy, "outcome": s["outcome"],
-            "reached": s["outcome"] == "converged", "collision": bool(not clear > 0.0),
+            **labels, "density": density, "strategy": strategy, "outcome": s["outcome"],
+            "reached": s["outcome"] == "converged" and all(t.status == "arrived" for t in s.trains),
+            "collision": bool(not clear > 0.0),
             "min_clearance": round(float(clear), 4), "time_to_target": s["time_to_converge"],
-            "path_length": round(s["path_length"], 2), "compute_time": round(compute, 4),
+            "path_length": round(sum(t.path_length for t in s.trains), 2), "compute_time": round(compute, 4),
             "planning_time": round(esc.get("planning_time", 0.0), 5),
             "first_planning_time": round(esc.get("first_planning_time", 0.0), 5), "legs": esc.get("legs", 1),
             "replans": esc.get("replans", 0), "rollouts": search.get("rollouts", 0),
             "path_expansions": (search.get("path") or {}).get("expansions", 0),
             "tree_legs": (search.get("tree") or {}).get("legs", 0),
-            "note": esc.get("no_route", "") or s["failure"][:80], **{k: s.get(k) for k in PLANNER_ROW_FIELDS},
+            "note": note, **{k: s.get(k) for k in PLANNER_ROW_FIELDS},
         })
     return rows
+
+
+def true_clearance(sc: Scenario, result: runner.RunResult, module: object) -> float:
+    """Smallest true clearance of the run: ``geometry.min_trajectory_clearance`` for one train among
+    static obstacles, else ``verify.verify``'s (obstacles where they are at each record, and the
+    other trains' bodies)."""
+    if len(sc.trains) == 1 and not sc.is_moving:
+        rb = sc.robot
+        robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+        return float(geometry.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(),
+                                                       sc.line_array(), *sc.workspace))
+    return float(verify.verify(sc, result.trajectory, result.summary, module)["min_clearance"])
 
 
 def parallel_map(fn: Callable, items: Iterable, workers: int) -> Iterable:
@@ -314,7 +343,7 @@ def specs(families: Iterable[str], trailers: Iterable[int], seeds: Iterable[int]
     levels = levels or LEVELS
     out = []
     for fam in families:
-        for n in ((4,) if fam == "s1-random" else trailers):
+        for n in ((FIXED_TRAILERS[fam],) if fam in FIXED_TRAILERS else trailers):
             for level in levels[fam]:
                 out.extend(SceneSpec(fam, n, level, seed) for seed in seeds)
     return out
@@ -331,7 +360,7 @@ def warm_kernels(spec_list: list[SceneSpec]) -> None:
         seen.add(key)
         try:
             sc = scene(spec)
-        except ValueError:
+        except ValueError:  # ScenarioError included
             continue
         module = runner.kernels_for(sc, quiet=False)
         runner.run(replace(sc, escape=replace(sc.escape, enabled=False)),
@@ -445,7 +474,7 @@ def density_figure(rows: list[dict], path: Path) -> Path:
     fig = Figure(figsize=(7.0, 4.0), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    valid = [r for r in rows if r["outcome"] not in ("invalid-scene", "no-route")]
+    valid = [r for r in rows if r["outcome"] not in ("invalid-scene", "no-route") and r.get("density") is not None]
     if valid:
         dens = np.array([r["density"] for r in valid])
         edges = np.unique(np.quantile(dens, np.linspace(0, 1, 7)))
