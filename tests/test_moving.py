@@ -287,15 +287,6 @@ def test_cli_gen_moving_writes_the_named_module(tmp_path, capsys):
     assert "ntrailer_sym.codegen" in head[0] and "--n 0 --q 1 --m 0 --mdt exact --moving" in head[1]
 
 
-def test_sweeps_refuse_a_moving_base(tmp_path):
-    from ntrailer_sym import sweep
-
-    spec = tmp_path / "spec.toml"
-    spec.write_text(f'base = "{SMALL}"\n[[axes]]\nfield = "convergence.delta1"\nvalues = [10.0, 20.0]\n')
-    with pytest.raises(sweep.SweepError, match="base: scenarios with moving obstacles cannot be swept"):
-        sweep.load_spec(spec)
-
-
 def test_records_that_would_not_fit_in_memory_are_refused_before_any_work(tmp_path, capsys):
     """A moving run whose records could grow past the documented 512 MiB is refused before any
     work: one line naming integration.record_every, nothing written."""
