@@ -165,19 +165,26 @@ def resize_for_trailers(doc: dict, n: int) -> None:
                 control[key] = _fit(control[key], n + 1, None)
 
 
+def trailer_table(doc: dict, path: Sequence[str | int]) -> dict | None:
+    """The tables a trailer-count path resizes: the document, or train k's of ``[[trains]]`` (None if absent)."""
+    prefix = train_prefix(path)
+    if not prefix:
+        return doc
+    trains = doc.get("trains")
+    ok = isinstance(trains, list) and prefix[1] < len(trains) and isinstance(trains[prefix[1]], dict)
+    return trains[prefix[1]] if ok else None
+
+
 def apply_assignments(doc: dict, items: Iterable[tuple[Path_, Any]]) -> dict:
     """Set each (path, value) in ``doc`` (in place); a trailer count is applied first and the
     document resized for it (``resize_for_trailers``), so explicit values still win."""
     items = list(items)
     for path, value in items:
         if is_trailers(path):
-            prefix = train_prefix(path)
-            table = doc
-            if prefix:
-                trains = doc.get("trains")
-                if not isinstance(trains, list) or prefix[1] >= len(trains) or not isinstance(trains[prefix[1]], dict):
-                    raise ScenarioError(f"{format_path(path)}: no such field (the file has no {format_path(prefix)})")
-                table = trains[prefix[1]]
+            table = trailer_table(doc, path)
+            if table is None:
+                raise ScenarioError(f"{format_path(path)}: no such field (the file has no "
+                                    f"{format_path(train_prefix(path))})")
             resize_for_trailers(table, int(value))
     for path, value in items:
         if not is_trailers(path):

@@ -35,6 +35,7 @@ from .paths import (
     is_trailers,
     parse_path,
     resize_for_trailers,
+    trailer_table,
     train_prefix,
 )
 from .results import RESULT_COLUMNS, train_columns
@@ -495,7 +496,7 @@ def _trailer_bounds(r: SpecReader, ax: dict, kind: str, where: str) -> list[Any]
 def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axis, ...], tuple[Factor, ...]]:
     if not isinstance(axes_raw, list):
         raise r.fail("axes", "must be an array of tables ([[axes]])")
-    n_values: dict[tuple, list[Any]] = {}  # trailer-count axes by train prefix: their extreme values
+    n_values: dict[tuple, tuple] = {}  # trailer-count axes by train: (path, extreme values)
     pending: list[dict] = []
     seen_fields: dict[tuple, int] = {}
     for k, raw in enumerate(axes_raw):
@@ -524,16 +525,15 @@ def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axi
             r.string(ax["note"], f"{where}.note")
         pending.append({"k": k, "where": where, "path": fpath, "kind": kind, "raw": ax, "group": group})
         if is_trailers(fpath):
-            n_values.setdefault(train_prefix(fpath), []).extend(_trailer_bounds(r, ax, kind, where))
+            n_values.setdefault(train_prefix(fpath), (fpath, []))[1].extend(_trailer_bounds(r, ax, kind, where))
     # field paths are checked against the base with the largest trailer count of an n axis,
     # so that e.g. start.angles_deg[3] is accepted when some runs have 3 trailers
     probe = base_doc
-    if any(n_values.values()):
+    if n_values:
         probe = copy.deepcopy(base_doc)
-        for prefix, values in n_values.items():
-            table = probe if not prefix else probe.get("trains", [])[prefix[1]] if (
-                isinstance(probe.get("trains"), list) and prefix[1] < len(probe["trains"])) else None
-            if values and isinstance(table, dict):
+        for (path, values) in n_values.values():
+            table = trailer_table(probe, path)
+            if values and table is not None:
                 resize_for_trailers(table, int(max(values)))
     axes: list[dict] = []
     for item in pending:
