@@ -26,7 +26,7 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=3, help="time each scene this often, keep the fastest")
     args = parser.parse_args()
     groups: dict[str, list[float]] = {}
-    specs = fields.specs([f for f in fields.FAMILIES if f != "s1-random"], fields.TRAILERS, range(args.seeds))
+    specs = fields.specs([f for f in fields.STATIC_FAMILIES if f != "s1-random"], fields.TRAILERS, range(args.seeds))
     specs += fields.specs(["s1-random"], [4], range(args.s1_seeds))
     for spec in specs:
         sc = fields.scene(spec)

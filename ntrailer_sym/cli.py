@@ -297,7 +297,7 @@ def cmd_fields(args: argparse.Namespace) -> int:
         print(f"{result['scenes']} start/target pairs x 2 strategies in {result['seconds']:.0f} s; wrote {args.out}/"
               "rows.csv, summary.csv, summary.md, success_vs_density.png")
         return 0
-    args.families = args.families or list(fields.FAMILIES)
+    args.families = args.families or list(fields.STATIC_FAMILIES)
     args.trailers = args.trailers or list(fields.TRAILERS)
     unknown = sorted(set(args.families) - set(fields.FAMILIES))
     if unknown:
@@ -453,14 +453,16 @@ def build_parser() -> argparse.ArgumentParser:
     fl = sub.add_parser("fields", help="benchmark pure LbCS against the escape strategy on random scenes",
                         description="Seeded random scenes (ellipse fields of several densities, walls with gaps, "
                                     "line mazes, narrow corridors, bays; and Scenario 1 with its ellipses at random "
-                                    "places) for n in {1, 4, 8, 12}; each run with pure LbCS and with the escape "
+                                    "places) for n in {1, 4, 8, 12}; on request an ellipse crossing the route "
+                                    "(crossing) and two trains passing through a gap (passing); each run with "
+                                    "pure LbCS and with the escape "
                                     "strategy. Prints a table and writes rows.csv, summary.csv, summary.md and "
                                     "success_vs_density.png into --out.")
     fl.add_argument("--out", default="out/fields", help="output folder (default out/fields)")
     fl.add_argument("--families", nargs="+", metavar="FAMILY",
-                    help="scene families (default all: ellipses walls maze narrow bay s1-random)")
+                    help="scene families (default: ellipses walls maze narrow bay s1-random; also crossing passing)")
     fl.add_argument("--trailers", nargs="+", type=int, metavar="N",
-                    help="numbers of trailers (default 1 4 8 12; s1-random is always 4)")
+                    help="numbers of trailers (default 1 4 8 12; s1-random and passing are always 4)")
     fl.add_argument("--seeds", type=int, default=3, help="seeds per family, level and n (default 3)")
     fl.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
     fl.add_argument("--workers", type=int, help="parallel processes (default: all cores)")

@@ -40,7 +40,8 @@ from . import encounters, geometry, runner, verify
 from .kernels import PROJECT_ROOT
 from .scenario import Scenario, parse, read_toml
 
-FAMILIES = ("ellipses", "walls", "maze", "narrow", "bay", "s1-random", "crossing", "passing")
+STATIC_FAMILIES = ("ellipses", "walls", "maze", "narrow", "bay", "s1-random")  # one train, static obstacles
+FAMILIES = (*STATIC_FAMILIES, "crossing", "passing")  # the default run is STATIC_FAMILIES (make fields' cost)
 SHAPES = {"ellipses": (8, 0), "walls": (0, 8), "maze": (0, 8), "narrow": (0, 8), "bay": (0, 8), "crossing": (1, 0),
           "passing": (0, 2)}
 FIXED_TRAILERS = {"s1-random": 4, "passing": 4}  # families of one train shape (Scenario 1's, swap.toml's)
@@ -497,7 +498,7 @@ def density_figure(rows: list[dict], path: Path) -> Path:
     return path
 
 
-def run_benchmark(out: Path, *, families: Iterable[str] = FAMILIES, trailers: Iterable[int] = TRAILERS,
+def run_benchmark(out: Path, *, families: Iterable[str] = STATIC_FAMILIES, trailers: Iterable[int] = TRAILERS,
                   seeds: Iterable[int] = range(3), workers: int | None = None, progress: bool = True) -> dict:
     """Run every scene both ways; write rows.csv, summary.csv, summary.md, success_vs_density.png."""
     out.mkdir(parents=True, exist_ok=True)

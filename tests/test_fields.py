@@ -7,7 +7,7 @@ import pytest
 
 from ntrailer_sym import fields, route
 
-STATIC_FAMILIES = [f for f in fields.FAMILIES if f not in fields.FIXED_TRAILERS and f != "crossing"]
+STATIC_FAMILIES = [f for f in fields.STATIC_FAMILIES if f not in fields.FIXED_TRAILERS]
 
 
 @pytest.mark.parametrize("family", STATIC_FAMILIES)
