@@ -1,9 +1,9 @@
 """One run of any scene: scenario -> kernels -> guarded integration (or the escape strategy) -> summary.
 
-Shared by ``ntrailer run``, the bundled runs, the sweeps and the scenario reproductions. A
-one-train scene among static obstacles runs the escape strategy when its ``[escape]`` table
-enables it (``escape.run``); several trains and moving obstacles run the paper's pure LbCS,
-and the summary says why escape was not used.
+Shared by ``ntrailer run``, the bundled runs, the sweeps and the scenario reproductions. Every
+scene runs the escape strategy when its ``[escape]`` table enables it (``escape.run``: the
+direct run first, then the stages that apply to the scene, docs/escape.md), else the paper's
+pure LbCS.
 """
 
 from __future__ import annotations
@@ -21,11 +21,6 @@ import numpy as np
 
 from . import kernels, metrics, steering, verify
 from .integrate import IntegrationOptions, Trajectory, compile_seconds_unreported, integrate, module_variant
-
-ESCAPE_NOT_USED = {
-    "several": "several trains (routes are planned per train only for one train so far)",
-    "timed": "moving obstacles (the route planner plans on a static map)",
-}
 
 
 @dataclass(frozen=True)
@@ -144,27 +139,17 @@ def train_names(scenario: Any) -> tuple[str, ...]:
     return tuple(str(getattr(t, "name", "") or f"train {k + 1}") for k, t in enumerate(scenario.trains))
 
 
-def escape_not_used(scenario: Any) -> str | None:
-    """Why the escape strategy does not apply to this scene (None: it does)."""
-    v = scenario.variant
-    if v.several:
-        return ESCAPE_NOT_USED["several"]
-    if v.timed:
-        return ESCAPE_NOT_USED["timed"]
-    return None
-
-
 def run(scenario: Any, *, options: IntegrationOptions | None = None,
         module: ModuleType | None = None) -> RunResult:
-    """One run: the escape strategy (``escape.run``) for a one-train scene among static obstacles
-    whose ``[escape]`` enables it, else the paper's pure LbCS, one integration of the joint controller."""
+    """One run: the escape strategy (``escape.run``) for any scene whose ``[escape]`` enables it
+    (its direct run first: where that arrives it is pure LbCS's run), else the paper's pure LbCS,
+    one integration of the joint controller."""
     started = time.perf_counter()
     module = module or kernels_for(scenario)
     options = options or scenario.integration
     wanted = bool(getattr(getattr(scenario, "escape", None), "enabled", False))
-    why_not = escape_not_used(scenario)
     report: dict | None = None
-    if wanted and why_not is None:
+    if wanted:
         from . import escape
         traj, esc = escape.run(scenario, module, options)
         report = esc.as_dict()
@@ -176,8 +161,6 @@ def run(scenario: Any, *, options: IntegrationOptions | None = None,
                          target_radius=[t.target_radius for t in trains] if several else trains[0].target_radius,
                          options=options, motion=scenario.motion_vector() if scenario.variant.timed else None,
                          train_names=train_names(scenario))
-        if wanted:
-            report = {"used": False, "note": f"escape: not used: {why_not}"}
     compile_time = compile_seconds_unreported(module)
     return RunResult(scenario, traj, summarize(scenario, traj, report, compile_time=compile_time,
                                                total_time=time.perf_counter() - started, module=module))

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from .drive import Drive
 from .report import DIRECT_NOTE
-from .stage import Context, Stage, StageResult, unreachable_reason
+from .stage import Context, Stage, StageResult, goals, unreachable_reason
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
@@ -19,11 +19,11 @@ class DirectRun(Stage):
     name = "direct"
 
     def applies(self, scenario: Scenario) -> str | None:
-        return None  # every scene: it is the paper's run
+        return None  # every scene (several trains, moving obstacles): it is the paper's run
 
     def attempt(self, context: Context) -> StageResult:
         sc = context.scenario
-        target = tuple(sc.target)
+        target, radius = goals(sc)
         if context.first_route is not None:  # the route legs follow, where the planner was used
             if not context.reachable:
                 return StageResult(reason=f"{unreachable_reason(context)}: the route legs run alone")
@@ -31,9 +31,10 @@ class DirectRun(Stage):
                 return StageResult(reason="the route is the straight segment to the target: the route legs' "
                                           "first leg is the direct run")
         drive = Drive(context.x0.copy(), planning=context.first_planning)
-        drive.leg(context.module, sc, context.params, context.options, target, sc.target_radius, True)
+        drive.leg(context.module, sc, context.params, context.options, target, radius, True)
         context.drove(drive, context.first_planning)
         if drive.outcome == "converged":
             return StageResult(drive, note=DIRECT_NOTE)
-        # not reached: kept only where no route legs follow (the only run there is)
+        # not reached: kept where no one-train route legs follow (the only run so far); on
+        # several trains the ordered legs replace it only where they reach every target
         return StageResult(drive if context.first_route is None else None)

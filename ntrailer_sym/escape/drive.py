@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -54,6 +54,18 @@ def with_target(scenario: Scenario, params: np.ndarray, target: Point2, weight: 
         for name in OBSTACLE_WEIGHTS:
             g = layout.field(scenario.shape, name)
             out[g.offset: g.offset + g.size] *= weight
+    return out
+
+
+def with_targets(scenario: Scenario, params: np.ndarray, targets: tuple[Point2, ...]) -> np.ndarray:
+    """A copy of the joint ``params`` of a several-train scene with train k steering to
+    ``targets[k]`` (each train's target sits in its own block, ``Scenario.params``)."""
+    out = params.copy()
+    offset = 0
+    for shape, target in zip(scenario.variant.shapes, targets):
+        f = layout.field(shape, "target")
+        out[offset + f.offset: offset + f.offset + 2] = target
+        offset += layout.param_size(shape)
     return out
 
 
@@ -138,8 +150,10 @@ class Drive:
                        replans=len(stalls), careful=bool(stalls))
 
     def leg(self, module: ModuleType, scenario: Scenario, params: np.ndarray, options: IntegrationOptions,
-            target: Point2, radius: float, final: bool, weight: float = 1.0) -> Trajectory | None:
-        """Drive one leg towards ``target`` (None: no time or steps left, outcome timeout)."""
+            target: Any, radius: Any, final: bool, weight: float = 1.0, focus: int = 0) -> Trajectory | None:
+        """Drive one leg towards ``target`` (None: no time or steps left, outcome timeout).
+        Several trains: ``target`` and ``radius`` hold one per train, the events record train
+        ``focus``'s; moving obstacles: only the first leg (the obstacles' clock starts at 0)."""
         remaining = options.t_final - self.t
         budget = options.max_steps - self.accepted - self.rejected
         if self.pieces and (remaining <= 0.5 * options.dt or budget <= 0):
@@ -148,13 +162,24 @@ class Drive:
         # the summed leg times drift from the step grid by round-off: a remainder a hair below
         # dt is one more step (the integrator refuses t_final < dt)
         remaining = max(remaining, options.dt)
+        named = tuple(target[focus]) if scenario.variant.several else target
         if self.first_target is None:
-            self.first_target, self.first_weight = target, weight
+            self.first_target, self.first_weight = named, weight
         else:
-            self.events.append(Event(self.t, self.records, target, self.kind, weight))
-        leg = integrate(module, self.x, with_target(scenario, params, target, weight), target=target,
-                        target_radius=radius, options=replace(options, t_final=remaining, max_steps=budget),
-                        arrive_without_stopping=not final)
+            self.events.append(Event(self.t, self.records, named, self.kind, weight))
+        variant = scenario.variant
+        if variant.timed and self.pieces:  # the timed kernels start the obstacles' clock at 0
+            raise ValueError("a leg among moving obstacles can only be the first (the obstacles' clock starts at 0)")
+        if variant.several:  # target, radius: one per train; ``focus``: the train the event names
+            p = with_targets(scenario, params, target)
+            goal = dict(target=list(target), target_radius=list(radius))
+        else:
+            p = with_target(scenario, params, target, weight)
+            goal = dict(target=target, target_radius=radius)
+        if not (variant.several or variant.timed):
+            goal["arrive_without_stopping"] = not final
+        leg = integrate(module, self.x, p, options=replace(options, t_final=remaining, max_steps=budget),
+                        motion=scenario.motion_vector() if variant.timed else None, **goal)
         self.pieces.append(replace(leg, t=leg.t + self.t))
         self.records += len(leg.t)
         self.t += leg.t_end

@@ -54,9 +54,9 @@ class Context:
     def reachable(self) -> bool:
         """|v| <= v_max (S1 > 0) bounds the tractor's speed: with less time than the distance to
         the target radius over v_max no run can arrive."""
-        sc = self.scenario
-        return self.options.t_final * sc.limits.v_max >= (math.dist(tuple(sc.start_position), sc.target)
-                                                          - sc.target_radius)
+        trains = [self.scenario.train_scenario(k) for k in range(len(self.scenario.trains))]
+        return all(self.options.t_final * t.limits.v_max >= math.dist(tuple(t.start_position), t.target)
+                   - t.target_radius for t in trains)
 
     @property
     def converged(self) -> bool:
@@ -89,6 +89,15 @@ class Stage(ABC):
 
 MOVING = "obstacles move: the route planner and the searches plan on a static map"
 SEVERAL_TRAINS = "several trains: the route planner and the searches plan for one train"
+
+
+def goals(scenario: Scenario) -> tuple:
+    """The real target and radius as ``Drive.leg`` takes them: one point and radius, or for
+    several trains a tuple of each, one per train."""
+    if not scenario.variant.several:
+        return tuple(scenario.target), scenario.target_radius
+    trains = [scenario.train_scenario(k) for k in range(len(scenario.trains))]
+    return tuple(tuple(t.target) for t in trains), tuple(t.target_radius for t in trains)
 
 
 def static_one_train(scenario: Scenario) -> str | None:

@@ -14,6 +14,7 @@ from .direct import DirectRun
 from .drive import leg_bound, no_route_trajectory
 from .legs import piece_length, plan_from
 from .options import EscapeOptions
+from .ordered_legs import OrderedLegs
 from .report import EscapeReport, StageRecord, TimeSpent
 from .rollouts import Rollouts, SearchReport
 from .route_legs import RouteLegs
@@ -24,9 +25,10 @@ from .tree import Tree
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
-# in order: the paper's run; the route's legs where it did not arrive; the rescue searches
-# where the legs stalled (README "Escape", docs/escape.md)
-STAGES: tuple[Stage, ...] = (DirectRun(), RouteLegs(), Rollouts(), TrainAwarePath(), Tree())
+# in order: the paper's run (every scene); the route's legs where it did not arrive (one train
+# among static obstacles) or the trains in turn (several among static obstacles); the rescue
+# searches where the legs stalled (one train among static obstacles) (docs/escape.md)
+STAGES: tuple[Stage, ...] = (DirectRun(), RouteLegs(), OrderedLegs(), Rollouts(), TrainAwarePath(), Tree())
 SEARCHES = ("rollouts", "train-path", "tree")
 NO_PLAN_NOTE = "no route found by the planner at any margin: one direct leg"
 
