@@ -29,7 +29,8 @@ from .stage import Context, Stage, StageResult, unreachable_reason
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
-CHUNK = 10.0  # s simulated between checks of the moving train's distance (over stall_time: stalls are seen)
+CHUNK = 2.5  # s simulated between checks of the moving train's distance
+CHUNK_STALL = 2.0  # s stopped within one piece that count as a stall (under CHUNK: stalls are seen)
 ONE_TRAIN = "one train: the route legs and the searches serve it"
 TRAINS_MOVING = ("several trains among moving obstacles: a leg after the first would restart the obstacles' "
                  "clock at 0, so only the direct run is used")
@@ -111,7 +112,7 @@ def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int
     sc, opts = context.scenario, context.options
     while True:
         until = opts.t_final if arrive is None else min(opts.t_final, drive.t + CHUNK)
-        piece = replace(opts, t_final=until, stall_time=context.esc.stall_time)
+        piece = replace(opts, t_final=until, stall_time=min(context.esc.stall_time, CHUNK_STALL))
         leg = drive.leg(context.module, sc, context.params, piece, target, radius, True, focus=k)
         if leg is None or leg.outcome != "timeout" or arrive is None or out_of_time(drive, opts):
             return leg
