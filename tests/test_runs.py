@@ -34,8 +34,7 @@ def scene(kind: str, **integration: float):
     doc = tomllib.loads(FILES[kind].read_text())
     doc = copy.deepcopy(doc)
     doc.setdefault("integration", {}).update({"t_final": SHORT, **integration})
-    if kind == "static":
-        doc["escape"] = {"enabled": False}  # one integration, not a route's legs
+    doc["escape"] = {"enabled": False}  # one integration, not escape's legs (tests/test_escape_scenes.py)
     return scenario.parse(doc, f"{kind}.toml")
 
 
@@ -202,17 +201,6 @@ def test_summary_keys_and_per_train_outcomes(kind_run):
     assert (s.get("moving") is True) == (kind in TIMED)
     assert s["total_time"] >= s["wall_time"] >= 0.0 and s["compile_time"] >= 0.0
     assert result.summary["outcome"] == s["outcome"] == result.trajectory.outcome
-
-
-@pytest.mark.parametrize("kind, why", [("moving", "moving obstacles"), ("trains", "several trains"),
-                                       ("trains_moving", "several trains")])
-def test_where_escape_is_not_used_the_summary_says_why(kind, why):
-    sc = scene(kind, t_final=0.5)
-    sc = replace(sc, escape=replace(sc.escape, enabled=True))
-    result = runner.run(sc)
-    assert result.summary.strategy == "pure LbCS"
-    assert result.summary.escape["note"].startswith(f"escape: not used: {why}")
-    assert f"[escape: not used: {why}" in runner.one_line(result.summary)
 
 
 def test_the_one_line_result_names_a_compile_over_a_second(kind_run):

@@ -1,0 +1,84 @@
+"""The escape strategy on every scene (docs/escape.md): it runs on several trains and among
+moving obstacles, each stage that does not apply says why, and on two trains meeting in a gap
+where pure LbCS stalls the trains taking turns both arrive, collision-free by verify's own
+geometry, every leg a run of the joint controller with only the targets changed."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ntrailer_sym import layout, runner, scenario, verify
+from ntrailer_sym.escape import drive as escape_drive
+from ntrailer_sym.kernels import PROJECT_ROOT
+
+DATA = PROJECT_ROOT / "tests" / "data"
+FILES = {"moving": DATA / "moving_small.toml", "trains": DATA / "trains_small.toml",
+         "trains_moving": PROJECT_ROOT / "scenarios" / "trains" / "crossing_moving.toml"}
+# trains_small with its passage narrowed to a 9-wide gap: the two trains meet head-on in it
+GAP = {"lines[0].to": [0.0, -4.0], "ellipses[0].centre": [0.0, 17.0], "ellipses[0].semi_axes": [3.0, 12.0]}
+
+
+def stages(result) -> dict:
+    return {s["name"]: s for s in result.summary.escape["stages"]}
+
+
+@pytest.mark.parametrize("kind, not_planned", [("moving", "obstacles move"), ("trains", "several trains"),
+                                               ("trains_moving", "obstacles move")])
+def test_escape_runs_on_every_scene_and_says_why_a_stage_is_not_used(kind, not_planned):
+    sc = scenario.load(FILES[kind]).with_changes({"integration.t_final": 0.5, "escape.enabled": True})
+    result = runner.run(sc)
+    st = stages(result)
+    assert result.summary.strategy == "escape" and st["direct"]["used"]
+    assert not_planned in st["route-legs"]["reason"] and not st["rollouts"]["used"]
+    if kind == "moving":
+        assert "one train" in st["ordered-legs"]["reason"]
+    elif kind == "trains_moving":
+        assert "moving obstacles" in st["ordered-legs"]["reason"] and not st["ordered-legs"]["used"]
+    else:  # 0.5 s is too short to reach any target: the stage says so rather than driving
+        assert "t_final" in st["ordered-legs"]["reason"]
+
+
+def test_with_targets_changes_only_each_trains_target_field():
+    sc = scenario.load(FILES["trains"])
+    p = sc.params()
+    targets = ((1.5, -2.5), (3.0, 4.0))
+    q = escape_drive.with_targets(sc, p, targets)
+    offset, changed = 0, np.zeros(p.size, dtype=bool)
+    for shape, target in zip(sc.variant.shapes, targets):
+        f = layout.field(shape, "target")
+        assert tuple(q[offset + f.offset: offset + f.offset + 2]) == target
+        changed[offset + f.offset: offset + f.offset + 2] = True
+        offset += layout.param_size(shape)
+    assert np.array_equal(q[~changed], p[~changed])
+
+
+@pytest.fixture(scope="module")
+def gap_runs():
+    sc = scenario.load(FILES["trains"]).with_changes(GAP)
+    module = runner.kernels_for(sc, quiet=True)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    return sc, module, pure, runner.run(sc, module=module)
+
+
+def test_two_trains_meeting_in_a_gap_arrive_in_turn_where_pure_lbcs_stalls(gap_runs):
+    sc, module, pure, esc = gap_runs
+    assert pure.trajectory.outcome == "stalled"  # held against each other in the gap
+    assert esc.trajectory.outcome == "converged" and all(t.status == "arrived" for t in esc.summary.trains)
+    assert stages(esc)["ordered-legs"]["used"] and "in turn" in esc.summary.escape["note"]
+    row = verify.verify(sc, esc.trajectory)  # shapely-free rectangle geometry of its own, inter-train pairs too
+    assert row["collision_free_at_records"] and row["collision_free_between_records"]
+    assert row["min_train_train_clearance"] > 0.0
+
+
+def test_every_ordered_leg_keeps_every_barrier_and_L_falls_within_it(gap_runs):
+    sc, module, _, esc = gap_runs
+    traj = esc.trajectory
+    starts = list(traj.leg_starts()) + [len(traj.t)]
+    assert len(starts) > 3  # several legs
+    for a, b in zip(starts[:-1], starts[1:]):
+        L = traj.lyapunov[a:b]
+        assert np.all(np.diff(L) <= sc.integration.l_rtol * np.abs(L[:-1]) + sc.integration.l_atol)
+    assert np.all(traj.min_barrier > 0.0)
