@@ -42,15 +42,17 @@ def swap_layouts() -> list[tuple[str, scenario.Scenario]]:
 
 
 def crossing_layouts() -> list[tuple[str, scenario.Scenario]]:
-    """60 layouts of the bundled moving crossing scene: the obstacle's speed (up to the train's
-    v_max) and the moment it crosses the route varied."""
+    """40 layouts of the bundled moving crossing scene: its first ellipse crosses the route at
+    0.2..1 times the train's v_max, from above or below, at four places along the route."""
     base = scenario.load(ROOT / "scenarios" / "moving" / "crossing.toml")
-    return [(name, sc) for name, sc in crossing_variants(base)]
-
-
-def crossing_variants(base: scenario.Scenario):  # noqa: ANN201
-    from crossing_layouts import variants  # bench/crossing_layouts.py
-    return variants(base)
+    v_max = base.limits.v_max
+    out = []
+    for fraction, x, side in itertools.product((0.2, 0.4, 0.6, 0.8, 1.0), (-15.0, -5.0, 5.0, 15.0), (1.0, -1.0)):
+        changes = {"ellipses[0].centre": [x, 20.0 * side],
+                   "ellipses[0].motion.velocity": [0.0, -fraction * v_max * side]}
+        out.append((f"ellipse at x={x:+g} from {'above' if side > 0 else 'below'} at {fraction:g} v_max",
+                    base.with_changes(changes)))
+    return out
 
 
 def success(sc: scenario.Scenario, result: runner.RunResult) -> tuple[bool, bool, str]:

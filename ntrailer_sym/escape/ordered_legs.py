@@ -125,9 +125,9 @@ class OrderedLegs(Stage):
     name = "ordered-legs"
 
     def applies(self, scenario: Scenario) -> str | None:
-        if not scenario.variant.several:
+        if len(getattr(scenario, "trains", ())) < 2:  # as ``stage.static_one_train`` reads a scene
             return ONE_TRAIN
-        if scenario.is_moving:
+        if getattr(scenario, "is_moving", False):
             return TRAINS_MOVING
         return None
 
