@@ -189,6 +189,15 @@ class Drive:
         self.outcome, self.failure = leg.outcome, leg.failure
         return leg
 
+    def merge_last(self) -> None:
+        """The last two legs as one leg (a leg driven in pieces towards the same target: the
+        second piece continues the first from its end state, so no switch lies between them)."""
+        a, b = self.pieces[-2], self.pieces[-1]
+        self.pieces[-2:] = [Trajectory.join([a, b], outcome=b.outcome, failure=b.failure,
+                                            steps_accepted=a.steps_accepted + b.steps_accepted,
+                                            steps_rejected=a.steps_rejected + b.steps_rejected, t_end=a.t_end + b.t_end)]
+        self.events.pop()
+
     def trajectory(self) -> Trajectory:
         traj = join_pieces(self.pieces, self.events, self.outcome, self.failure, [self.accepted, self.rejected],
                            self.t, self.first_target)

@@ -110,15 +110,18 @@ def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int
     pieces of CHUNK seconds, each an ordinary run continuing from the state before (same target:
     L goes on decreasing across the pieces), and train k's distance is checked between them."""
     sc, opts = context.scenario, context.options
+    first = True
     while True:
         until = opts.t_final if arrive is None else min(opts.t_final, drive.t + CHUNK)
         piece = replace(opts, t_final=until, stall_time=min(context.esc.stall_time, CHUNK_STALL))
         leg = drive.leg(context.module, sc, context.params, piece, target, radius, True, focus=k)
+        if leg is not None and not first:
+            drive.merge_last()  # the same leg, continued
+        first = False
         if leg is None or leg.outcome != "timeout" or arrive is None or out_of_time(drive, opts):
             return leg
         if math.dist(positions(sc, drive.x)[k], target[k]) <= arrive:
             return leg
-        drive.kind = "continued"
 
 
 class OrderedLegs(Stage):
