@@ -195,7 +195,8 @@ class Drive:
         a, b = self.pieces[-2], self.pieces[-1]
         self.pieces[-2:] = [Trajectory.join([a, b], outcome=b.outcome, failure=b.failure,
                                             steps_accepted=a.steps_accepted + b.steps_accepted,
-                                            steps_rejected=a.steps_rejected + b.steps_rejected, t_end=a.t_end + b.t_end)]
+                                            steps_rejected=a.steps_rejected + b.steps_rejected,
+                                            t_end=a.t_end + b.t_end)]
         self.events.pop()
 
     def trajectory(self) -> Trajectory:
