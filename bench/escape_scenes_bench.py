@@ -2,7 +2,7 @@
 strategy on (a) two 4-trailer trains swapping sides through a gap in a wall and (b) one train
 with an obstacle crossing its route at up to v_max (docs/escape.md).
 
-``python bench/escape_scenes_bench.py [swap|crossing|all] [--limit N]`` prints one line per
+``python bench/escape_scenes_bench.py [swap|crossing|all] [--limit N] [--escape-only] [--reverse]`` prints one line per
 layout (pure / escape outcome, both verified by ``verify.verify``) and the success rates.
 Success: every train arrived and ``verify`` finds no collision (at the records and between them).
 """
@@ -69,10 +69,13 @@ def main() -> int:
     ap.add_argument("family", nargs="?", default="swap", choices=("swap", "crossing", "all"))
     ap.add_argument("--limit", type=int, default=0)
     ap.add_argument("--escape-only", action="store_true")
+    ap.add_argument("--reverse", action="store_true", help="last layout first (a second process from the other end)")
     args = ap.parse_args()
     families = ("swap", "crossing") if args.family == "all" else (args.family,)
     for fam in families:
         layouts = swap_layouts() if fam == "swap" else crossing_layouts()
+        if args.reverse:
+            layouts = layouts[::-1]
         if args.limit:
             layouts = layouts[:args.limit]
         module = runner.kernels_for(layouts[0][1], quiet=True)
