@@ -82,3 +82,15 @@ def test_every_ordered_leg_keeps_every_barrier_and_L_falls_within_it(gap_runs):
         L = traj.lyapunov[a:b]
         assert np.all(np.diff(L) <= sc.integration.l_rtol * np.abs(L[:-1]) + sc.integration.l_atol)
     assert np.all(traj.min_barrier > 0.0)
+
+
+@pytest.mark.parametrize("kind", ["moving", "trains"])
+def test_where_the_direct_run_arrives_escape_is_pure_lbcs(kind):
+    sc = scenario.load(FILES[kind])
+    module = runner.kernels_for(sc, quiet=True)
+    pure = runner.run(replace(sc, escape=replace(sc.escape, enabled=False)), module=module)
+    esc = runner.run(replace(sc, escape=replace(sc.escape, enabled=True)), module=module)
+    assert pure.trajectory.outcome == "converged"  # the bundled small scenes arrive on the paper's run
+    assert esc.summary.strategy == "escape" and esc.trajectory.outcome == "converged"
+    assert np.array_equal(esc.trajectory.x, pure.trajectory.x) and np.array_equal(esc.trajectory.t, pure.trajectory.t)
+    assert not stages(esc)["ordered-legs"]["used"] and not stages(esc)["route-legs"]["used"]
