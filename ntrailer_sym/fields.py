@@ -17,7 +17,7 @@ segments) so that a handful of kernel modules serve every scene (one per family 
 Every scene is a scenario document run through the ordinary loader (so the start pose is
 checked by the independent geometry), then run twice: pure LbCS (``[escape] enabled =
 false``) and the escape strategy (which says itself where it is not used:
-``runner.escape_not_used``). Collisions are counted with ``geometry.min_trajectory_clearance``
+the summary's ``escape.stages``). Collisions are counted with ``geometry.min_trajectory_clearance``
 (one train, static obstacles) or ``verify.verify``'s clearance (obstacles where they are at each
 record, other trains), independent of the barrier functions; with several trains a scene is
 reached only when every train arrived.
@@ -293,7 +293,7 @@ def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
         clear = true_clearance(case, result, module)
         esc = s.get("escape") or {}
         search = esc.get("search") or {}
-        unused = esc.get("note", "") if not esc.get("used", True) else ""  # runner.escape_not_used
+        unused = esc.get("note", "") if not esc.get("used", True) else ""
         note = esc.get("no_route", "") or s["failure"][:80] or unused
         rows.append({
             **labels, "density": density, "strategy": strategy, "outcome": s["outcome"],
