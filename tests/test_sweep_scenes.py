@@ -93,7 +93,8 @@ def test_rows_are_the_runs_of_the_scene(swept):
         outcomes.add(s.outcome)
         assert row["outcome"] == s.outcome
         assert float(row["final_distance"]) == pytest.approx(max(t.final_distance for t in s.trains), rel=1e-12)
-        assert "escape: not used" in row["message"]  # the summary's note, in the row
+        assert row["message"] == (s["failure"] or "")
+        assert s.strategy == "escape"  # the strategy runs on every kind of scene (escape.stages says what it used)
         for k, t in enumerate(s.trains if trains > 1 else ()):
             assert row[f"train{k + 1}_status"] == t.status
             assert float(row[f"train{k + 1}_final_distance"]) == pytest.approx(t.final_distance, rel=1e-12)

@@ -153,11 +153,8 @@ def _simulate(sc: scenario.Scenario, clearance: bool = True) -> tuple[dict, floa
 
 
 def _message(s: Any) -> str:
-    """The failure, and why escape was not used where the scene asked for it (several trains,
-    moving obstacles: the summary's escape note)."""
-    esc = s.get("escape") or {}
-    note = esc.get("note", "") if not esc.get("used", True) else ""
-    return "; ".join(text for text in (s.get("failure") or "", note) if text)
+    """The run's failure text (why it left the domain), empty otherwise."""
+    return s.get("failure") or ""
 
 
 def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
