@@ -52,7 +52,11 @@ def _declared_distributions() -> set[str]:
     for requirement in requirements:
         name, extras = _dist_name(requirement)
         declared.add(name)
-        for line in importlib.metadata.requires(name) or [] if extras else []:
+        try:  # the servers extra is not installed by make setup: its own requirements are unknown then
+            pulled = (importlib.metadata.requires(name) or []) if extras else []
+        except importlib.metadata.PackageNotFoundError:
+            pulled = []
+        for line in pulled:
             if any(re.search(rf"extra\s*==\s*['\"]{e}['\"]", line) for e in extras):
                 declared.add(_dist_name(line)[0])
     return declared
@@ -84,7 +88,8 @@ def test_every_third_party_import_of_the_package_and_tests_is_declared():
     declared = _declared_distributions()
     missing = {}
     for module in third_party:
-        dists = {_dist_name(d)[0] for d in providers.get(module, [])}
+        # not installed (the servers extra outside make test-servers): a distribution of the module's name
+        dists = {_dist_name(d)[0] for d in providers.get(module, [])} or {_dist_name(module)[0]}
         if not dists & declared:
             missing[module] = sorted(dists) or "not installed"
     assert not missing, f"imported but not declared in pyproject.toml: {missing}"
