@@ -78,7 +78,8 @@ def test_lyapunov_derivative_carries_over_exactly(symbolic_system):
 
 
 # ----------------------------------------------------------------------------- kernels vs SymPy
-@pytest.mark.parametrize("shape_mdt", [(0, 1, 1, "exact"), (1, 2, 1, "exact")], ids=lambda s: "n{}_q{}_m{}".format(*s))
+@pytest.mark.parametrize("shape_mdt", [(0, 1, 1, "exact"), pytest.param((1, 2, 1, "exact"), marks=pytest.mark.slow)],
+                         ids=lambda s: "n{}_q{}_m{}".format(*s))
 def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_dir, symbolic_system):
     n, q, m, mdt = shape_mdt
     shape = layout.Shape(n, q, m)

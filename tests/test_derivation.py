@@ -30,7 +30,8 @@ from ntrailer_sym.variant import Variant
 # test_coordinates (session fixtures: one SymPy derivation and one compiled module per shape).
 # The paper ellipse mode runs by default with (1, 2, 0); with the smallest shape under -m slow.
 SHAPES = [(0, 1, 1, "exact"), pytest.param((0, 1, 1, "paper"), marks=pytest.mark.slow), (1, 2, 1, "exact"),
-          (2, 1, 1, "exact"), (3, 1, 1, "exact"), (1, 0, 2, "exact"), (1, 2, 0, "paper")]
+          (2, 1, 1, "exact"), pytest.param((3, 1, 1, "exact"), marks=pytest.mark.slow),  # n=2 covers the chain
+          (1, 0, 2, "exact"), (1, 2, 0, "paper")]
 STATES = 6
 MIN_BARRIER = 1e-2  # admissible, and not so close to the boundary that L-dot is ill-conditioned
 REL_SYMPY = 1e-9
