@@ -65,7 +65,7 @@ class Summary(Mapping):
     compile_time: float  # numba compile or cache load of the kernels, paid in this process for this run
     total_time: float  # the whole run: compile/load, integration, planning and searches
     strategy: str  # "escape" or "pure LbCS"
-    escape: dict | None  # escape.EscapeReport.as_dict, or why escape was not used
+    escape: dict | None  # escape.EscapeReport.as_dict (None: pure LbCS)
     events: tuple = ()
     motion: dict | None = None  # moving obstacles: largest dL/dt and the compensation (kappa, eps)
     extra: dict = field(default_factory=dict)
@@ -199,7 +199,7 @@ def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, co
     if traj.variant.timed:
         mc = scenario.motion_control
         motion = {"dLdt_max": float(np.max(traj.lyapunov_t)), "compensation": {"kappa": mc.kappa, "eps": mc.eps}}
-    used = escape is not None and escape.get("used", True)
+    used = escape is not None
     extra = {}
     if not traj.variant.several:  # the numbers planners are compared on (docs/maps.md)
         extra = metrics.run_metrics(scenario, traj, planning_time=(escape or {}).get("planning_time", 0.0),
@@ -232,9 +232,7 @@ def one_line(summary: Summary | dict) -> str:
     extra = f" ({s['failure']})" if s["failure"] else ""
     esc = s.get("escape")
     tail = ""  # after the figures, so that the line still starts "<name>: <outcome>[ (why)] at t="
-    if esc and not esc.get("used", True):
-        tail = f" [{esc['note']}]"
-    elif esc and s["outcome"] != "no-route":
+    if esc and s["outcome"] != "no-route":
         from .escape import DIRECT_NOTE
         direct = " (the paper's direct run)" if esc.get("note") == DIRECT_NOTE else ""
         tail = (f" [escape: {esc['legs']} leg{'s' if esc['legs'] != 1 else ''}{direct}, {esc['replans']} replans, "

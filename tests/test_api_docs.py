@@ -29,11 +29,6 @@ def test_import_is_cheap_and_the_public_names_resolve():
 @pytest.mark.parametrize("index", range(len(EXAMPLES)))
 def test_the_examples_run(index):
     code = EXAMPLES[index]
-    if "with_changes" in code:
-        from ntrailer_sym.scenario import Scenario
-
-        if not hasattr(Scenario, "with_changes"):
-            pytest.skip("Scenario.with_changes is not in this branch yet")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     if index == 0:

@@ -15,8 +15,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 from ntrailer_sym import cli
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -110,10 +108,6 @@ def test_the_readmes_commands_run_as_written(tmp_path):
 
 
 def test_the_readmes_python_block_runs(tmp_path):
-    from ntrailer_sym.scenario import Scenario
-
-    if not hasattr(Scenario, "with_changes"):
-        pytest.skip("Scenario.with_changes is not in this branch yet")
     (block,) = blocks("python")
     proc = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=ROOT, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]

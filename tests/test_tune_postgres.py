@@ -76,7 +76,7 @@ def env(tmp_path_factory):
 
 
 def _sql(url: str, query: str, *args) -> list[tuple]:
-    import psycopg
+    psycopg = pytest.importorskip("psycopg")  # the servers extra (make test-servers)
 
     with psycopg.connect(url) as conn, conn.cursor() as cur:
         cur.execute(query, args)
