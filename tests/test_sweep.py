@@ -7,6 +7,7 @@ processes inherit).
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -23,7 +24,7 @@ import numpy as np
 import pytest
 
 from ntrailer_sym import geometry, scenario, sweep
-from ntrailer_sym.sweep import SweepError, worker
+from ntrailer_sym.sweep import SweepError, paths, worker
 
 DATA = Path(__file__).parent / "data"
 TINY = DATA / "sweep_tiny.toml"
@@ -63,7 +64,6 @@ def parse(body: str) -> sweep.SweepSpec:
 def test_escape_keys_are_field_paths_even_without_an_escape_table():
     """[escape] is optional in a scenario (every key has a default): its keys can be overridden
     or swept on a base file without it, and reach the loaded scenario; unknown keys still fail."""
-    from ntrailer_sym.sweep import paths
 
     doc = tomllib.loads((Path(__file__).parents[1] / "scenarios" / "scenario1.toml").read_text())
     assert "escape" not in doc
@@ -74,6 +74,24 @@ def test_escape_keys_are_field_paths_even_without_an_escape_table():
     for bad in ("escape.search_rolouts", "escape.search_rollouts.x"):
         with pytest.raises(ValueError, match="no such field"):
             paths.check_path(tomllib.loads('name = "x"'), sweep.parse_path(bad))
+
+
+@pytest.mark.parametrize(("text", "value", "read"), [
+    ("integration.l_atol", 3e-12, lambda sc: sc.integration.l_atol),
+    ("integration.l_rtol", 3e-9, lambda sc: sc.integration.l_rtol),
+    ("integration.stall_time", 7.5, lambda sc: sc.integration.stall_time),
+])
+def test_optional_field_absent_from_the_base_file_can_be_set(text, value, read):
+    """A field the file leaves at its default is still a field: sweeps and tune may vary it,
+    and the parser reads the value set (its default is different)."""
+    doc = tomllib.loads((ROOT / "scenarios" / "scenario1.toml").read_text())
+    path = sweep.parse_path(text)
+    assert paths.check_path(doc, path) is None
+    assert read(scenario.parse(copy.deepcopy(doc), "s1.toml")) != value
+    paths.assign(doc, path, value)
+    assert read(scenario.parse(doc, "s1.toml")) == value
+    with pytest.raises(ValueError, match="no such field"):
+        paths.check_path(doc, sweep.parse_path(text + "x"))
 
 
 def test_field_paths():

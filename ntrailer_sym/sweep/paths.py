@@ -14,9 +14,9 @@ import re
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from .. import scenario
 from ..escape.options import ESCAPE_KEYS
 from ..scenario import ScenarioError
+from ..scenario.tables import TABLES, TOP
 
 Path_ = tuple[str | int, ...]
 
@@ -71,9 +71,8 @@ def format_path(path: Sequence[str | int]) -> str:
 
 
 def _optional_keys(table: str) -> set[str]:
-    tables = getattr(scenario, "_TABLES", {})
-    required, optional = tables.get(table, (set(), set()))
-    return set(required) | set(optional)
+    required, optional = TABLES.get(table, (set(), set()))
+    return required | optional
 
 
 def check_path(doc: dict, path: Path_) -> Any:
@@ -99,7 +98,7 @@ def check_path(doc: dict, path: Path_) -> Any:
                     path[inner] if rel == 2 and isinstance(path[inner + 1], int) else None)
                 if last and table is not None and key in _optional_keys(str(table)):
                     return None
-                if last and depth == 0 and key in getattr(scenario, "_TOP", ()):
+                if last and depth == 0 and key in TOP:
                     return None
                 if depth == 0 and key == "escape" and len(path) == 2 and path[1] in ESCAPE_KEYS:
                     return None  # the optional [escape] table: every key has a default
