@@ -292,3 +292,37 @@ def test_plans_are_remembered_per_map_and_a_changed_map_is_planned_afresh():
     assert len(route_memo.MEMO) == route_memo.MEMO_SIZE
     by_hand = replace(moved, ellipses=[moved.ellipses[0]])  # a list inside: not hashable, planned anyway
     assert route.plan(by_hand, 3.0).waypoints == fresh.waypoints
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.filter_too_much, HealthCheck.too_slow])
+@given(st.lists(segment_st, min_size=1, max_size=10), st.floats(0.5, 6.0))
+def test_connectivity_test_agrees_with_the_visibility_graph(segs, r):
+    """The planner skips the visibility graph (quadratic in the map's sides) when the cheap
+    free-space test says start and target are apart: whenever it says so, the graph itself,
+    built in full, must find no path either."""
+    from ntrailer_sym.route import polygons, visibility
+
+    lines = [((c[0] - 0.5 * L * math.cos(a), c[1] - 0.5 * L * math.sin(a)),
+              (c[0] + 0.5 * L * math.cos(a), c[1] + 0.5 * L * math.sin(a))) for c, a, L in segs]
+    try:
+        sc = scene(lines=lines)
+    except ScenarioError:
+        assume(False)
+    s, t = np.asarray(sc.start_position), np.asarray(sc.target)
+    rs = polygons.endpoint_inflation(sc, sc.start_position, r)
+    rt = polygons.endpoint_inflation(sc, sc.target, r)
+    if not polygons.connected(sc, np.minimum(r, np.minimum(rs, rt)), sc.start_position, sc.target):
+        assert visibility.visibility_path(sc, r, s, t, rs, rt) is None
+
+
+def test_a_map_with_no_route_is_refused_before_the_visibility_graph(monkeypatch):
+    """A wall whose gap the train fits at the tractor's disc but not at the planner's margin:
+    no route, and the quadratic graph is never built."""
+    from ntrailer_sym.route import planner
+
+    sc = scene(lines=wall_with_gap(4.0))
+    assert route.feasibility(sc) is None  # the disc (radius 1.7) fits through 4.0
+    built = []
+    monkeypatch.setattr(planner, "visibility_path", lambda *a: built.append(a))
+    assert planner.plan_uncached(sc, 3.0, sc.start_position, None) is None
+    assert built == []

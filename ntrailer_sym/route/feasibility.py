@@ -9,11 +9,9 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-import shapely
-from shapely.geometry import Point, box
 
 from .memo import map_key, remember
-from .polygons import obstacle_distances, obstacle_polygons, robot_radius, wall_distance
+from .polygons import connected, obstacle_distances, robot_radius, wall_distance
 from .results import NoRoute
 
 if TYPE_CHECKING:
@@ -49,17 +47,8 @@ def prove_feasibility(scenario: Scenario, start: Point2) -> NoRoute | None:
     if wall_distance(scenario, target) < rho:
         return NoRoute(f"the target is {wall_distance(scenario, target):.3g} from the workspace boundary: "
                        f"the tractor (half width {rho:.3g}) cannot stand there", time.perf_counter() - t0)
-    eta1, eta2 = scenario.workspace
-    polys = obstacle_polygons(scenario, rho, outer=False)
-    free = box(-eta1 + rho, -eta2 + rho, eta1 - rho, eta2 - rho)
-    if polys:
-        free = free.difference(shapely.union_all(polys))
-    s_pt, t_pt = Point(start), Point(target)
-    parts = list(getattr(free, "geoms", [free]))
-    for part in parts:
-        if part.distance(s_pt) < 1e-6:
-            if part.distance(t_pt) < 1e-6:
-                return None
+    if connected(scenario, rho, start, target, wall_inflation=rho, outer=False):
+        return None
     return NoRoute(f"the obstacles, each widened by the tractor's half width {rho:.3g} (with clearances), "
                    "separate the start from the target: the train cannot fit through", time.perf_counter() - t0)
 

@@ -11,7 +11,7 @@ import shapely
 
 from .clearance import ROUTE_STEP, clearance_path
 from .memo import map_key, remember
-from .polygons import clear_segments, distance, endpoint_inflation, obstacle_polygons
+from .polygons import clear_segments, connected, distance, endpoint_inflation, obstacle_polygons
 from .results import Route, subdivide
 from .visibility import visibility_path
 
@@ -55,6 +55,10 @@ def plan_uncached(scenario: Scenario, margin: float, start: Point2, run: float |
         # points every ROUTE_STEP along it: each leg then aims at a point close ahead on the route,
         # so the tractor converges onto the route (onto a passage's axis) instead of cutting across
         return make_route(pts, start, target, margin, r, t0, step=ROUTE_STEP)
+    # the visibility graph costs (sides of the map)^2: first make sure a route can exist at all
+    # (the graph's edges keep r from the obstacles, min(r, rs, rt) near the ends: a superset)
+    if not connected(scenario, np.minimum(r, np.minimum(rs, rt)), start, target):
+        return None
     pts = visibility_path(scenario, r, s, t, rs, rt)
     return None if pts is None else make_route(pts, start, target, margin, r, t0)
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon, box
 
 from .. import geometry
 
@@ -70,6 +70,21 @@ def obstacle_polygons(scenario: Scenario, inflation: float | np.ndarray, *, oute
         lines = shapely.linestrings(seg.reshape(m, 2, 2))
         out += list(shapely.buffer(lines, radius, quad_segs=SEGMENT_QUAD))
     return out
+
+
+def connected(scenario: Scenario, inflation: float | np.ndarray, a: Point2, b: Point2, *,
+              wall_inflation: float = 0.0, outer: bool = True) -> bool:
+    """Are ``a`` and ``b`` in one connected part of the workspace (shrunk by ``wall_inflation``)
+    less the obstacles inflated by ``inflation`` (a number, or one per obstacle)?  One union of
+    the polygons, so it costs about m log m where a graph search costs m^2."""
+    eta1, eta2 = scenario.workspace
+    free = box(-eta1 + wall_inflation, -eta2 + wall_inflation, eta1 - wall_inflation, eta2 - wall_inflation)
+    polys = obstacle_polygons(scenario, inflation, outer=outer)
+    if polys:
+        free = free.difference(shapely.union_all(polys))
+    pa, pb = Point(a), Point(b)
+    return any(part.distance(pa) < 1e-6 and part.distance(pb) < 1e-6
+               for part in getattr(free, "geoms", [free]))
 
 
 def obstacle_distances(scenario: Scenario, point: Point2) -> np.ndarray:
