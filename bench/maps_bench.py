@@ -11,7 +11,7 @@ tolerance 0, for a 2-trailer train (``scenarios/maps/robot_n2.toml``) crossing i
   repeat), the progress field and one ``escape.train_planner.plan`` of at most 500 expansions;
 * verification of a 20,000-record run: ``reproduce.verify`` (per-record clearance of every
   body against every segment, motion between records, the summary with ``metrics``) and
-  ``geometry.min_trajectory_clearance`` alone. The records are those of one guarded run,
+  ``clearance.min_trajectory_clearance`` alone. The records are those of one guarded run,
   repeated in order up to 20,000 when the run ends earlier (the cost is per record).
 
     python bench/maps_bench.py [--m 50 200 500 1000] [--write]
@@ -38,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from ntrailer_sym import codegen, geometry, kernels, metrics, reproduce, route  # noqa: E402
+from ntrailer_sym import clearance, codegen, geometry, kernels, metrics, reproduce, route  # noqa: E402
 from ntrailer_sym.escape import progress, train_path, train_planner  # noqa: E402
 from ntrailer_sym.integrate import integrate  # noqa: E402
 from ntrailer_sym.maps import importer  # noqa: E402
@@ -165,7 +165,7 @@ def measure(m: int, folder: Path) -> dict:
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     t0 = CLOCK()
-    geometry.min_trajectory_clearance(long.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+    clearance.min_trajectory_clearance(long.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
     min_clear_time = CLOCK() - t0
     t0 = CLOCK()
     metrics.run_metrics(sc, long, planning_time=0.0, simulation_time=0.0)

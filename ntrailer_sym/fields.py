@@ -17,7 +17,7 @@ segments) so that a handful of kernel modules serve every scene (one per family 
 Every scene is a scenario document run through the ordinary loader (so the start pose is
 checked by the independent geometry), then run twice: pure LbCS (``[escape] enabled =
 false``) and the escape strategy (which says itself where it is not used:
-the summary's ``escape.stages``). Collisions are counted with ``geometry.min_trajectory_clearance``
+the summary's ``escape.stages``). Collisions are counted with ``clearance.min_trajectory_clearance``
 (one train, static obstacles) or ``verify.verify``'s clearance (obstacles where they are at each
 record, other trains), independent of the barrier functions; with several trains a scene is
 reached only when every train arrived.
@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import encounters, geometry, runner, verify
+from . import clearance, encounters, geometry, runner, verify
 from .kernels import PROJECT_ROOT
 from .scenario import Scenario, parse, read_toml
 
@@ -312,13 +312,13 @@ def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
 
 
 def true_clearance(sc: Scenario, result: runner.RunResult, module: object) -> float:
-    """Smallest true clearance of the run: ``geometry.min_trajectory_clearance`` for one train among
+    """Smallest true clearance of the run: ``clearance.min_trajectory_clearance`` for one train among
     static obstacles, else ``verify.verify``'s (obstacles where they are at each record, and the
     other trains' bodies)."""
     if len(sc.trains) == 1 and not sc.is_moving:
         rb = sc.robot
         robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-        return float(geometry.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(),
+        return float(clearance.min_trajectory_clearance(result.trajectory.x, robot, sc.ellipse_array(),
                                                        sc.line_array(), *sc.workspace))
     return float(verify.verify(sc, result.trajectory, result.summary, module)["min_clearance"])
 

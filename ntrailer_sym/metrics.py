@@ -78,7 +78,7 @@ def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, s
     else:
         rb = scenario.robot
         robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-        cmin = float(geometry.min_trajectory_clearance(x, robot, scenario.ellipse_array(), scenario.line_array(),
+        cmin = float(clearance.min_trajectory_clearance(x, robot, scenario.ellipse_array(), scenario.line_array(),
                                                        *scenario.workspace))
         cmean = _mean_clearance(scenario, traj, robot)
     thetas = x[:, 2: 3 + n]

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ntrailer_sym import escape, geometry, integrate, runner
+from ntrailer_sym import clearance, escape, geometry, integrate, runner
 from ntrailer_sym.cli import main as cli_main
 from ntrailer_sym.escape import drive as escape_drive
 from ntrailer_sym.escape import legs as escape_legs
@@ -96,7 +96,7 @@ def test_escape_run_is_collision_free_by_independent_geometry(trap_runs):
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
     # the pruned exact minimum (equal to trajectory_clearance(...).minimum, tests/test_geometry.py)
-    smallest = geometry.min_trajectory_clearance(esc.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
+    smallest = clearance.min_trajectory_clearance(esc.trajectory.x, robot, sc.ellipse_array(), sc.line_array(),
                                                  *sc.workspace)
     assert smallest > 0.0
 
@@ -316,7 +316,7 @@ def test_carry_through_leg_takes_the_train_through_a_gap_where_turning_at_once_s
     assert_leg_facts(sc, module, res)
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    assert clearance.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
     # the carry-through leg (the one before the fresh plan) aims straight ahead along the train's
     # axis, at most the train's length plus the switch radius away
     k = kinds.index("through")

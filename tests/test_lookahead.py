@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_escape import DOC, assert_leg_facts, gap_doc  # the same scenes and leg checks
 
-from ntrailer_sym import escape, geometry, runner
+from ntrailer_sym import clearance, escape, geometry, runner
 from ntrailer_sym.escape import legs as escape_legs
 from ntrailer_sym.escape import progress
 from ntrailer_sym.escape import tree as tree_search
@@ -61,7 +61,7 @@ def test_kept_run_keeps_every_leg_fact_and_is_collision_free(gap_without_carry_t
     traj = searched.trajectory
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    assert clearance.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
     # one continuous run: time increases, each leg starts where and when the one before ended
     assert np.all(np.diff(traj.t) >= 0.0)
     for e in traj.events:
@@ -181,7 +181,7 @@ def test_weaker_obstacle_weights_take_the_train_through_a_corridor_and_are_recor
     assert_leg_facts(sc, module, searched)
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    assert clearance.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
     # the weights survive trajectory.npz
     import tempfile
     from pathlib import Path
@@ -219,7 +219,7 @@ def test_tree_of_short_legs_reaches_the_target_where_the_legs_alone_stall(gap_tr
     assert_leg_facts(sc, module, grown)
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    assert clearance.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
     for e in traj.events:  # one continuous run
         np.testing.assert_allclose(traj.x[e.record], traj.x[e.record - 1], rtol=4e-16, atol=1e-13)
 

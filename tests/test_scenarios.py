@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ntrailer_sym import geometry, reproduce, runner, verify
+from ntrailer_sym import clearance, geometry, reproduce, runner, verify
 from ntrailer_sym.scenario import load
 
 SCENARIOS = reproduce.SCENARIO_DIR
@@ -167,7 +167,7 @@ def test_figures_and_animation(tmp_path, short_scenario1, capsys):
 
 # ----------------------------------------------------------------------------- full scenarios
 # The full runs integrate in well under a second each; their checks use the pruned exact
-# clearance (geometry.min_trajectory_clearance, equal to the per-record minimum of
+# clearance (clearance.min_trajectory_clearance, equal to the per-record minimum of
 # trajectory_clearance) so they fit the default suite. `make test-slow` adds the complete
 # per-record verification (verify.verify) of each.
 # each paper scenario both ways: the paper's pure LbCS (as reproduced) and with the escape strategy
@@ -181,9 +181,9 @@ def full_run(request):
     sc = replace(sc, escape=replace(sc.escape, enabled=escape))
     result = runner.run(sc)
     g = verify.robot_geometry(sc)
-    clearance = geometry.min_trajectory_clearance(result.trajectory.x, g, sc.ellipse_array(), sc.line_array(),
+    smallest = clearance.min_trajectory_clearance(result.trajectory.x, g, sc.ellipse_array(), sc.line_array(),
                                                   *sc.workspace)
-    return sc, result, clearance, verify.corner_motion(sc, result.trajectory.x)
+    return sc, result, smallest, verify.corner_motion(sc, result.trajectory.x)
 
 
 def test_full_scenario_converges(full_run):

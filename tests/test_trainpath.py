@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from test_escape import assert_leg_facts, gap_doc
 from test_lookahead import gap_runs_without_carry_through
 
-from ntrailer_sym import geometry
+from ntrailer_sym import clearance, geometry
 from ntrailer_sym.escape import progress, train_path, train_planner
 from ntrailer_sym.scenario import parse
 
@@ -127,7 +127,7 @@ def test_path_stage_reaches_the_target_where_the_legs_stall(gap_path_runs):
     traj = traced.trajectory
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    assert geometry.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
+    assert clearance.min_trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace) > 0
 
 
 def test_the_stage_budget_bounds_every_plan_together(gap_path_runs):

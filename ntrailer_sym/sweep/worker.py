@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import geometry, kernels, runner, scenario, verify
+from .. import clearance, geometry, kernels, runner, scenario, verify
 from ..scenario import ScenarioError
 from .paths import apply_assignments, parse_path
 from .results import PLANNER_COLUMNS, RESULT_COLUMNS, TRAIN_FIELDS
@@ -94,10 +94,10 @@ def parse_run(doc: dict, source: str) -> scenario.Scenario:
 
 def smallest_clearance(sc: scenario.Scenario, X: np.ndarray) -> float:
     """Smallest true clearance of the scenario's protective rectangles over the states X
-    (``geometry.min_trajectory_clearance``: equal to ``trajectory_clearance(...).minimum``)."""
+    (``clearance.min_trajectory_clearance``: equal to ``trajectory_clearance(...).minimum``)."""
     rb = sc.robot
     robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
-    return geometry.min_trajectory_clearance(X, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+    return clearance.min_trajectory_clearance(X, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
 
 
 def true_clearance(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> float:
