@@ -168,3 +168,20 @@ def test_ctrl_c_during_tune_rebuilds_outputs_and_the_same_command_resumes(cli_ke
     with open(out / "trials.csv", newline="") as f:
         trials = [row["trial"] for row in csv.DictReader(f)]
     assert len(trials) == len(set(trials)) == 12
+
+
+def test_ctrl_c_while_tune_loads_its_kernels_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    from ntrailer_sym.tune import run_tune
+    from ntrailer_sym.tune import study as tune_study
+
+    def interrupted(*args, **kwargs):  # Ctrl-C during the first compile of a scene's shape
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(tune_study, "prepare_kernels", interrupted)
+    out = tmp_path / "out"
+    with pytest.raises(KeyboardInterrupt):
+        run_tune(TUNE_SPEC, out, trials=3, progress=False)
+    err = capsys.readouterr().err
+    assert "tune interrupted while loading the kernels: 0 of 3 trials finished" in err
+    assert "run the same command again to resume" in err and str(out) in err
+    assert not (out / "tune.json").exists() and not (out / "best.toml").exists()  # nothing passed off as a result

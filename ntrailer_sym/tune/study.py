@@ -374,7 +374,15 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
             print(f"tune {spec.name}: {done0} of {n_target} trials done; loading the kernels of "
                   f"{len(spec.scenes)} scene(s) first (a shape with no cached module compiles for about 20-60 s) ...",
                   file=sys.stderr, flush=True)
-        prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
+        try:
+            prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
+        except KeyboardInterrupt:  # before any trial of this call: the study and DIR are as they were
+            lock.close()
+            release_connections(storage)
+            print(f"tune interrupted while loading the kernels: {done0} of {n_target} trials finished, kept in "
+                  f"{url}; no trial of this call started, so the outputs in {out_dir}{os.sep} are unchanged; "
+                  "run the same command again to resume", file=sys.stderr)
+            raise
     t_compile = time.perf_counter() - t_compile
     bar = Progress(spec, n_target, done0, best_summary(study, spec), progress and done0 < n_target)
     release_connections(storage)
