@@ -36,7 +36,7 @@ def run(scenario: Any, **kwargs: Any) -> Any:
     return importlib.import_module(".runner", __name__).run(scenario, **kwargs)
 
 
-_LAZY = {"Scenario": "scenario", "ScenarioError": "scenario", "Trajectory": "integrate", "RunResult": "runner"}
+_LAZY = {"Scenario": "scenario", "ScenarioError": "scenario", "Trajectory": "trajectory", "RunResult": "runner"}
 
 
 def __getattr__(name: str) -> Any:

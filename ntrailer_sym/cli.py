@@ -428,7 +428,8 @@ def build_parser() -> argparse.ArgumentParser:
     scn = sub.add_parser("scenarios", help="show or copy the bundled scenario files",
                          description="Print the folder holding the bundled scenario files (inside the installed "
                                      "package or the source checkout) and list them: the paper's three scenarios, "
-                                     "Table 1 as printed, and the examples in sweeps/, tune/, moving/ and trains/. "
+                                     "Table 1 as printed, and the examples in maps/ (maps to import, with their "
+                                     "robots and start/target pairs), moving/, sweeps/, trains/ and tune/. "
                                      "--copy DIR copies them all into DIR, keeping those sub-folders so that the "
                                      "specs' relative paths still work, and refuses to overwrite a file.")
     scn.add_argument("--copy", metavar="DIR", help="copy the bundled scenario files into DIR")

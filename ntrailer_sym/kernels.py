@@ -6,8 +6,11 @@ when no folder is given:
 1. ``$NTRAILER_GENERATED_DIR``, if set;
 2. the committed modules shipped with the package: ``generated/`` in a source checkout,
    ``ntrailer_sym/generated/`` inside an installed wheel;
-3. the on-demand folder: ``$NTRAILER_GENERATED_DIR`` if set, else the per-user cache
-   (``platformdirs.user_cache_dir("ntrailer_sym")/generated``, e.g. ``~/.cache/ntrailer_sym/generated``).
+3. the per-user cache (``platformdirs.user_cache_dir("ntrailer_sym")/generated``, e.g.
+   ``~/.cache/ntrailer_sym/generated``), when ``$NTRAILER_GENERATED_DIR`` is not set.
+
+Modules generated on demand go to the on-demand folder: ``$NTRAILER_GENERATED_DIR`` if set, else
+the per-user cache.
 
 A module is used only if its header carries the current generator hash.  A variant with no
 current module is generated into the on-demand folder (seconds of SymPy), through a temporary

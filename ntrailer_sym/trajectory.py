@@ -109,6 +109,8 @@ class Trajectory:
         return replace(first, **cat, **timing, **fields)
 
     def save(self, path) -> None:  # noqa: ANN001
+        """The compressed npz ``ntrailer run`` writes as trajectory.npz: one key per array field
+        (t, x, lyapunov, lyapunov_dot, ...), the variant, outcome and counts, the events and routes."""
         v = self.variant
         columns = {name: getattr(self, name) for name in COLUMN_FIELDS.values() if getattr(self, name) is not None}
         np.savez_compressed(

@@ -90,6 +90,15 @@ def test_help_for_every_command():
         assert info.value.code == 0
 
 
+def test_scenarios_help_names_every_bundled_folder():
+    from ntrailer_sym import resources
+
+    parser = cli.build_parser()
+    text = " ".join(parser._subparsers._group_actions[0].choices["scenarios"].description.split())
+    folders = sorted(p.name for p in resources.scenarios_dir().iterdir() if p.is_dir() and p.name != "__pycache__")
+    assert folders and all(f"{name}/" in text for name in folders), (folders, text)
+
+
 def test_gen_writes_a_byte_identical_module(tmp_path, capsys):
     assert cli.main(["gen", "--n", "2", "--q", "1", "--m", "1", "--out", str(tmp_path / "a")]) == 0
     assert "wrote" in capsys.readouterr().out
