@@ -24,7 +24,8 @@ from pathlib import Path
 RUN_OUTPUT = re.compile(r"^(trajectory\.npz|summary\.json|[A-Za-z0-9_.-]+\.(png|svg|pdf|gif|mp4))$")
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Is process ``pid`` of this machine still running (signal 0 reaches it, or it is another user's)?"""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -43,7 +44,7 @@ def _remove_stale(out: Path) -> None:
         return
     for entry in entries:
         pid = entry.name.removeprefix(prefix)
-        if entry.name.startswith(prefix) and pid.isdigit() and not _pid_alive(int(pid)) and entry.is_dir():
+        if entry.name.startswith(prefix) and pid.isdigit() and not pid_alive(int(pid)) and entry.is_dir():
             shutil.rmtree(entry, ignore_errors=True)
 
 

@@ -27,6 +27,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from ..staging import pid_alive
 from .spec import TuneError
 
 STUDY_DB = "study.db"
@@ -255,16 +256,6 @@ def study_lock(url: str, out_dir: Path, study_name: str) -> FileLock | AdvisoryL
 
 
 # ============================================================================ trial bookkeeping
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def reclaim_dead_trials(study: Any, storage: Any, *, own: bool = False) -> int:
     """Fail (and re-enqueue, via the retry callback) RUNNING trials whose process is gone: by
     pid for this machine, by heartbeat age for others (Optuna's ``fail_stale_trials``, RDB
@@ -277,7 +268,7 @@ def reclaim_dead_trials(study: Any, storage: Any, *, own: bool = False) -> int:
     count = 0
     for trial_id, owner in _running_trial_owners(study, storage):
         host, _, pid = owner.rpartition(":")
-        if host != HOST or not pid.isdigit() or (_alive(int(pid)) and not (own and int(pid) == os.getpid())):
+        if host != HOST or not pid.isdigit() or (pid_alive(int(pid)) and not (own and int(pid) == os.getpid())):
             continue
         try:
             if storage.set_trial_state_values(trial_id, state=TrialState.FAIL):
