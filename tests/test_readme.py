@@ -4,7 +4,7 @@ The shell blocks are read out of README.md itself: `make` targets must be Makefi
 `ntrailer` command lines must parse, and the short ones are run as written (in a scratch folder
 holding a link to the bundled scenarios, so nothing is written into the checkout), the runs
 shortened with --t-final except the demo's own, whose printed line and files must be the ones the
-README shows.  The Python block runs when `Scenario.with_changes` exists.
+README shows.  The Python block runs as written and must print what its comments say.
 """
 
 from __future__ import annotations
