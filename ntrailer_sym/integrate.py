@@ -1,7 +1,7 @@
 """Guarded fixed-step Runge-Kutta integration of the closed loop.
 
 The method is data (a Butcher tableau); the loop itself is compiled into every generated
-module (see ``templates.RK_LOOP``) so that it and the kernels share numba's cache.
+module (``codegen/loop.py``, ``rk_loop``) so that it and the kernels share numba's cache.
 
 Why guarded: the closed loop is stiff near barriers (with Table 1 parameters the sigma1
 denominator reaches ~1e5 near v_max), and unguarded RK4 left the admissible domain at
