@@ -245,7 +245,7 @@ LoopCall = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
-    """Run a generated loop (``templates.rk_loop``) with a record buffer that grows with the run.
+    """Run a generated loop (``codegen.loop.rk_loop``) with a record buffer that grows with the run.
 
     ``loop(x, rec_t, rec_x, rec_s, counters)`` calls the module's ``integrate`` from state x. The
     buffer is not sized for t_final up front: the loop stops with status 4 when a chunk is full and

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
-# Mutation check (issue 12): three deliberate mistakes in the model must each fail at least one
+# Mutation check: three deliberate mistakes in the model must each fail at least one
 # default-suite test other than the golden regeneration diff.  Not part of the test suite:
 # run with `make mutation-check` (about 2-4 minutes per mutation on 2 cores: regeneration and
 # numba's first compile of the scratch copy's modules dominate).
 #
-#   a  kinematics sign:    sin(theta_{i-1} - theta_i) -> sin(theta_i - theta_{i-1})   (model.py)
-#   b  ellipse clamp:      side parameter clamp [-1/2, 1/2] -> [-1, 1]               (model.py)
+#   a  kinematics sign:    sin(theta_{i-1} - theta_i) -> sin(theta_i - theta_{i-1})   (symbolic/kinematics.py)
+#   b  ellipse clamp:      side parameter clamp [-1/2, 1/2] -> [-1, 1]               (symbolic/terms.py)
 #   c  barrier names:      hitch barrier names shifted by one                         (layout.py)
 #
 # Each mutation is applied to a scratch copy of the project; the kernels there are regenerated
@@ -24,8 +24,8 @@ GOLDEN="tests/test_codegen.py::test_regeneration_matches_committed_files"
 mutate() {  # mutate LETTER DIR: apply one mutation in DIR, exit 3 if its pattern is gone
     local dir=$2 file old new
     case $1 in
-        a) file=ntrailer_sym/model.py; old='sp.sin(thetas[i - 1] - thetas[i])'; new='sp.sin(thetas[i] - thetas[i - 1])' ;;
-        b) file=ntrailer_sym/model.py; old='clamp(raw, -HALF, HALF)'; new='clamp(raw, -1, 1)' ;;
+        a) file=ntrailer_sym/symbolic/kinematics.py; old='sp.sin(thetas[i - 1] - thetas[i])'; new='sp.sin(thetas[i] - thetas[i - 1])' ;;
+        b) file=ntrailer_sym/symbolic/terms.py; old='clamp(raw, -HALF, HALF)'; new='clamp(raw, -1, 1)' ;;
         c) file=ntrailer_sym/layout.py; old='        i = index - 1'; new='        i = index' ;;
         *) echo "unknown mutation $1" >&2; exit 2 ;;
     esac

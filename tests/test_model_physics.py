@@ -12,7 +12,7 @@ facts written here from ``shared/paper/errata.md`` in plain numpy, sharing no co
   computed here from the independent geometry (S1, S2, the hitch barriers, W and W* as the
   least elliptic value along the side, R and R* from ``geometry.segment_distance``, U and
   U* from the corners of eq 14), and the kernels' smallest-barrier index is the argmin;
-* the same for modules with moving obstacles (each obstacle where ``moving.displacement`` puts it)
+* the same for modules with moving obstacles (each obstacle where ``scenario.motion.displacement`` puts it)
   and several trains (each train's barriers, and every inter-train D_ij against shapely);
 * the guarded integrator's failure reports: a real run into an ellipse names the body, the
   obstacle and the side; "L increased" and "non-finite" are produced and reported.
@@ -311,7 +311,7 @@ def test_every_barrier_by_name_matches_independent_geometry(case):
 # ----------------------------------------------------------------------------- every kind of variant
 # The same two properties for modules with moving obstacles and with several trains: each train's
 # kinematics is eq (1) without slip, and every barrier by name is the independent geometry, with each
-# obstacle where ``moving.displacement`` puts it at time t, and each inter-train barrier D_ij half
+# obstacle where ``scenario.motion.displacement`` puts it at time t, and each inter-train barrier D_ij half
 # the squared distance of the two rectangles (shapely). Shapes shared with test_derivation.
 TIMED_VARIANTS = [Variant.single(1, 1, 1, timed=True), Variant((0, 1), 1, 1, timed=True)]
 
