@@ -64,6 +64,29 @@ def _no_interrupt() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+@contextlib.contextmanager
+def _interrupts_noted() -> Iterator[list[int]]:
+    """Ctrl-C raises KeyboardInterrupt as usual and is also noted, so that one swallowed on the
+    way (numba's compiler calls back into Python from C, where an exception is printed and
+    dropped) still keeps the folder from being committed. A Ctrl-C the process ignores (a
+    background job) stays ignored."""
+    seen: list[int] = []
+    if threading.current_thread() is not threading.main_thread() or \
+            signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, None):
+        yield seen
+        return
+
+    def note(signum: int, frame: object) -> None:
+        seen.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, note)
+    try:
+        yield seen
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def _swappable(folder: Path) -> bool:
     """Only a previous run's files in it, and not the working folder (renaming that would
     leave the user's shell in a deleted folder)."""
@@ -99,7 +122,7 @@ def commit(staged: Path, out: Path) -> None:
 @contextlib.contextmanager
 def staged_folder(out: Path) -> Iterator[Path]:
     """A fresh folder next to ``out`` to write into; renamed to ``out`` when the block ends
-    normally, removed when it raises (Ctrl-C included)."""
+    normally, removed when it raises or a Ctrl-C came during it (even one swallowed inside)."""
     out = Path(os.path.abspath(out))
     out.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale(out)
@@ -108,8 +131,11 @@ def staged_folder(out: Path) -> Iterator[Path]:
         shutil.rmtree(staged)
     staged.mkdir()
     try:
-        yield staged
-        commit(staged, out)
+        with _interrupts_noted() as interrupts:
+            yield staged
+            if interrupts:  # a Ctrl-C something swallowed: the files may be whole, the run was stopped
+                raise KeyboardInterrupt
+            commit(staged, out)
     finally:
         if staged.exists():
             shutil.rmtree(staged, ignore_errors=True)

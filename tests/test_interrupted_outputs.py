@@ -69,6 +69,26 @@ def test_commit_replaces_a_previous_run_whole_and_keeps_a_users_files(tmp_path, 
     assert _leftovers(tmp_path) == []
 
 
+@posix
+def test_a_ctrl_c_swallowed_inside_the_block_still_keeps_out_as_it_was(tmp_path):
+    # numba's compiler runs Python callbacks from C and drops an exception raised there (printed as
+    # "Exception ignored on calling ctypes callback function"): the run goes on to write every file
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        out = tmp_path / "out"
+        with pytest.raises(KeyboardInterrupt), staging.staged_folder(out) as staged:
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.5)  # the handler runs here
+            except KeyboardInterrupt:
+                pass  # swallowed, as inside the compiler's callback
+            (staged / "summary.json").write_text("complete-looking")
+        assert not out.exists() and _leftovers(tmp_path) == []
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_the_working_folder_is_never_renamed_and_stale_staging_is_removed(tmp_path, monkeypatch):
     work = tmp_path / "work"
     work.mkdir()
