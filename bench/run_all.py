@@ -839,7 +839,7 @@ def write_report(results: dict, path: Path) -> None:
                   "workers, parsing and checking each run's scenario, the clearance post-check and the CSV). "
                   f"Median of {sw['repeats']}, 1 and 2 workers interleaved.", ""]
         else:
-            L += [f"**ntrailer_sym/sweep.py was not used** ({sw.get('note') or 'not present'}): this is the "
+            L += [f"**ntrailer_sym.sweep was not used** ({sw.get('note') or 'not present'}): this is the "
                   f"throughput of {sw['runs']} independent guarded integrations of Scenario 1 (t_final = "
                   f"{sw['t_final']:g} s, a different delta1 in 25..40 / delta2 in 5..20 each) on a "
                   "`multiprocessing` pool of 1 and 2 workers, workers started and kernels loaded before timing. "
