@@ -31,7 +31,7 @@ class Event:
     record: int
     target: tuple[float, float]
     kind: str  # "reached" (within the switch radius), "replanned" (after a stall), "through" (a fresh
-    # plan after a carry-through leg) or "search" (a leg the lookahead search chose, ``lookahead``)
+    # plan after a carry-through leg) or "search" (a leg a rescue search chose: stage rollouts or tree)
     weight: float = 1.0  # the leg's obstacle weights (xi, xi*, varsigma, varsigma*) over the scenario's
 
 
