@@ -105,6 +105,11 @@ def _outcome(row: dict) -> str:
     return row["outcome"] + (", in the bay" if row["parked"]["inside"] else ", NOT in the bay")
 
 
+def escape_label(name: str, legs: int) -> str:
+    """The table's name of an escape run: ``scenario1 + escape (1 leg)``, ``... (21 legs)``."""
+    return f"{name} + escape ({legs} leg{'' if legs == 1 else 's'})"
+
+
 def table(rows: list[dict]) -> str:
     """Markdown table: one row per verified run (``verify``)."""
     head = ("scenario", "outcome", "time to converge (s)", "smallest true clearance", "largest L-dot deviation",
@@ -140,7 +145,7 @@ def run_one(path: Path, out: Path | None, *, plots_fmt: str | None, animate: boo
     row["total_time"] = time.perf_counter() - started  # compile/load, integration, planning, independent checks
     row["compile_time"] = result.summary.compile_time
     if escape:
-        row["scenario"] = f"{sc.name} + escape ({row['legs']} legs)"
+        row["scenario"] = escape_label(sc.name, row["legs"])
     if out is not None:
         target = out / sc.name / "escape" if escape else out / sc.name
         runner.write_outputs(result, target)

@@ -144,6 +144,11 @@ def test_reproduce_table_and_cli(tmp_path, short_scenario1, monkeypatch, capsys)
     assert (tmp_path / "out" / "scenario1" / "verification.json").exists()
 
 
+def test_escape_rows_count_their_legs_in_words():
+    assert reproduce.escape_label("scenario1", 1) == "scenario1 + escape (1 leg)"
+    assert reproduce.escape_label("scenario1", 21) == "scenario1 + escape (21 legs)"
+
+
 def test_figures_and_animation(tmp_path, short_scenario1, capsys):
     from PIL import Image
 
