@@ -22,14 +22,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .. import route
+from ..scenario.model import Segment
 from .drive import Drive, Point2, leg_bound
-from .legs import piece_length, plan_from
+from .legs import aim, clear_reach, piece_length, plan_from, skip_reached
+from .legs import towards as towards_point
 from .stage import Context, Stage, StageResult, unreachable_reason
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
-CHUNK = 2.5  # s simulated between checks of the moving train's distance
+CHUNK = 2.5  # s simulated at most between checks of the moving train's distance
+MIN_CHUNK = 0.25  # s simulated at least between them (a leg ends at most about v_max MIN_CHUNK late)
 CHUNK_STALL = 2.0  # s stopped within one piece that count as a stall (under CHUNK: stalls are seen)
 ONE_TRAIN = "one train: the route legs and the searches serve it"
 TRAINS_MOVING = ("several trains among moving obstacles: a leg after the first would restart the obstacles' "
@@ -52,32 +55,105 @@ def shortfall(scenario: Scenario, drive: Drive) -> tuple[bool, float]:
     return drive.outcome == "converged", -sum(math.dist(p, t.target) for p, t in zip(ends, trains))
 
 
+def others_outlines(scenario: Scenario, x: np.ndarray, k: int) -> tuple:
+    """The sides of every body's protective rectangle of every train but k in the joint state
+    ``x``, as segments (four per body): where the other trains stand, for planning train k's
+    route around them."""
+    offsets = scenario.state_offsets()
+    out = []
+    for j, train in enumerate(scenario.trains):
+        if j == k:
+            continue
+        corners = train.robot.rectangles(x[offsets[j]:offsets[j + 1]])  # (n+1, 4, 2)
+        for body in corners:
+            for a in range(4):
+                p, q = body[a], body[(a + 1) % 4]
+                out.append(Segment((float(p[0]), float(p[1])), (float(q[0]), float(q[1]))))
+    return tuple(out)
+
+
+def planning_scene(scenario: Scenario, x: np.ndarray, k: int) -> Scenario:
+    """Train k's one-train scene with every other train's bodies where they stand in ``x``
+    added as static segments: for the route planner and the sight checks only (the legs run
+    the joint kernels, whose inter-train barriers keep the trains apart wherever they move)."""
+    alone = scenario.train_scenario(k)
+    return replace(alone, lines=tuple(alone.lines) + others_outlines(scenario, x, k))
+
+
+def route_points(context: Context, drive: Drive, k: int, attempt: int) -> tuple[deque, Scenario]:
+    """Train k's sub-targets from where it stands: a route planned around the other trains
+    where they stand (``planning_scene``), else on the static map alone (the other trains may
+    block every route while they hold: the joint barriers then steer round them); and the
+    scene it was planned on (for the sight checks of the legs)."""
+    sc, esc = context.scenario, context.esc
+    train = sc.train_scenario(k)
+    here = positions(sc, drive.x)[k]
+    clock = time.perf_counter()
+    scene = planning_scene(sc, drive.x, k)
+    found = plan_from(scene, esc.margin, attempt, here)
+    if found is None:
+        scene = train
+        found = plan_from(train, esc.margin, attempt, here)
+    drive.planning += time.perf_counter() - clock
+    piece = piece_length(leg_bound(train), esc.switch_radius)
+    points = deque(route.subdivide(here, found.waypoints if found else (tuple(train.target),), piece))
+    drive.routes.append((drive.t, here, tuple(points)))
+    return points, scene
+
+
+def route_length(points: deque) -> float:
+    """Length of the route from its first point to its last."""
+    return sum(math.dist(a, b) for a, b in zip(list(points)[:-1], list(points)[1:]))
+
+
+def sub_target(scene: Scenario, x: np.ndarray, points: deque, esc, bound: float) -> tuple[Point2, float]:  # noqa: ANN001
+    """Where a moving train's intermediate leg towards ``points[0]`` aims and the distance at
+    which it ends: as the one-train legs do (``legs.aim``: ``lookahead`` beyond the corner, so
+    the train passes it at speed instead of slowing down to it, as it would if the corner
+    itself were its target: the controller's speed is about the distance to its target over
+    delta1), the reach shortened to the route still ahead of the corner (no aim past the
+    train's own target) and to what the segment from the tractor keeps clear of the obstacles
+    and the other trains where they stand (``legs.clear_reach`` on ``scene``)."""
+    corner = points[0]
+    ahead = replace(esc, lookahead=min(esc.lookahead, route_length(points)))
+    target, radius = aim(scene, x, corner, ahead, bound)
+    reach = radius - esc.switch_radius
+    if target == corner or reach <= 0:
+        return target, radius
+    u = ((target[0] - corner[0]) / reach, (target[1] - corner[1]) / reach)
+    clear = clear_reach(scene, (float(x[0]), float(x[1])), corner, u, reach)
+    if clear < esc.switch_radius:
+        return towards_point(x, corner, bound, esc.switch_radius)
+    return (corner[0] + clear * u[0], corner[1] + clear * u[1]), clear + esc.switch_radius
+
+
 def in_turn(context: Context, order: list[int]) -> Drive:
     """One run from the start with the trains going one after another in ``order``."""
     sc, esc = context.scenario, context.esc
     trains = [sc.train_scenario(k) for k in range(len(sc.trains))]
+    offsets = sc.state_offsets()
     drive = Drive(context.x0.copy())
     hold = positions(sc, drive.x)
     done: set[int] = set()
     for k in order:
         train = trains[k]
-        piece = piece_length(leg_bound(train), esc.switch_radius)
-        here = positions(sc, drive.x)[k]
-        clock = time.perf_counter()
-        found = plan_from(train, esc.margin, 0, here)
-        drive.planning += time.perf_counter() - clock
-        points = deque(route.subdivide(here, found.waypoints if found else (tuple(train.target),), piece))
-        drive.routes.append((drive.t, here, tuple(points)))
+        bound = leg_bound(train)
+        points, scene = route_points(context, drive, k, 0)
         drive.kind = f"turn of {train.name or f'train {k + 1}'}"
         replans = 0
         while points:
+            xk = drive.x[offsets[k]:offsets[k + 1]]
+            skip_reached(points, xk, esc.switch_radius)
             final = len(points) == 1
             target = [tuple(trains[j].target) if j in done else hold[j] for j in range(len(trains))]
             radius = [trains[j].target_radius if j in done else esc.switch_radius for j in range(len(trains))]
-            target[k] = points[0]
-            radius[k] = train.target_radius if final else esc.switch_radius
             last = final and k == order[-1]  # a train before the last goes on settling while the next one drives
-            leg = towards(drive, context, tuple(target), tuple(radius), k, None if last else esc.switch_radius)
+            if final:
+                target[k], radius[k], arrive = points[0], train.target_radius, None if last else esc.switch_radius
+            else:
+                target[k], arrive = sub_target(scene, xk, points, esc, bound)
+                radius[k] = esc.switch_radius
+            leg = towards(drive, context, tuple(target), tuple(radius), k, arrive)
             if leg is None:
                 return drive
             if leg.outcome == "converged" or (leg.outcome == "timeout" and not out_of_time(drive, context.options)):
@@ -88,12 +164,7 @@ def in_turn(context: Context, order: list[int]) -> Drive:
                 return drive
             replans += 1
             drive.replans += 1
-            here = positions(sc, drive.x)[k]
-            clock = time.perf_counter()
-            found = plan_from(train, esc.margin, replans, here)
-            drive.planning += time.perf_counter() - clock
-            points = deque(route.subdivide(here, found.waypoints if found else (tuple(train.target),), piece))
-            drive.routes.append((drive.t, here, tuple(points)))
+            points, scene = route_points(context, drive, k, replans)
             drive.kind = "replanned"
         done.add(k)
     return drive
@@ -103,16 +174,29 @@ def out_of_time(drive: Drive, options) -> bool:  # noqa: ANN001
     return drive.t >= options.t_final - 0.5 * options.dt
 
 
+def chunk_length(distance_to_go: float, v_max: float) -> float:
+    """Seconds to simulate before train k's distance is checked again: the time it needs at
+    least to come within ``arrive`` of its sub-target (|v| < v_max, the barrier S1), so a leg
+    ends at most about MIN_CHUNK v_max past that distance, between MIN_CHUNK and CHUNK."""
+    return min(CHUNK, max(MIN_CHUNK, distance_to_go / v_max))
+
+
 def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int, arrive: float | None):
     """One leg to the per-train ``target``; ``arrive``: end it (outcome timeout) as soon as
     train k's tractor is within that distance of its sub-target, moving or not. The joint
     kernels end a leg only with every train slow at its sub-target, so the leg is driven in
-    pieces of CHUNK seconds, each an ordinary run continuing from the state before (same target:
-    L goes on decreasing across the pieces), and train k's distance is checked between them."""
+    pieces (``chunk_length``), each an ordinary run continuing from the state before (same
+    target: L goes on decreasing across the pieces), and train k's distance is checked between
+    them."""
     sc, opts = context.scenario, context.options
+    v_max = sc.trains[k].limits.v_max
     first = True
     while True:
-        until = opts.t_final if arrive is None else min(opts.t_final, drive.t + CHUNK)
+        if arrive is None:
+            until = opts.t_final
+        else:
+            to_go = math.dist(positions(sc, drive.x)[k], target[k]) - arrive
+            until = min(opts.t_final, drive.t + chunk_length(to_go, v_max))
         piece = replace(opts, t_final=until, stall_time=min(context.esc.stall_time, CHUNK_STALL))
         leg = drive.leg(context.module, sc, context.params, piece, target, radius, True, focus=k)
         if leg is not None and not first:
