@@ -243,18 +243,19 @@ def _record_buffers(rows: int, nx: int, columns: int) -> tuple[np.ndarray, np.nd
 LoopCall = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray], None]
 
 
-def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int
+def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int, carry: np.ndarray | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Run a generated loop (``templates.rk_loop``) with a record buffer that grows with the run.
 
     ``loop(x, rec_t, rec_x, rec_s, counters)`` calls the module's ``integrate`` from state x. The
     buffer is not sized for t_final up front: the loop stops with status 4 when a chunk is full and
     is resumed from the recorded state (in the integrator's own coordinates), bit-identical to an
-    uninterrupted run. Returns the records, the counters and the wall time of the loop itself.
+    uninterrupted run. ``carry``: the counters to start with (a run resumed at a later time,
+    ``start_carry``). Returns the records, the counters and the wall time of the loop itself.
     """
     capacity = min(records_bound, FIRST_CHUNK_RECORDS)
     chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    counters = np.zeros(16)
+    counters = np.zeros(16) if carry is None else carry.copy()
     x = x0
     wall = 0.0
     while True:
@@ -274,6 +275,14 @@ def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int
     else:
         rec_t, rec_x, rec_s = (np.concatenate([c[i] for c in chunks]) for i in range(3))
     return rec_t, rec_x, rec_s, counters, wall
+
+
+def start_carry(start_time: float, dt: float, record_dt: float) -> np.ndarray:
+    """The counters of a run that starts at time ``start_time`` (the loop's resume carry, see
+    ``templates.rk_loop``: t, the step dt, the next record time, not slow), with no steps yet."""
+    carry = np.zeros(16)
+    carry[8], carry[9], carry[10], carry[11], carry[12] = 1.0, start_time, dt, start_time + record_dt, -1.0
+    return carry
 
 
 def failure_text(counters: np.ndarray, options: IntegrationOptions, barrier: Callable[[int], str]) -> str:
@@ -363,13 +372,18 @@ def compile_seconds_unreported(module: ModuleType) -> float:
 # ----------------------------------------------------------------------------- the run
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target, target_radius,  # noqa: ANN001
               options: IntegrationOptions = IntegrationOptions(), motion: np.ndarray | None = None,
-              arrive_without_stopping: bool = False, train_names: tuple[str, ...] = ()) -> Trajectory:
+              arrive_without_stopping: bool = False, train_names: tuple[str, ...] = (),
+              start_time: float = 0.0) -> Trajectory:
     """Run the guarded integrator of ``module`` from ``x0`` with parameter vector ``params``.
 
     One train: ``target`` is (x, y) and ``target_radius`` a number; several trains: one of each per
     train. ``motion``: the obstacles' motion vector, for a module with moving obstacles.
     ``arrive_without_stopping``: end as ``converged`` as soon as the tractor is within
     ``target_radius``, moving or not (one leg of a route, see ``escape``; one-train static only).
+    ``start_time``: the obstacles' clock at ``x0``, for a module with moving obstacles (a leg
+    that starts where an earlier one ended: the kernels see the obstacles at c + u (start_time
+    + tau)); the run lasts ``options.t_final`` from there and its records, t and t_end, count
+    tau from 0 as any run's do.
     """
     variant = module_variant(module)
     x0 = np.ascontiguousarray(x0, dtype=np.float64)
@@ -380,6 +394,10 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
         raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
     if variant.timed and motion is None:
         raise ValueError("a module with moving obstacles needs the motion vector")
+    start_time = float(start_time)
+    if start_time != 0.0 and not (variant.timed and math.isfinite(start_time) and start_time > 0.0):
+        raise ValueError(f"start_time {start_time!r}: a finite positive start time is for a module with moving "
+                         "obstacles (the others do not depend on time)")
     if arrive_without_stopping and (variant.timed or variant.several):
         raise ValueError("arrive_without_stopping is for one-train runs among static obstacles")
     check_record_bytes(options, variant)
@@ -413,11 +431,20 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
     compile_time = _first_call(module, entry, variant, zero_length)
 
     def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
-        run(x, *data, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
-            options.l_atol, *goals, v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x, rec_s,
-            counters, *tail)
+        run(x, *data, tab_a, tab_b, options.dt, start_time + options.t_final, options.dt_min, record_dt,
+            options.l_rtol, options.l_atol, *goals, v_tol, w_tol, options.stall_time, options.max_steps, rec_t, rec_x,
+            rec_s, counters, *tail)
 
-    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, columns, options.records_bound)
+    carry = start_carry(start_time, options.dt, record_dt) if start_time else None
+    rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, columns, options.records_bound, carry)
+    if start_time:  # a resumed loop records from its first step: the start's record first, times from x0
+        if counters[5] == 0.0:  # refused at its start: the loop wrote no time
+            counters[5] = start_time
+        first = list(module.evaluate(x0, start_time, *data))
+        first[variant.record_columns.index("h")] = options.dt
+        rec_t = np.concatenate([[0.0], rec_t - start_time])
+        rec_x = np.concatenate([x0[None], rec_x])
+        rec_s = np.concatenate([np.array(first, dtype=np.float64)[None], rec_s])
     if frame is not None:
         rec_x = frame.to_original(rec_x)  # records are shown in the original variables
     failure = failure_text(counters, options, lambda index: barrier_label(module, variant, index, train_names))
@@ -425,5 +452,5 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
         f"{name}[{a}]" for a, s in enumerate(variant.shapes) for name in layout.state_names(s.n))
     return Trajectory.from_records(variant, names, rec_t, rec_x, rec_s, outcome=OUTCOMES[int(counters[3])],
                                    steps_accepted=int(counters[0]), steps_rejected=int(counters[1]),
-                                   t_end=float(counters[5]), failure=failure, wall_time=wall,
+                                   t_end=float(counters[5]) - start_time, failure=failure, wall_time=wall,
                                    compile_time=compile_time)

@@ -153,7 +153,8 @@ class Drive:
             target: Any, radius: Any, final: bool, weight: float = 1.0, focus: int = 0) -> Trajectory | None:
         """Drive one leg towards ``target`` (None: no time or steps left, outcome timeout).
         Several trains: ``target`` and ``radius`` hold one per train, the events record train
-        ``focus``'s; moving obstacles: only the first leg (the obstacles' clock starts at 0)."""
+        ``focus``'s; moving obstacles: the leg starts at the run's time ``t`` (``integrate``'s
+        ``start_time``), so it sees every obstacle where it is then."""
         remaining = options.t_final - self.t
         budget = options.max_steps - self.accepted - self.rejected
         if self.pieces and (remaining <= 0.5 * options.dt or budget <= 0):
@@ -168,8 +169,6 @@ class Drive:
         else:
             self.events.append(Event(self.t, self.records, named, self.kind, weight))
         variant = scenario.variant
-        if variant.timed and self.pieces:  # the timed kernels start the obstacles' clock at 0
-            raise ValueError("a leg among moving obstacles can only be the first (the obstacles' clock starts at 0)")
         if variant.several:  # target, radius: one per train; ``focus``: the train the event names
             p = with_targets(scenario, params, target)
             goal = dict(target=list(target), target_radius=list(radius))
@@ -178,8 +177,9 @@ class Drive:
             goal = dict(target=target, target_radius=radius)
         if not (variant.several or variant.timed):
             goal["arrive_without_stopping"] = not final
-        leg = integrate(module, self.x, p, options=replace(options, t_final=remaining, max_steps=budget),
-                        motion=scenario.motion_vector() if variant.timed else None, **goal)
+        if variant.timed:  # the obstacles where they are at the leg's own time (the run's clock, not 0)
+            goal.update(motion=scenario.motion_vector(), start_time=self.t)
+        leg = integrate(module, self.x, p, options=replace(options, t_final=remaining, max_steps=budget), **goal)
         self.pieces.append(replace(leg, t=leg.t + self.t))
         self.records += len(leg.t)
         self.t += leg.t_end

@@ -35,8 +35,8 @@ CHUNK = 2.5  # s simulated at most between checks of the moving train's distance
 MIN_CHUNK = 0.25  # s simulated at least between them (a leg ends at most about v_max MIN_CHUNK late)
 CHUNK_STALL = 2.0  # s stopped within one piece that count as a stall (under CHUNK: stalls are seen)
 ONE_TRAIN = "one train: the route legs and the searches serve it"
-TRAINS_MOVING = ("several trains among moving obstacles: a leg after the first would restart the obstacles' "
-                 "clock at 0, so only the direct run is used")
+TRAINS_MOVING = ("several trains among moving obstacles: the trains' routes would be planned on a static map "
+                 "(the stage 'wait' serves these scenes)")
 
 
 def positions(scenario: Scenario, x: np.ndarray) -> list[Point2]:

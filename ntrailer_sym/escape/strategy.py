@@ -21,14 +21,16 @@ from .route_legs import RouteLegs
 from .stage import Context, Stage, static_one_train, unreachable_reason
 from .train_path import TrainAwarePath
 from .tree import Tree
+from .wait import WaitLegs
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
 
 # in order: the paper's run (every scene); the route's legs where it did not arrive (one train
-# among static obstacles) or the trains in turn (several among static obstacles); the rescue
-# searches where the legs stalled (one train among static obstacles) (docs/escape.md)
-STAGES: tuple[Stage, ...] = (DirectRun(), RouteLegs(), OrderedLegs(), Rollouts(), TrainAwarePath(), Tree())
+# among static obstacles) or the trains in turn (several among static obstacles); a hold that
+# lets moving obstacles pass (where obstacles move); the rescue searches where the legs stalled
+# (one train among static obstacles) (docs/escape.md)
+STAGES: tuple[Stage, ...] = (DirectRun(), RouteLegs(), OrderedLegs(), WaitLegs(), Rollouts(), TrainAwarePath(), Tree())
 SEARCHES = ("rollouts", "train-path", "tree")
 NO_PLAN_NOTE = "no route found by the planner at any margin: one direct leg"
 
