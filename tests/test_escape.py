@@ -401,15 +401,15 @@ def test_a_run_too_short_to_reach_the_target_skips_the_direct_run_and_the_search
 # ----------------------------------------------------------------------------- stages and their reasons
 def test_every_stage_says_where_it_applies():
     """The direct run applies to every scene; the one-train planned stages only to one train
-    among static obstacles, the trains in turn only to several among static obstacles, and
-    elsewhere they give the reason (a scene stand-in: ``applies`` reads only ``is_moving`` and
-    ``trains``)."""
+    among static obstacles, the trains in turn only to several among static obstacles, the
+    hold only where obstacles move, and elsewhere they give the reason (a scene stand-in:
+    ``applies`` reads only ``is_moving`` and ``trains``)."""
     from types import SimpleNamespace
 
     from ntrailer_sym.escape import stage, strategy
 
     names = [s.name for s in strategy.STAGES]
-    assert names == ["direct", "route-legs", "ordered-legs", "rollouts", "train-path", "tree"]
+    assert names == ["direct", "route-legs", "ordered-legs", "wait", "rollouts", "train-path", "tree"]
     assert all(isinstance(s, stage.Stage) for s in strategy.STAGES)
     sc = load(PROJECT_ROOT / "scenarios" / "scenario1.toml")
     moving = SimpleNamespace(is_moving=True, trains=())
@@ -419,6 +419,10 @@ def test_every_stage_says_where_it_applies():
         if s.name == "ordered-legs":
             assert "one train" in s.applies(sc) and "one train" in s.applies(moving)
             assert s.applies(two) is None and "moving obstacles" in s.applies(two_moving)
+            continue
+        if s.name == "wait":
+            assert s.applies(moving) is None and s.applies(two_moving) is None
+            assert "nothing to wait for" in s.applies(sc) and "nothing to wait for" in s.applies(two)
             continue
         assert s.applies(sc) is None
         if s.name == "direct":
