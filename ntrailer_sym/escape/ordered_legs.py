@@ -24,7 +24,7 @@ import numpy as np
 from .. import route
 from ..scenario.model import Segment
 from .drive import Drive, Point2, leg_bound
-from .legs import aim, clear_reach, piece_length, plan_from, skip_reached
+from .legs import aim, piece_length, plan_from, skip_reached
 from .legs import towards as towards_point
 from .stage import Context, Stage, StageResult, unreachable_reason
 
@@ -112,19 +112,24 @@ def sub_target(scene: Scenario, x: np.ndarray, points: deque, esc, bound: float)
     the train passes it at speed instead of slowing down to it, as it would if the corner
     itself were its target: the controller's speed is about the distance to its target over
     delta1), the reach shortened to the route still ahead of the corner (no aim past the
-    train's own target) and to what the segment from the tractor keeps clear of the obstacles
-    and the other trains where they stand (``legs.clear_reach`` on ``scene``)."""
+    train's own target) and halved until the segment from the tractor keeps the half width +
+    ``margin`` from the obstacles and the other trains where they stand (in a tight passage
+    an aim past the corner would pull the train off the route's middle: there the corner
+    itself is the sub-target)."""
     corner = points[0]
-    ahead = replace(esc, lookahead=min(esc.lookahead, route_length(points)))
-    target, radius = aim(scene, x, corner, ahead, bound)
+    p = (float(x[0]), float(x[1]))
+    target, radius = aim(scene, x, corner, replace(esc, lookahead=min(esc.lookahead, route_length(points))), bound)
     reach = radius - esc.switch_radius
     if target == corner or reach <= 0:
         return target, radius
     u = ((target[0] - corner[0]) / reach, (target[1] - corner[1]) / reach)
-    clear = clear_reach(scene, (float(x[0]), float(x[1])), corner, u, reach)
-    if clear < esc.switch_radius:
-        return towards_point(x, corner, bound, esc.switch_radius)
-    return (corner[0] + clear * u[0], corner[1] + clear * u[1]), clear + esc.switch_radius
+    room = scene.robot.half_width + esc.margin
+    while reach >= esc.switch_radius:
+        aimed = (corner[0] + reach * u[0], corner[1] + reach * u[1])
+        if route.segment_clear(scene, p, aimed, room):
+            return aimed, reach + esc.switch_radius
+        reach *= 0.5
+    return towards_point(x, corner, bound, esc.switch_radius)
 
 
 def in_turn(context: Context, order: list[int]) -> Drive:
@@ -150,17 +155,20 @@ def in_turn(context: Context, order: list[int]) -> Drive:
             last = final and k == order[-1]  # a train before the last goes on settling while the next one drives
             if final:
                 target[k], radius[k], arrive = points[0], train.target_radius, None if last else esc.switch_radius
+            elif replans:  # after a stall, as the one-train legs do: careful legs aimed at the corners themselves
+                target[k], arrive = towards_point(xk, points[0], bound, esc.switch_radius)
+                radius[k] = esc.switch_radius
             else:
                 target[k], arrive = sub_target(scene, xk, points, esc, bound)
                 radius[k] = esc.switch_radius
             leg = towards(drive, context, tuple(target), tuple(radius), k, arrive)
             if leg is None:
                 return drive
-            if leg.outcome == "converged" or (leg.outcome == "timeout" and not out_of_time(drive, context.options)):
+            if drive.outcome == "converged" or (drive.outcome == "timeout" and not out_of_time(drive, context.options)):
                 points.popleft()
                 drive.kind = "reached"
                 continue
-            if leg.outcome != "stalled" or replans >= esc.max_replans:
+            if drive.outcome != "stalled" or replans >= esc.max_replans:
                 return drive
             replans += 1
             drive.replans += 1
@@ -181,6 +189,19 @@ def chunk_length(distance_to_go: float, v_max: float) -> float:
     return min(CHUNK, max(MIN_CHUNK, distance_to_go / v_max))
 
 
+def still_for(scenario: Scenario, leg, options) -> float:  # noqa: ANN001
+    """Seconds at the end of ``leg`` (a Trajectory) during which every train was slow (|v|
+    and |omega| under the tolerances, as the kernels' stall rule has it)."""
+    ends = scenario.state_offsets()[1:]
+    slow = np.ones(len(leg.t), dtype=bool)
+    for e in ends:
+        slow &= (np.abs(leg.x[:, e - 2]) < options.v_tol) & (np.abs(leg.x[:, e - 1]) < options.w_tol)
+    if not slow[-1]:
+        return 0.0
+    moving = np.flatnonzero(~slow)
+    return float(leg.t[-1] - (leg.t[moving[-1] + 1] if len(moving) else leg.t[0]))
+
+
 def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int, arrive: float | None):
     """One leg to the per-train ``target``; ``arrive``: end it (outcome timeout) as soon as
     train k's tractor is within that distance of its sub-target, moving or not. The joint
@@ -190,6 +211,7 @@ def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int
     them."""
     sc, opts = context.scenario, context.options
     v_max = sc.trains[k].limits.v_max
+    stall = min(context.esc.stall_time, CHUNK_STALL)
     first = True
     while True:
         if arrive is None:
@@ -197,12 +219,15 @@ def towards(drive: Drive, context: Context, target: tuple, radius: tuple, k: int
         else:
             to_go = math.dist(positions(sc, drive.x)[k], target[k]) - arrive
             until = min(opts.t_final, drive.t + chunk_length(to_go, v_max))
-        piece = replace(opts, t_final=until, stall_time=min(context.esc.stall_time, CHUNK_STALL))
+        piece = replace(opts, t_final=until, stall_time=stall)
         leg = drive.leg(context.module, sc, context.params, piece, target, radius, True, focus=k)
         if leg is not None and not first:
             drive.merge_last()  # the same leg, continued
         first = False
         if leg is None or leg.outcome != "timeout" or arrive is None or out_of_time(drive, opts):
+            return leg
+        if still_for(sc, drive.pieces[-1], opts) >= stall:  # stopped across pieces shorter than ``stall``
+            drive.outcome = "stalled"
             return leg
         if math.dist(positions(sc, drive.x)[k], target[k]) <= arrive:
             return leg
