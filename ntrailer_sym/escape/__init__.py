@@ -4,7 +4,8 @@ the legs stall (docs/escape.md).
 
 Modules: ``options`` (the ``[escape]`` table; a leaf the scene loader imports), ``stage``
 (the stages' interface), ``strategy`` (``run``, the one entry point), one module per stage
-(``direct``, ``route_legs``, ``rollouts``, ``train_path``, ``tree``) and what they share
+(``direct``, ``route_legs``, ``ordered_legs``, ``wait``, ``rollouts``, ``train_path``, ``tree``)
+and what they share
 (``drive``: legs and runs; ``legs``: following a route; ``progress``: the train's distance
 to go; ``train_planner``: hybrid A* for the whole train; ``report``: summary.json).
 

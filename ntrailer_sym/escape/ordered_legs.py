@@ -1,14 +1,16 @@
 """Stage ``ordered-legs``: several trains among static obstacles, where the direct run did not
 bring every train to its target (typically two trains meeting head-on in a gap, each held by
 the other's inter-train barrier). The trains take turns: one follows its own route (planned
-on the static map for that train alone, ``route.plan`` on ``Scenario.train_scenario``) while
-every other train holds where it stands (a train still to go: its start, outside the shared
-passage; a train that has gone: its target); then the next one goes. Each order with a
-different train first is tried until one brings every train to its target.
+for that train around the other trains where they stand, ``planning_scene``) while every other
+train holds (a train still to go where it stands, a train that has gone at its target); then
+the next one goes. Each order with a different train first is tried until one brings every
+train to its target. The moving train's legs aim beyond their corners (``sub_target``), so it
+passes them at speed.
 
 Why it stays sound: every leg is one ordinary run of the joint controller with per-train
 sub-targets in the parameter vector (``drive.with_targets``), so every barrier, the
-inter-train ones included, holds throughout and L is non-increasing within each leg.
+inter-train ones included, holds throughout and L is non-increasing within each leg; the
+other trains' outlines only choose sub-targets.
 """
 
 from __future__ import annotations
