@@ -130,3 +130,18 @@ def test_the_wait_stage_says_why_it_did_nothing(small):
     short = runner.run(sc.with_changes({"integration.t_final": 3.0}), module=module)
     reason = {s["name"]: s for s in short.summary.escape["stages"]}["wait"]["reason"]
     assert "t_final" in reason  # too short to reach the target at v_max: no hold is tried
+
+
+def test_a_hold_lasts_its_whole_time_even_for_a_train_standing_on_its_spot(small):
+    """At the start the train stands still exactly where a hold's target is: the hold must
+    still last its time (not arrive at once), and the train not move."""
+    from ntrailer_sym.escape import drive as escape_drive
+    from ntrailer_sym.escape import wait
+
+    sc, module = small
+    d = escape_drive.Drive(sc.initial_state())
+    where, radius = wait.hold_goals(sc, d)
+    assert where == tuple(sc.start_position)
+    d.leg(module, sc, sc.params(), replace(sc.integration, t_final=3.0, stall_time=6.0), where, radius, True)
+    assert d.outcome == "timeout" and d.t == pytest.approx(3.0)
+    assert np.allclose(d.x[:2], sc.start_position, atol=1e-6) and np.all(d.pieces[0].min_barrier > 0.0)

@@ -29,13 +29,17 @@ STATIC = "no obstacle moves: there is nothing to wait for (the route legs and th
 WAITED_FOR = ("left-domain", "stalled")  # how a direct run ends when an obstacle sweeps across or stands in the way
 
 
+NEVER_ARRIVED = -1.0  # an arrival radius no distance is within: a hold lasts its whole time
+
+
 def hold_goals(scenario: Scenario, drive: Drive) -> tuple:
-    """Every train's target where its tractor stands now and radius 0 (never arrived: the
-    hold lasts its whole time), as ``Drive.leg`` takes them."""
+    """Every train's target where its tractor stands now, with the radius NEVER_ARRIVED (a
+    train standing still on its own target, as at the start, would otherwise have arrived at
+    once), as ``Drive.leg`` takes them."""
     here = positions(scenario, drive.x)
     if not scenario.variant.several:
-        return here[0], 0.0
-    return tuple(here), (0.0,) * len(here)
+        return here[0], NEVER_ARRIVED
+    return tuple(here), (NEVER_ARRIVED,) * len(here)
 
 
 def starts(t_end: float) -> list[float]:
