@@ -2,8 +2,9 @@
 strategy on (a) two 4-trailer trains swapping sides through a gap in a wall and (b) one train
 with an obstacle crossing its route at up to v_max (docs/escape.md).
 
-``python bench/escape_scenes_bench.py [swap|crossing|all] [--limit N] [--escape-only] [--reverse]`` prints one line per
-layout (pure / escape outcome, both verified by ``verify.verify``) and the success rates.
+``python bench/escape_scenes_bench.py [swap|swap-random|crossing|all] [--limit N] [--escape-only] [--reverse]`` prints
+one line per layout (pure / escape outcome, both verified by ``verify.verify``) and the success rates.
+``swap-random``: layouts off the ``swap`` grid (narrower and wider gaps, other heights and headings).
 Success: every train arrived and ``verify`` finds no collision (at the records and between them).
 """
 
@@ -17,6 +18,8 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
 
 from ntrailer_sym import runner, scenario, verify  # noqa: E402
 
@@ -38,6 +41,27 @@ def swap_layouts() -> list[tuple[str, scenario.Scenario]]:
                    "trains[1].start.position": [25.0, yb], "trains[1].target.position": [-45.0, yb],
                    "trains[1].start.angles_deg": [180.0 + hb] * 5}
         out.append((f"gap y={yg:+g} A y={ya:+g} {ha:+g}deg B y={yb:+g} {hb:+g}deg", base.with_changes(changes)))
+    return out
+
+
+def swap_random_layouts(seed: int = 7, count: int = 8) -> list[tuple[str, scenario.Scenario]]:
+    """Swap layouts off the grid: a gap 12, 14 or 20 wide at a random height in [-20, 20], start
+    heights in [-15, 15], each train's target at the other's start height, headings in [-30, 30]."""
+    base = scenario.load(ROOT / "scenarios" / "trains" / "swap.toml")
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        gap = float(rng.choice([12.0, 14.0, 20.0]))
+        yg = round(float(rng.uniform(-20, 20)), 1)
+        ya, yb = (round(float(rng.uniform(-15, 15)), 1) for _ in range(2))
+        ha, hb = (round(float(rng.uniform(-30, 30)), 1) for _ in range(2))
+        changes = {"lines[0].to": [0.0, yg - gap / 2], "lines[1].from": [0.0, yg + gap / 2],
+                   "trains[0].start.position": [-25.0, ya], "trains[0].target.position": [45.0, yb],
+                   "trains[0].start.angles_deg": [ha] * 5,
+                   "trains[1].start.position": [25.0, yb], "trains[1].target.position": [-45.0, ya],
+                   "trains[1].start.angles_deg": [180.0 + hb] * 5}
+        out.append((f"gap {gap:g} at y={yg:+g} A y={ya:+g} {ha:+g}deg B y={yb:+g} {hb:+g}deg",
+                    base.with_changes(changes)))
     return out
 
 
@@ -66,14 +90,14 @@ def success(sc: scenario.Scenario, result: runner.RunResult) -> tuple[bool, bool
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("family", nargs="?", default="swap", choices=("swap", "crossing", "all"))
+    ap.add_argument("family", nargs="?", default="swap", choices=("swap", "swap-random", "crossing", "all"))
     ap.add_argument("--limit", type=int, default=0)
     ap.add_argument("--escape-only", action="store_true")
     ap.add_argument("--reverse", action="store_true", help="last layout first (a second process from the other end)")
     args = ap.parse_args()
     families = ("swap", "crossing") if args.family == "all" else (args.family,)
     for fam in families:
-        layouts = swap_layouts() if fam == "swap" else crossing_layouts()
+        layouts = {"swap": swap_layouts, "swap-random": swap_random_layouts, "crossing": crossing_layouts}[fam]()
         if args.reverse:
             layouts = layouts[::-1]
         if args.limit:
