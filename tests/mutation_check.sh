@@ -4,14 +4,14 @@
 # run with `make mutation-check` (about 2-4 minutes per mutation on 2 cores: regeneration and
 # numba's first compile of the scratch copy's modules dominate).
 #
-#   a  kinematics sign:    sin(theta_{i-1} - theta_i) -> sin(theta_i - theta_{i-1})   (model.py)
-#   b  ellipse clamp:      side parameter clamp [-1/2, 1/2] -> [-1, 1]               (model.py)
+#   a  kinematics sign:    sin(theta_{i-1} - theta_i) -> sin(theta_i - theta_{i-1})   (symbolic/kinematics.py)
+#   b  ellipse clamp:      side parameter clamp [-1/2, 1/2] -> [-1, 1]               (symbolic/terms.py)
 #   c  barrier names:      hitch barrier names shifted by one                         (layout.py)
 #
 # Each mutation is applied to a scratch copy of the project; the kernels there are regenerated
 # (which also rewrites generated/ and so the golden files: the golden test alone cannot catch it),
-# then the test files below run with the golden test deselected.  The script fails if a mutation
-# is not applied (the pattern no longer exists) or if no test fails.
+# then the test files below run with the golden test deselected, up to the first failure (-x).  The
+# script fails if a mutation is not applied (the pattern no longer exists) or if no test fails.
 #
 # Usage: tests/mutation_check.sh [a|b|c ...]      (default: all three)
 #        PYTHON=/path/to/python tests/mutation_check.sh
@@ -24,8 +24,8 @@ GOLDEN="tests/test_codegen.py::test_regeneration_matches_committed_files"
 mutate() {  # mutate LETTER DIR: apply one mutation in DIR, exit 3 if its pattern is gone
     local dir=$2 file old new
     case $1 in
-        a) file=ntrailer_sym/model.py; old='sp.sin(thetas[i - 1] - thetas[i])'; new='sp.sin(thetas[i] - thetas[i - 1])' ;;
-        b) file=ntrailer_sym/model.py; old='clamp(raw, -HALF, HALF)'; new='clamp(raw, -1, 1)' ;;
+        a) file=ntrailer_sym/symbolic/kinematics.py; old='sp.sin(thetas[i - 1] - thetas[i])'; new='sp.sin(thetas[i] - thetas[i - 1])' ;;
+        b) file=ntrailer_sym/symbolic/terms.py; old='clamp(raw, -HALF, HALF)'; new='clamp(raw, -1, 1)' ;;
         c) file=ntrailer_sym/layout.py; old='        i = index - 1'; new='        i = index' ;;
         *) echo "unknown mutation $1" >&2; exit 2 ;;
     esac
@@ -50,8 +50,8 @@ for letter in "${@:-a b c}"; do
     mutate "$m" "$scratch" || exit 3
     (cd "$scratch" && env -u NTRAILER_GENERATED_DIR PYTHONPATH="$scratch" "$PYTHON" -m ntrailer_sym.regenerate >/dev/null)
     log="$scratch/pytest.log"
-    echo "  running: (cd $scratch && PYTHONPATH=. $PYTHON -m pytest -q -p no:cacheprovider --deselect $GOLDEN ${TESTS[*]})"
-    if (cd "$scratch" && PYTHONPATH="$scratch" "$PYTHON" -m pytest -q -p no:cacheprovider -rf \
+    echo "  running: (cd $scratch && PYTHONPATH=. $PYTHON -m pytest -q -x -p no:cacheprovider --deselect $GOLDEN ${TESTS[*]})"
+    if (cd "$scratch" && PYTHONPATH="$scratch" "$PYTHON" -m pytest -q -x -p no:cacheprovider -rf \
             --deselect "$GOLDEN" "${TESTS[@]}" >"$log" 2>&1); then
         echo "  NOT CAUGHT: every test passed with mutation $m (log: $log)"
         status=1

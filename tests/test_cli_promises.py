@@ -1,8 +1,8 @@
 """What the README promises about `ntrailer run` / `ntrailer check` and the kernel loader.
 
 Every `ntrailer` call here is a separate process (`python -m ntrailer_sym.cli`), as a user runs
-it; they share one temporary kernel folder (NTRAILER_GENERATED_DIR), so only the first run
-generates and compiles the tiny shape.
+it; the first run goes into an empty kernel folder (generation on demand), the others share
+the session's kernel folder (conftest ``cli_kernel_dir``), where the tiny shape is compiled once.
 """
 
 from __future__ import annotations
@@ -40,6 +40,10 @@ def gen_dir(cli_kernel_dir) -> Path:
     return cli_kernel_dir
 
 
+# the tests of the first run share one worker (pytest-xdist --dist loadgroup): one run into an empty folder
+FIRST_RUN = pytest.mark.xdist_group("cli-first-run")
+
+
 @pytest.fixture(scope="module")
 def first_run(cli_first_run):
     """The first `ntrailer run` into an empty kernel folder (conftest): kernels generated on demand."""
@@ -47,10 +51,11 @@ def first_run(cli_first_run):
 
 
 # ----------------------------------------------------------------------------- ntrailer run
-def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(first_run, gen_dir):
-    proc, out = first_run
+@FIRST_RUN
+def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(cli_first_run):
+    proc, out, empty_dir = cli_first_run
     assert proc.returncode == 0, proc.stderr
-    assert (gen_dir / f"{codegen.module_name(Variant.single(1, 1, 1))}.py").exists()
+    assert (empty_dir / f"{codegen.module_name(Variant.single(1, 1, 1))}.py").exists()
     assert re.search(r"^ntrailer: generating kernels for n=1, q=1, m=1, mdt=exact "
                      r"\(first use of this shape on this machine\) -> ", proc.stderr, re.M)
     assert "generating" not in proc.stdout
@@ -62,7 +67,7 @@ def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(firs
     assert float(re.search(r"at t=(\S+) s", lines[0]).group(1)) == pytest.approx(summary["time"], abs=0.005)
 
 
-def test_run_options_strict_verbose_t_final_dt_plot_format_animate(first_run, gen_dir, tmp_path):
+def test_run_options_strict_verbose_t_final_dt_plot_format_animate(gen_dir, tmp_path):
     out = tmp_path / "out"
     proc = ntrailer("run", str(TINY), "--out", str(out), "--t-final", "0.3", "--dt", "0.01", "--strict", "-v",
                     "--plot", "--format", "svg", "--animate", gen_dir=gen_dir)
@@ -96,7 +101,7 @@ def test_run_options_strict_verbose_t_final_dt_plot_format_animate(first_run, ge
     assert np.allclose(np.diff(traj.t), 0.01 * rec)
 
 
-def test_strict_exits_0_when_converged(first_run, gen_dir, tmp_path):
+def test_strict_exits_0_when_converged(gen_dir, tmp_path):
     proc = ntrailer("run", str(TINY), "--out", str(tmp_path / "o"), "--strict", gen_dir=gen_dir)
     assert proc.returncode == 0 and proc.stdout.startswith("sweep_tiny: converged"), (proc.stdout, proc.stderr)
 
@@ -185,6 +190,7 @@ def test_start_omega_at_or_beyond_omega_max_is_refused(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- the L-dot tolerance
+@FIRST_RUN
 def test_ldot_tolerance_is_the_documented_one(first_run):
     """README: L-dot must match -delta1 v^2 - delta2 omega^2 to within 1e-9 max(1, |target|), in
     `ntrailer check` and in run summaries alike (relative for |target| >= 1, absolute below)."""

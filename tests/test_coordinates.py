@@ -6,8 +6,9 @@ z = (x0 - tau1, y0 - tau2, theta0..thetan, u, r), v = v_max tanh u, omega = omeg
 * the rewriting is exact (SymPy): the sech^2 barrier forms equal (bound^2 - v^2)/2, and
   d/dt L(z(t)) = grad_x L . x' under the transformed closed loop;
 * the generated ``*_accurate`` kernels agree with SymPy's own derivation in z (lambdified,
-  independent of the generated code) and with the direct kernels at the same state where both
-  are accurate (L, barriers, gradient by the chain rule, x' mapped back);
+  independent of the generated code; with obstacles under -m slow) and with the direct kernels at
+  the same state where both are accurate (L, barriers, gradient by the chain rule, x' mapped back),
+  beside obstacles too;
 * deep in the speed gap (S1 ~ 1e-21, where v rounds to v_max) they still agree with SymPy
   evaluated at 50 digits, while the direct kernels cannot represent the state;
 * integration in both coordinates gives the same trajectory, reported in the original variables.
@@ -78,8 +79,31 @@ def test_lyapunov_derivative_carries_over_exactly(symbolic_system):
 
 
 # ----------------------------------------------------------------------------- kernels vs SymPy
-@pytest.mark.parametrize("shape_mdt", [(0, 1, 1, "exact"), pytest.param((1, 2, 1, "exact"), marks=pytest.mark.slow)],
-                         ids=lambda s: "n{}_q{}_m{}".format(*s))
+def assert_accurate_matches_direct(module, frame: integrate.AccurateFrame, x: np.ndarray, z: np.ndarray,
+                                   p: np.ndarray) -> None:
+    """The same point in the paper's variables: equal L and barriers; chain rule for the gradient,
+    x' mapped back for the rhs (both kernels are accurate at |v| <= 0.95 v_max)."""
+    dv_du, dw_dr = frame.bounds[0] / np.cosh(z[-2]) ** 2, frame.bounds[1] / np.cosh(z[-1]) ** 2
+    assert module.lyapunov_accurate(z, p) == pytest.approx(module.lyapunov(x, p), rel=1e-12)
+    assert np.allclose(module.barriers_accurate(z, p), module.barriers(x, p), rtol=1e-12, atol=0)
+    grad_x = module.gradient(x, p)
+    chain = np.concatenate([grad_x[:-2], grad_x[-2:] * [dv_du, dw_dr]])
+    assert _close(module.gradient_accurate(z, p), chain, 1e-12)
+    dz = module.rhs_accurate(z, p)
+    assert _close(np.concatenate([dz[:-2], dz[-2:] * [dv_du, dw_dr]]), module.rhs(x, p), 1e-12)
+    ev_z, ev_x = module.evaluate_accurate(z, p), module.evaluate(x, p)
+    assert ev_z[1] == pytest.approx(ev_x[1], rel=1e-9, abs=1e-9)  # L-dot
+    assert ev_z[2:4] == pytest.approx(ev_x[2:4], rel=1e-12)  # sigma1, sigma2 are v', omega' in both
+
+
+# SymPy's derivation in z: n = 1 without obstacles by default (the speed and origin change touch only
+# the state, and the obstacle terms are the direct kernels', checked against SymPy in test_derivation
+# and against the direct kernels below); with obstacles under -m slow (~40 s of SymPy each).
+@pytest.mark.parametrize("shape_mdt", [  # on the worker of the deep-gap test / test_derivation's shape
+    pytest.param((1, 0, 0, "exact"), marks=pytest.mark.xdist_group("sympy-n1_q0_m0_exact")),
+    pytest.param((0, 1, 1, "exact"), marks=[pytest.mark.slow, pytest.mark.xdist_group("sympy-n0_q1_m1_exact")]),
+    pytest.param((1, 2, 1, "exact"), marks=[pytest.mark.slow, pytest.mark.xdist_group("sympy-n1_q2_m1_exact")])],
+    ids=lambda s: "n{}_q{}_m{}".format(*s))
 def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_dir, symbolic_system):
     n, q, m, mdt = shape_mdt
     shape = layout.Shape(n, q, m)
@@ -99,21 +123,22 @@ def test_accurate_kernels_match_sympy_and_the_direct_kernels(shape_mdt, kernel_d
         assert module.lyapunov_accurate(z, p) == pytest.approx(L_sym, rel=REL)
         assert _close(module.gradient_accurate(z, p), grad_sym, REL)
         assert _close(module.rhs_accurate(z, p), rhs_sym, REL)
-        # the same point in the paper's variables: equal L and barriers; chain rule for the gradient,
-        # x' mapped back for the rhs (both kernels are accurate at |v| <= 0.95 v_max)
-        dv_du, dw_dr = frame.bounds[0] / np.cosh(z[-2]) ** 2, frame.bounds[1] / np.cosh(z[-1]) ** 2
-        assert module.lyapunov_accurate(z, p) == pytest.approx(module.lyapunov(x, p), rel=1e-12)
-        assert np.allclose(module.barriers_accurate(z, p), module.barriers(x, p), rtol=1e-12, atol=0)
-        grad_x = module.gradient(x, p)
-        chain = np.concatenate([grad_x[:-2], grad_x[-2:] * [dv_du, dw_dr]])
-        assert _close(module.gradient_accurate(z, p), chain, 1e-12)
-        dz = module.rhs_accurate(z, p)
-        assert _close(np.concatenate([dz[:-2], dz[-2:] * [dv_du, dw_dr]]), module.rhs(x, p), 1e-12)
-        ev_z, ev_x = module.evaluate_accurate(z, p), module.evaluate(x, p)
-        assert ev_z[1] == pytest.approx(ev_x[1], rel=1e-9, abs=1e-9)  # L-dot
-        assert ev_z[2:4] == pytest.approx(ev_x[2:4], rel=1e-12)  # sigma1, sigma2 are v', omega' in both
+        assert_accurate_matches_direct(module, frame, x, z, p)
 
 
+def test_accurate_kernels_match_the_direct_kernels_beside_obstacles(kernel_dir):
+    """An ellipse and a segment (n = 0, q = m = 1): the accurate kernels at z(x) are the direct ones at x."""
+    shape = layout.Shape(0, 1, 1)
+    module = kernels.load(0, 1, 1, "exact", directory=kernel_dir, quiet=True)
+    rng = np.random.default_rng(7)
+    for _ in range(8):
+        p = check.random_params(shape, rng)
+        x = _admissible(module, shape, p, rng)
+        frame = integrate.AccurateFrame.of(module, p)
+        assert_accurate_matches_direct(module, frame, x, frame.to_internal(x), p)
+
+
+@pytest.mark.xdist_group("sympy-n1_q0_m0_exact")
 def test_accurate_kernels_deep_in_the_speed_gap(kernel_dir, symbolic_system):
     """u = 25, r = 15: S1 ~ 1e-20, S2 ~ 7e-13. Reference: SymPy in z at 50 digits (no clamps for n=1, q=m=0)."""
     n, q, m = 1, 0, 0

@@ -24,14 +24,26 @@ import sympy as sp
 from ntrailer_sym import check, kernels, layout, symbolic
 from ntrailer_sym.variant import Variant
 
+
 # (n, q, m, mdt): every n in 0..3, both ellipse modes for the smallest shape, and shapes with no
 # ellipses or no segments; two obstacles of a kind where q or m is 2 (the obstacle loops are runtime
 # loops, so larger counts run the same code). (0, 1, 1) and (1, 2, 1) are shared with
 # test_coordinates (session fixtures: one SymPy derivation and one compiled module per shape).
-# The paper ellipse mode runs by default with (1, 2, 0); with the smallest shape under -m slow.
-SHAPES = [(0, 1, 1, "exact"), pytest.param((0, 1, 1, "paper"), marks=pytest.mark.slow), (1, 2, 1, "exact"),
-          (2, 1, 1, "exact"), pytest.param((3, 1, 1, "exact"), marks=pytest.mark.slow),  # n=2 covers the chain
-          (1, 0, 2, "exact"), (1, 2, 0, "paper")]
+# The default suite keeps four small shapes that between them have n = 0, 1 and the chain (n = 2),
+# an exact ellipse beside a segment, two segments and two ellipses in the paper mode; -m slow adds
+# n = 3, an ellipse beside a segment for n = 1 and 2 (two exact ellipses for n = 1), two segments
+# for n = 1 and the paper mode of the smallest shape: per-obstacle and per-body code that the
+# default shapes run already. SymPy's exact gradient grows with bodies x obstacles (~30 s of a core
+# for n = 1 with three obstacles, more with segments).
+# Each shape's tests share one xdist worker (--dist loadgroup), so it is derived and compiled once.
+def _shape(n: int, q: int, m: int, mdt: str, *marks):  # noqa: ANN202
+    return pytest.param((n, q, m, mdt), marks=[pytest.mark.xdist_group(f"sympy-n{n}_q{q}_m{m}_{mdt}"), *marks])
+
+
+SHAPES = [_shape(0, 1, 1, "exact"), _shape(2, 1, 0, "exact"), _shape(0, 0, 2, "exact"), _shape(1, 2, 0, "paper"),
+          _shape(0, 1, 1, "paper", pytest.mark.slow), _shape(1, 2, 1, "exact", pytest.mark.slow),
+          _shape(2, 1, 1, "exact", pytest.mark.slow), _shape(3, 1, 1, "exact", pytest.mark.slow),
+          _shape(1, 0, 2, "exact", pytest.mark.slow)]
 STATES = 6
 MIN_BARRIER = 1e-2  # admissible, and not so close to the boundary that L-dot is ill-conditioned
 REL_SYMPY = 1e-9

@@ -1,8 +1,8 @@
 """Sweeps: spec parsing, parallel runs, resume, error rows, summary, Dask executor.
 
 Uses the tiny 1-trailer scenario tests/data/sweep_tiny.toml (q = 1, m = 1, short horizon),
-with kernels generated into a temporary folder (NTRAILER_GENERATED_DIR, which worker
-processes inherit).
+with kernels from the session's kernel folder (conftest ``kernel_dir``; NTRAILER_GENERATED_DIR,
+which worker processes inherit).
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module", autouse=True)
-def generated_dir(tmp_path_factory):
-    """Kernels for the tiny shapes go to a temporary folder for this module."""
-    path = tmp_path_factory.mktemp("generated")
+def generated_dir(kernel_dir):
+    """Kernels for the tiny shapes: the session's kernel folder (conftest), compiled there once."""
+    path = kernel_dir
     old = os.environ.get("NTRAILER_GENERATED_DIR")
     os.environ["NTRAILER_GENERATED_DIR"] = str(path)
     yield path

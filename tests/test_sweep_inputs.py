@@ -17,7 +17,6 @@ import os
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 import tomllib
 import tracemalloc
@@ -40,11 +39,11 @@ TOO_LONG = "9" * 5000  # more digits than Python converts by default (4,300)
 
 
 def shared_kernel_dir() -> Path:
-    """Kernels for the tiny test shape, generated and compiled once per machine and generator
-    version (outside the repository's generated/), shared by the subprocess sweep tests."""
-    from ntrailer_sym import codegen
+    """Kernels for the tiny test shape: the user cache's on-demand folder, where every test file
+    loads it (conftest ``kernel_dir``), so it is generated and compiled once per machine."""
+    from ntrailer_sym import resources
 
-    return Path(tempfile.gettempdir()) / f"ntrailer-test-kernels-{codegen.generator_hash()[:12]}"
+    return resources.user_cache_dir()
 
 
 def warm_kernels(tmp: Path) -> dict:

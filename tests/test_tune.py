@@ -1,8 +1,8 @@
 """ntrailer tune: specs, the objective, the TOML writer, studies against brute force, resume
 after kill -9, two processes on one SQLite study, Optuna compatibility of the storage.
 
-Uses the tiny 1-trailer scenario tests/data/sweep_tiny.toml, with kernels generated into a
-temporary folder (NTRAILER_GENERATED_DIR, inherited by subprocesses).
+Uses the tiny 1-trailer scenario tests/data/sweep_tiny.toml, with kernels from the session's kernel
+folder (conftest ``kernel_dir``; NTRAILER_GENERATED_DIR, inherited by subprocesses).
 """
 
 from __future__ import annotations
@@ -42,8 +42,8 @@ FIELD = "ellipses[0].centre[1]"
 
 
 @pytest.fixture(scope="module", autouse=True)
-def generated_dir(tmp_path_factory):
-    path = tmp_path_factory.mktemp("generated")
+def generated_dir(kernel_dir):
+    path = kernel_dir  # the session's kernel folder (conftest): the tiny shape is compiled there once
     old = os.environ.get("NTRAILER_GENERATED_DIR")
     os.environ["NTRAILER_GENERATED_DIR"] = str(path)
     yield path
