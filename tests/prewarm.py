@@ -92,11 +92,16 @@ def warm(job: tuple[object, tuple[str, ...]]) -> None:
 def main(argv: list[str]) -> int:
     first, step = (int(a) for a in argv[1:3]) if len(argv) >= 3 else (0, 1)
     start = time.perf_counter()
+    failed = 0
     for job in JOBS[first::step]:
-        warm(job)
+        try:
+            warm(job)
+        except Exception as err:  # noqa: BLE001 - the test that loads this module reports it properly
+            failed += 1
+            print(f"prewarm: {job[0]}: {type(err).__name__}: {err}", file=sys.stderr)
     print(f"prewarm {first}/{step}: {len(JOBS[first::step])} modules in {time.perf_counter() - start:.0f} s",
           file=sys.stderr)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
