@@ -10,8 +10,8 @@
 #
 # Each mutation is applied to a scratch copy of the project; the kernels there are regenerated
 # (which also rewrites generated/ and so the golden files: the golden test alone cannot catch it),
-# then the test files below run with the golden test deselected.  The script fails if a mutation
-# is not applied (the pattern no longer exists) or if no test fails.
+# then the test files below run with the golden test deselected, up to the first failure (-x).  The
+# script fails if a mutation is not applied (the pattern no longer exists) or if no test fails.
 #
 # Usage: tests/mutation_check.sh [a|b|c ...]      (default: all three)
 #        PYTHON=/path/to/python tests/mutation_check.sh
@@ -50,8 +50,8 @@ for letter in "${@:-a b c}"; do
     mutate "$m" "$scratch" || exit 3
     (cd "$scratch" && env -u NTRAILER_GENERATED_DIR PYTHONPATH="$scratch" "$PYTHON" -m ntrailer_sym.regenerate >/dev/null)
     log="$scratch/pytest.log"
-    echo "  running: (cd $scratch && PYTHONPATH=. $PYTHON -m pytest -q -p no:cacheprovider --deselect $GOLDEN ${TESTS[*]})"
-    if (cd "$scratch" && PYTHONPATH="$scratch" "$PYTHON" -m pytest -q -p no:cacheprovider -rf \
+    echo "  running: (cd $scratch && PYTHONPATH=. $PYTHON -m pytest -q -x -p no:cacheprovider --deselect $GOLDEN ${TESTS[*]})"
+    if (cd "$scratch" && PYTHONPATH="$scratch" "$PYTHON" -m pytest -q -x -p no:cacheprovider -rf \
             --deselect "$GOLDEN" "${TESTS[@]}" >"$log" 2>&1); then
         echo "  NOT CAUGHT: every test passed with mutation $m (log: $log)"
         status=1
