@@ -35,7 +35,7 @@ from .trajectory import Event, Trajectory
 from .variant import Variant
 
 __all__ = ["AccurateFrame", "ButcherTableau", "Event", "IntegrationOptions", "OptionError", "Trajectory",
-           "compile_seconds_unreported", "integrate", "module_variant"]
+           "compile_seconds_unreported", "first_call", "integrate", "loop_trajectory", "module_variant"]
 
 OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
 FAILURE_KINDS = ("barrier not positive", "non-finite value", "L increased beyond round-off")
@@ -338,7 +338,7 @@ def _compile_notice(variant: Variant) -> str:
             f" (first use of this shape on this machine, ~{about} s; numba caches the result)")
 
 
-def _first_call(module: ModuleType, entry_name: str, variant: Variant, call: Callable[[], None]) -> float:
+def first_call(module: ModuleType, entry_name: str, variant: Variant, call: Callable[[], None]) -> float:
     """Run ``call`` (a zero-length run) the first time this process uses ``entry_name`` of ``module``:
     numba compiles it (one line on stderr says so) or loads its cached machine code. Returns the
     seconds it took (0 if already warm) and keeps them for the next run summary."""
@@ -410,7 +410,7 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
             *(goals if variant.several else (0.0, 0.0, 0.0)), v_tol, w_tol, options.stall_time, 1,
             *_record_buffers(2, variant.state_size, columns), np.zeros(16), *tail)
 
-    compile_time = _first_call(module, entry, variant, zero_length)
+    compile_time = first_call(module, entry, variant, zero_length)
 
     def loop(x, rec_t, rec_x, rec_s, counters):  # noqa: ANN001, ANN202
         run(x, *data, tab_a, tab_b, options.dt, options.t_final, options.dt_min, record_dt, options.l_rtol,
@@ -418,9 +418,17 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
             counters, *tail)
 
     rec_t, rec_x, rec_s, counters, wall = run_growing(loop, x0, columns, options.records_bound)
+    return loop_trajectory(module, variant, rec_t, rec_x, rec_s, counters, options, frame, wall, compile_time,
+                           lambda index: barrier_label(module, variant, index, train_names))
+
+
+def loop_trajectory(module: ModuleType, variant: Variant, rec_t: np.ndarray, rec_x: np.ndarray, rec_s: np.ndarray,
+                    counters: np.ndarray, options: IntegrationOptions, frame: AccurateFrame | None, wall: float,
+                    compile_time: float, barrier: Callable[[int], str]) -> Trajectory:
+    """The Trajectory of a generated loop's records and counters (one run's, or one lane's of a batch)."""
     if frame is not None:
         rec_x = frame.to_original(rec_x)  # records are shown in the original variables
-    failure = failure_text(counters, options, lambda index: barrier_label(module, variant, index, train_names))
+    failure = failure_text(counters, options, barrier)
     names = tuple(getattr(module, "STATE", ())) or tuple(
         f"{name}[{a}]" for a, s in enumerate(variant.shapes) for name in layout.state_names(s.n))
     return Trajectory.from_records(variant, names, rec_t, rec_x, rec_s, outcome=OUTCOMES[int(counters[3])],

@@ -221,13 +221,13 @@ def test_the_compile_line_shows_only_when_numba_has_no_cached_code(tmp_path, mon
     mod = importlib.import_module("tiny_kernels_mod")
     assert integrate._cached_on_disk(mod.integrate) is False
     variant = scene("static").variant
-    seconds = integrate._first_call(mod, "integrate", variant, lambda: mod.integrate(1.0))
+    seconds = integrate.first_call(mod, "integrate", variant, lambda: mod.integrate(1.0))
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("compiling kernels for n=4 q=8 m=4 exact")
     assert "first use of this shape on this machine" in err
     assert seconds > 0 and integrate.compile_seconds_unreported(mod) == pytest.approx(seconds)
     assert integrate.compile_seconds_unreported(mod) == 0.0  # reported once
-    assert integrate._first_call(mod, "integrate", variant, lambda: mod.integrate(1.0)) == 0.0
+    assert integrate.first_call(mod, "integrate", variant, lambda: mod.integrate(1.0)) == 0.0
     assert capsys.readouterr().err == ""
     assert integrate._cached_on_disk(mod.integrate) is True  # numba wrote its index next to the module
     sys.modules.pop("tiny_kernels_mod", None)

@@ -17,6 +17,7 @@ from ..layout import Shape
 from ..variant import Variant
 from .api import public_api
 from .barriers import TERM_KERNEL_NAMES, emit_term_kernel, emit_vertex_side, term_kernels, vertex_side_kernel
+from .batch import BATCH_LANES, batch_loop, emit_rhs_batch
 from .identity import GENERATOR, generator_hash
 from .inline import inline_calls
 from .joint import JointLayout, emit_joint
@@ -104,6 +105,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         f"WORK_SIZE = {6 * nb}",
         f"TARGET_OFFSET = {offs['target']}",
         f"LIMITS_OFFSET = {offs['limits']}",
+        f"BATCH_LANES = {BATCH_LANES}",
     ]
     src += HELPERS.splitlines()
     for kernel in kernels:
@@ -115,6 +117,10 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         src += public_api(variant, ", ".join(state_names(n, coords)), len(names), suffix, coords).splitlines()
     for coords in coordinates:
         src += rk_loop(variant, coords).splitlines()
+    for coords in coordinates:  # the lockstep batches (codegen.batch), compiled only where a batch runs
+        suffix = COORDINATE_SUFFIX[coords]
+        src += emit_rhs_batch(shape, blocks, per_coords[coords], offs, kernels, suffix)
+        src += batch_loop(shape, suffix)
     return src, ops
 
 

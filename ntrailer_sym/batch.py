@@ -1,0 +1,166 @@
+"""Lockstep batches: many runs of one shape through the module's ``integrate_batch`` at once.
+
+Runs of one single-train static shape and one set of ``IntegrationOptions`` advance together,
+one run per lane of BATCH_LANES (``codegen.batch``): the body-obstacle barriers of all lanes are
+evaluated by vector instructions, while each run keeps its own step size, guard, halving,
+records and outcome.  A lane whose run ends is refilled with the next run.  Every run's
+Trajectory equals the one ``integrate`` gives it alone (outcome, steps, times; states to the
+last bit), which tests/test_batch.py checks against the one-run path.
+
+Moving-obstacle and several-train shapes have no batched entry point: ``batchable`` says so and
+the callers (sweeps, tune, fields) run those one at a time.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from types import ModuleType
+
+import numpy as np
+
+from .integrate import (
+    METHODS,
+    AccurateFrame,
+    IntegrationOptions,
+    Trajectory,
+    barrier_label,
+    first_call,
+    loop_trajectory,
+    module_variant,
+)
+from .variant import Variant
+
+CHUNK_RECORDS = 8192  # record rows per lane before the lane's buffer is emptied into its run's chunks
+
+
+def batchable(variant: Variant) -> bool:
+    """Does the module of ``variant`` have the lockstep entry point (one train, static obstacles)?"""
+    return not (variant.several or variant.timed)
+
+
+def why_not_batched(variant: Variant) -> str:
+    """One line for the user: why runs of this shape go one at a time."""
+    kind = "several trains" if variant.several else "moving obstacles"
+    return f"{variant.describe()}: {kind} have no batched kernels yet, runs go one at a time"
+
+
+@dataclass(frozen=True)
+class BatchRun:
+    """One run of a batch: what ``integrate`` takes besides the module and the options."""
+
+    x0: np.ndarray
+    params: np.ndarray
+    target: tuple[float, float]
+    target_radius: float
+    arrive_without_stopping: bool = False
+
+
+def integrate_batch(module: ModuleType, runs: Sequence[BatchRun], options: IntegrationOptions,
+                    train_names: tuple[str, ...] = ()) -> list[Trajectory]:
+    """The Trajectory of every run, in order, integrated in lockstep batches (``integrate`` of each).
+
+    Each run's ``wall_time`` is its share of the batches' loop time (by its steps); the compile or
+    cache-load time of the batched kernels goes to the first run, as ``integrate`` reports it.
+    """
+    variant = module_variant(module)
+    if not batchable(variant):
+        raise ValueError(why_not_batched(variant))
+    if not runs:
+        return []
+    nx, npar, lanes = variant.state_size, module.PARAM_SIZE, int(module.BATCH_LANES)
+    accurate = options.coordinates == "accurate"
+    entry = "integrate_batch_accurate" if accurate else "integrate_batch"
+    kernel = getattr(module, entry)
+    tab_a, tab_b = METHODS[options.method].arrays()
+    prepared = [_prepare(module, variant, run, options, accurate) for run in runs]
+    cap = min(options.records_bound, CHUNK_RECORDS)
+    xb, pb = np.zeros((nx, lanes)), np.zeros((npar, lanes))
+    goals = np.zeros((6, lanes))  # target x, y, radius, v_tol, w_tol, arrive
+    counters = np.zeros((lanes, 16))
+    counters[:, 13] = -1.0
+    rec_t, rec_x, rec_s = np.empty((lanes, cap)), np.empty((lanes, cap, nx)), np.empty((lanes, cap, 6))
+    record_dt = options.dt * options.record_every
+
+    def call(t_final: float) -> None:
+        kernel(xb.reshape(-1), pb.reshape(-1), tab_a, tab_b, options.dt, t_final, options.dt_min, record_dt,
+               options.l_rtol, options.l_atol, goals[0], goals[1], goals[2], goals[3], goals[4], options.stall_time,
+               options.max_steps, goals[5], rec_t, rec_x, rec_s, counters)
+
+    def assign(b: int, r: int) -> None:
+        z0, p, goal = prepared[r]
+        xb[:, b], pb[:, b], goals[:, b] = z0, p, goal
+        counters[b] = 0.0
+        lane_run[b] = r
+
+    lane_run = [-1] * lanes
+    for b in range(lanes):  # idle lanes compute on a copy of the first run (finite, never read)
+        assign(b, 0)
+        counters[b, 13] = -1.0
+    compile_time = first_call(module, entry, variant, lambda: call(0.0))
+    counters[:, 13] = -1.0
+    pending = iter(range(len(runs)))
+    for b in range(lanes):
+        r = next(pending, None)
+        if r is not None:
+            assign(b, r)
+        else:
+            lane_run[b] = -1
+    chunks: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in runs]
+    ends: list[np.ndarray | None] = [None] * len(runs)
+    wall = 0.0
+    while any(r >= 0 for r in lane_run):
+        start = time.perf_counter()
+        call(options.t_final)
+        wall += time.perf_counter() - start
+        for b in range(lanes):
+            r, state = lane_run[b], counters[b, 13]
+            if r < 0 or state not in (2.0, 3.0):
+                continue
+            filled = int(counters[b, 2])
+            chunks[r].append((rec_t[b, :filled].copy(), rec_x[b, :filled].copy(), rec_s[b, :filled].copy()))
+            if state == 3.0:  # buffer full: emptied, the run goes on in this lane
+                counters[b, 2] = 0.0
+                counters[b, 13] = 1.0
+                continue
+            ends[r] = counters[b].copy()
+            nxt = next(pending, None)
+            if nxt is None:
+                lane_run[b] = -1
+                counters[b, 13] = -1.0
+            else:
+                assign(b, nxt)
+    steps = np.array([e[0] + e[1] for e in ends], dtype=float)
+    share = steps / steps.sum() if steps.sum() > 0 else np.full(len(runs), 1.0 / len(runs))
+    out = []
+    for r, (run, (_, _, _), end) in enumerate(zip(runs, prepared, ends)):
+        pieces = chunks[r]
+        rec = tuple(np.concatenate([c[i] for c in pieces]) if pieces else np.empty((0,) + shape)
+                    for i, shape in enumerate(((), (nx,), (6,))))
+        frame = AccurateFrame.of(module, run.params) if accurate else None
+        out.append(loop_trajectory(module, variant, *rec, end, options, frame, float(wall * share[r]),
+                                   compile_time if r == 0 else 0.0,
+                                   lambda index: barrier_label(module, variant, index, train_names)))
+    return out
+
+
+def _prepare(module: ModuleType, variant: Variant, run: BatchRun, options: IntegrationOptions,
+             accurate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(state in the integrator's coordinates, params, per-lane goal column) of one run, checked as
+    ``integrate`` checks them."""
+    x0 = np.ascontiguousarray(run.x0, dtype=np.float64)
+    params = np.ascontiguousarray(run.params, dtype=np.float64)
+    if x0.shape != (variant.state_size,):
+        raise ValueError(f"state must have {variant.state_size} entries, got {x0.shape}")
+    if params.shape != (module.PARAM_SIZE,):
+        raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
+    tx, ty, radius = float(run.target[0]), float(run.target[1]), float(run.target_radius)
+    v_tol, w_tol = options.v_tol, options.w_tol
+    if accurate:
+        frame = AccurateFrame.of(module, params)
+        x0 = frame.to_internal(x0)
+        v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
+        tx, ty = tx - frame.origin[0], ty - frame.origin[1]
+    arrive = 1.0 if run.arrive_without_stopping else 0.0
+    return x0, params, np.array([tx, ty, radius, v_tol, w_tol, arrive])
