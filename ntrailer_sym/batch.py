@@ -164,3 +164,27 @@ def _prepare(module: ModuleType, variant: Variant, run: BatchRun, options: Integ
         tx, ty = tx - frame.origin[0], ty - frame.origin[1]
     arrive = 1.0 if run.arrive_without_stopping else 0.0
     return x0, params, np.array([tx, ty, radius, v_tol, w_tol, arrive])
+
+
+@dataclass(frozen=True)
+class PreparedRun:
+    """A run integrated ahead in a batch: ``integrate`` with these inputs returns ``trajectory``.
+
+    ``runner.run`` and the escape strategy's first leg take it in place of integrating when their
+    call's inputs are exactly these (``matches``), so a batched sweep row is the one-run row."""
+
+    run: BatchRun
+    options: IntegrationOptions
+    trajectory: Trajectory
+
+    def matches(self, x0: np.ndarray, params: np.ndarray, target: object, target_radius: object,
+                options: IntegrationOptions, arrive_without_stopping: bool = False) -> bool:
+        r = self.run
+        try:
+            same_goal = (float(target[0]), float(target[1])) == (float(r.target[0]), float(r.target[1])) \
+                and float(target_radius) == float(r.target_radius)  # type: ignore[index, arg-type]
+        except (TypeError, IndexError, ValueError):
+            return False
+        return (same_goal and bool(arrive_without_stopping) == r.arrive_without_stopping and options == self.options
+                and np.array_equal(np.asarray(x0, dtype=np.float64), r.x0)
+                and np.array_equal(np.asarray(params, dtype=np.float64), r.params))

@@ -225,7 +225,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not args.spec or not args.out:
         raise InputError("sweep: give SPEC.toml and --out DIR, or --summary DIR")
     path = sweep.run_sweep(Path(args.spec), Path(args.out), workers=args.workers, executor=args.executor,
-                           scheduler=args.scheduler, progress=not args.no_progress)
+                           scheduler=args.scheduler, progress=not args.no_progress,
+                           batched=False if args.one_at_a_time else None)
     print(f"results: {path} (plots: ntrailer sweep --summary {args.out}; rerun the same command to resume)")
     return 0
 
@@ -420,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="local processes (default) or a Dask cluster")
     sw.add_argument("--scheduler", help="Dask scheduler address (default: start a local cluster)")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sw.add_argument("--one-at-a-time", action="store_true",
+                    help="integrate every run alone (default: runs of one single-train static shape advance in "
+                         "lockstep batches, same rows; also [run] batch = false in the spec)")
     sw.add_argument("--summary", metavar="DIR", help="summarise an existing sweep folder")
     sw.add_argument("--x-axis", help="summary: field on the x axis of the success map")
     sw.add_argument("--y-axis", help="summary: field on the y axis of the success map")

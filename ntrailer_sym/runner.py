@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels, metrics, steering, verify
+from .batch import PreparedRun
 from .integrate import IntegrationOptions, Trajectory, compile_seconds_unreported, integrate, module_variant
 
 
@@ -140,10 +141,11 @@ def train_names(scenario: Any) -> tuple[str, ...]:
 
 
 def run(scenario: Any, *, options: IntegrationOptions | None = None,
-        module: ModuleType | None = None) -> RunResult:
+        module: ModuleType | None = None, prepared: PreparedRun | None = None) -> RunResult:
     """One run: the escape strategy (``escape.run``) for any scene whose ``[escape]`` enables it
     (its direct run first: where that arrives it is pure LbCS's run), else the paper's pure LbCS,
-    one integration of the joint controller."""
+    one integration of the joint controller.  ``prepared``: the direct run, integrated ahead in a
+    lockstep batch (``batch``); used where the run's first integration has exactly its inputs."""
     started = time.perf_counter()
     module = module or kernels_for(scenario)
     options = options or scenario.integration
@@ -151,16 +153,20 @@ def run(scenario: Any, *, options: IntegrationOptions | None = None,
     report: dict | None = None
     if wanted:
         from . import escape
-        traj, esc = escape.run(scenario, module, options)
+        traj, esc = escape.run(scenario, module, options, prepared=prepared)
         report = esc.as_dict()
     else:
         trains = [scenario.train_scenario(k) for k in range(len(scenario.trains))]
         several = scenario.variant.several
-        traj = integrate(module, scenario.initial_state(), scenario.params(),
-                         target=[t.target for t in trains] if several else trains[0].target,
-                         target_radius=[t.target_radius for t in trains] if several else trains[0].target_radius,
-                         options=options, motion=scenario.motion_vector() if scenario.variant.timed else None,
-                         train_names=train_names(scenario))
+        x0, params = scenario.initial_state(), scenario.params()
+        target = [t.target for t in trains] if several else trains[0].target
+        radius = [t.target_radius for t in trains] if several else trains[0].target_radius
+        if prepared is not None and not several and prepared.matches(x0, params, target, radius, options):
+            traj = prepared.trajectory
+        else:
+            traj = integrate(module, x0, params, target=target, target_radius=radius, options=options,
+                             motion=scenario.motion_vector() if scenario.variant.timed else None,
+                             train_names=train_names(scenario))
     compile_time = compile_seconds_unreported(module)
     return RunResult(scenario, traj, summarize(scenario, traj, report, compile_time=compile_time,
                                                total_time=time.perf_counter() - started, module=module))

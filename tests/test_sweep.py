@@ -334,10 +334,10 @@ FORKED = pytest.mark.skipif(not sys.platform.startswith("linux"),
 def test_failing_runs_become_error_rows(tmp_path, monkeypatch):
     original = worker._simulate
 
-    def flaky(sc):
+    def flaky(sc, *rest):
         if sc.control.delta1 == 5.0:
             raise RuntimeError("injected failure")
-        summary, clearance = original(sc)
+        summary, clearance = original(sc, *rest)
         if sc.control.delta1 == 10.0:
             summary = dict(summary, final_distance=float("nan"))
         return summary, clearance
@@ -362,10 +362,10 @@ def test_failing_runs_become_error_rows(tmp_path, monkeypatch):
 def test_a_run_that_kills_its_worker_is_isolated(tmp_path, monkeypatch):
     original = worker._simulate
 
-    def deadly(sc):
+    def deadly(sc, *rest):
         if sc.control.delta1 == 5.0:
             os._exit(3)  # the worker process dies (like a segfault or the OOM killer)
-        return original(sc)
+        return original(sc, *rest)
 
     monkeypatch.setattr(worker, "_simulate", deadly)
     spec = spec_file(tmp_path, """
@@ -429,9 +429,9 @@ def test_interrupt_and_kill_leave_a_resumable_table(tmp_path):
         from ntrailer_sym import sweep
         from ntrailer_sym.sweep import worker
         original = worker._simulate
-        def slow(sc):
+        def slow(sc, *rest):
             time.sleep(0.25)
-            return original(sc)
+            return original(sc, *rest)
         worker._simulate = slow
         try:
             sweep.run_sweep({str(spec)!r}, {str(out)!r}, workers=2, progress=False)
@@ -516,7 +516,7 @@ def test_start_check_is_cached_when_parse_can_skip_it(monkeypatch):
 
     monkeypatch.setattr(scenario, "parse", parse)
     monkeypatch.setattr(scenario, "check_start", check_start)
-    monkeypatch.setattr(worker, "_simulate", lambda sc: ({"outcome": "timeout", "time_to_converge": None,
+    monkeypatch.setattr(worker, "_simulate", lambda sc, *rest: ({"outcome": "timeout", "time_to_converge": None,
                                                          "final_distance": 1.0, "min_barrier": 1.0,
                                                          "path_length": 1.0, "steps_accepted": 1,
                                                          "steps_rejected": 0, "time": 1.0, "wall_time": 0.0},

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from .. import resources
 from ..variant import Variant
+from .batch import BATCH_LANES
 from .identity import GENERATOR, generator_hash, source_hash
 from .module import GeneratedModule, generate
 
@@ -43,5 +44,5 @@ def write_module(variant: Variant, directory: Path) -> Path:
     return path
 
 
-__all__ = ["GENERATOR", "GeneratedModule", "generate", "generator_hash", "module_name", "source_hash",
+__all__ = ["BATCH_LANES", "GENERATOR", "GeneratedModule", "generate", "generator_hash", "module_name", "source_hash",
            "write_module"]

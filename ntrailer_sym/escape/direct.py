@@ -30,7 +30,7 @@ class DirectRun(Stage):
             if context.first_route == (target,):
                 return StageResult(reason="the route is the straight segment to the target: the route legs' "
                                           "first leg is the direct run")
-        drive = Drive(context.x0.copy(), planning=context.first_planning)
+        drive = Drive(context.x0.copy(), planning=context.first_planning, prepared=context.prepared)
         drive.leg(context.module, sc, context.params, context.options, target, radius, True)
         context.drove(drive, context.first_planning)
         if drive.outcome == "converged":

@@ -117,6 +117,7 @@ class Drive:
     planning: float = 0.0  # wall seconds of route planning
     kind: str = ""  # the kind of the next leg's event
     x0: np.ndarray | None = None  # the state the first leg starts from (default: x)
+    prepared: Any = None  # batch.PreparedRun: the first leg, integrated ahead, taken if its inputs match
 
     def __post_init__(self) -> None:
         if self.x0 is None:
@@ -178,8 +179,14 @@ class Drive:
             goal = dict(target=target, target_radius=radius)
         if not (variant.several or variant.timed):
             goal["arrive_without_stopping"] = not final
-        leg = integrate(module, self.x, p, options=replace(options, t_final=remaining, max_steps=budget),
-                        motion=scenario.motion_vector() if variant.timed else None, **goal)
+        leg_options = replace(options, t_final=remaining, max_steps=budget)
+        ahead, self.prepared = self.prepared, None  # only ever the first leg
+        if ahead is not None and not self.pieces and not (variant.several or variant.timed) \
+                and ahead.matches(self.x, p, target, radius, leg_options, goal["arrive_without_stopping"]):
+            leg = ahead.trajectory
+        else:
+            leg = integrate(module, self.x, p, options=leg_options,
+                            motion=scenario.motion_vector() if variant.timed else None, **goal)
         self.pieces.append(replace(leg, t=leg.t + self.t))
         self.records += len(leg.t)
         self.t += leg.t_end

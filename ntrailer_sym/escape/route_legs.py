@@ -27,7 +27,7 @@ class RouteLegs(Stage):
         sc = context.scenario
         assert context.first_route is not None  # planned wherever this stage applies
         drive = Drive(context.x0.copy(), routes=[(0.0, tuple(sc.start_position), context.first_route)],
-                      planning=context.first_planning)
+                      planning=context.first_planning, prepared=context.prepared)
         follow(drive, sc, context.module, context.params, context.options, context.esc,
                deque(context.first_route), max_replans=context.esc.max_replans)
         context.legs_outcome = drive.outcome

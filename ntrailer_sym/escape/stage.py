@@ -12,7 +12,7 @@ import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from types import ModuleType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -44,6 +44,7 @@ class Context:
     reports: dict[str, dict] = field(default_factory=dict)  # the searches' reports by stage name
     integration: float = 0.0  # wall seconds integrating in the direct and route-legs stages (kept or not)
     planning: float = 0.0  # wall seconds of route planning outside the searches (first plan, replans)
+    prepared: Any = None  # batch.PreparedRun: the direct run integrated ahead (None: integrate it here)
 
     def drove(self, drive: Drive, planned_before: float = 0.0) -> None:
         """Count a run's integration and its planning beyond ``planned_before`` (already counted)."""

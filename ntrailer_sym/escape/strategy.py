@@ -9,6 +9,7 @@ from types import ModuleType
 from typing import TYPE_CHECKING
 
 from .. import route
+from ..batch import PreparedRun
 from ..integrate import IntegrationOptions, Trajectory
 from .direct import DirectRun
 from .drive import leg_bound, no_route_trajectory
@@ -57,12 +58,13 @@ def _first_plan(scenario: Scenario, esc: EscapeOptions) -> _Planned:
 
 
 def run(scenario: Scenario, module: ModuleType, options: IntegrationOptions,
-        escape: EscapeOptions | None = None) -> tuple[Trajectory, EscapeReport]:
+        escape: EscapeOptions | None = None, prepared: PreparedRun | None = None) -> tuple[Trajectory, EscapeReport]:
     """The escape run of ``scenario``: no-route up front where the train provably cannot fit,
-    else the stages in order; the run kept by the last stage that found one."""
+    else the stages in order; the run kept by the last stage that found one.  ``prepared``: the
+    direct run integrated ahead in a batch, taken by the first leg whose inputs it matches."""
     clock = time.perf_counter()
     esc = escape or scenario.escape
-    ctx = Context(scenario, module, options, esc, scenario.params(), scenario.initial_state())
+    ctx = Context(scenario, module, options, esc, scenario.params(), scenario.initial_state(), prepared=prepared)
     planned = _first_plan(scenario, esc)
     if planned.blocked is not None:
         reason = planned.blocked.reason

@@ -117,7 +117,8 @@ def default_workers() -> int:
 def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T, Any], None], *,
             failed: Callable[[T, str], Any], executor: str = "process", workers: int = 1,
             scheduler: str | None = None, setup: Callable[..., None] | None = None, setup_args: tuple = (),
-            window: int | None = None, interrupts: Interrupts | None = None) -> None:
+            window: int | None = None, interrupts: Interrupts | None = None,
+            split: Callable[[T], list[T]] | None = None) -> None:
     """Run ``function(task)`` for every task and hand each result to ``emit(task, result)``.
 
     ``function`` and ``setup`` must be module-level (picklable) functions; ``setup(*setup_args)``
@@ -128,7 +129,10 @@ def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T,
     learns from finished trials passes ``workers``).  ``executor``: "serial", "process"
     (fork on Linux, so workers inherit what this process compiled) or "dask" (``scheduler``
     address, else a local cluster of ``workers`` processes).  Ctrl-C: see ``Interrupts``;
-    pass the caller's own to keep it in force around the call.
+    pass the caller's own to keep it in force around the call.  ``split(task)``: the smaller
+    tasks a task of several parts stands for (a batch of runs); a task that kills its worker even
+    when run alone is then retried as those parts, one at a time, so only the part that kills
+    its worker gets the stand-in result (process executor).
     """
     if executor not in EXECUTORS:
         raise SweepError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
@@ -140,7 +144,7 @@ def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T,
         if executor == "serial":
             _execute_serial(function, tasks, emit, failed, setup, setup_args, guard)
         elif executor == "process":
-            _execute_process(function, tasks, emit, failed, workers, setup, setup_args, window, guard)
+            _execute_process(function, tasks, emit, failed, workers, setup, setup_args, window, guard, split)
         else:
             _execute_dask(function, tasks, emit, failed, workers, scheduler, setup, setup_args, window, guard)
 
@@ -196,7 +200,8 @@ def _stop_pool(pool: Any) -> None:
 
 
 def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed: Callable, workers: int,
-                     setup: Callable | None, setup_args: tuple, window: int, guard: Interrupts) -> None:
+                     setup: Callable | None, setup_args: tuple, window: int, guard: Interrupts,
+                     split: Callable | None = None) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -234,7 +239,10 @@ def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed
                     try:
                         result = fut.result()
                     except BrokenProcessPool:
-                        if isolating:
+                        parts = split(task) if (isolating and split is not None) else []
+                        if len(parts) > 1:  # a batch that kills its worker alone: its parts, one at a time
+                            suspects.extendleft(reversed(parts))
+                        elif isolating:
                             emit(task, failed(task, "worker process died while running this task"))
                         else:
                             suspects.append(task)

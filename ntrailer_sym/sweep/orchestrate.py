@@ -12,10 +12,12 @@ from __future__ import annotations
 import itertools
 import sys
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
 from .. import kernels
+from ..codegen import BATCH_LANES
 from .errors import SweepError
 from .execute import EXECUTORS, Interrupts, default_workers, execute
 from .paths import is_trailers
@@ -32,7 +34,7 @@ from .results import (
 )
 from .spec import MAX_WORKERS, Run, SweepSpec, load_spec
 from .summary import MANIFEST
-from .worker import error_row, install_context, make_context, remember_module, run_task, warm_up
+from .worker import error_row, install_context, make_context, remember_module, run_batch_task, run_task, warm_up
 
 _PREPARE_TRIES = 20  # runs tried per variant to find one that parses, for the first compile
 _MAX_VARIANTS = 64  # trailer-count combinations prepared up front (the others compile in the workers)
@@ -70,6 +72,22 @@ def prepare_kernels(spec: SweepSpec, quiet: bool) -> None:
             break
 
 
+TASK_BATCHES = 4  # a batched task holds at most this many batches of runs (BATCH_LANES each)
+
+
+def batch_task_size(todo: int, workers: int) -> int:
+    """Runs per batched task: enough to keep a batch's lanes full while it refills, few enough that
+    every worker gets work and a resumed sweep loses little."""
+    return max(BATCH_LANES, min(TASK_BATCHES * BATCH_LANES, -(-todo // max(1, workers))))
+
+
+def chunked(items: Iterable[Run], size: int) -> Iterator[tuple[Run, ...]]:
+    """``items`` in consecutive tuples of ``size`` (the last may be shorter), lazily."""
+    it = iter(items)
+    while chunk := tuple(itertools.islice(it, size)):
+        yield chunk
+
+
 def _count_done(spec: SweepSpec, table: ResultsTable) -> int:
     """Runs of ``spec`` already in the table.  Walks the runs only while some of the table's
     rows are unaccounted for (a resumed sweep's rows come first in run order)."""
@@ -90,7 +108,8 @@ def _record_interval(doc: dict) -> float:
 
 
 def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None = None,
-              executor: str = "process", scheduler: str | None = None, progress: bool = True) -> Path:
+              executor: str = "process", scheduler: str | None = None, progress: bool = True,
+              batched: bool | None = None) -> Path:
     """Run (or resume) the sweep of ``spec_path`` into ``out_dir``; returns results.csv.
 
     ``workers``: parallel runs (default: the spec's ``[run] workers``, else every core);
@@ -98,6 +117,8 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
     127.0.0.1 when None) or "serial" (in this process).  Raises SweepError for a malformed
     spec or an out_dir holding a different sweep, before writing anything; on Ctrl-C
     re-raises KeyboardInterrupt after the table and manifest are complete (rerun to resume).
+    ``batched``: runs of one single-train static shape in lockstep batches (default: the spec's
+    ``[run] batch``, else true); False: one run at a time. The rows are the same either way.
     """
     if executor not in EXECUTORS:
         raise SweepError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
@@ -113,6 +134,7 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
     except OSError as err:
         raise SweepError(f"{out_dir}: cannot create the results folder: {err.strerror or err}") from None
     workers = workers or spec.workers or default_workers()
+    batched = spec.batch if batched is None else batched
     with FolderLock(out_dir), Interrupts() as guard:
         manifest_path = out_dir / MANIFEST
         fingerprint = spec.fingerprint()
@@ -129,7 +151,7 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
             "axes": [{"field": a.field, "kind": a.kind, "describe": a.describe, "log": a.log, "group": a.group}
                      for a in spec.axes],
             "overrides": dict(spec.overrides), "total_runs": total, "executor": executor,
-            "workers": workers, "status": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "workers": workers, "batched": batched, "status": "running", "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "clearance_resolution": "recorded states: every integration.record_every nominal steps "
                                     f"(dt * record_every = {_record_interval(spec.base_doc)} s of simulated time "
                                     "for the base)" if spec.clearance else "not computed",
@@ -150,6 +172,13 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
         def failed(run: Run, message: str) -> dict:
             return error_row({"run_id": run.run_id, **dict(run.assignment)}, message)
 
+        def emit_all(runs: tuple[Run, ...], rows: list[dict]) -> None:
+            for run, row in zip(runs, rows):
+                emit(run, row)
+
+        def failed_all(runs: tuple[Run, ...], message: str) -> list[dict]:
+            return [failed(run, message) for run in runs]
+
         try:
             if initial < total:
                 with guard.interruptible():  # generate and compile before the bar: its rate is the runs'
@@ -161,9 +190,14 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
                 todo = (run for run in spec.runs() if run.run_id not in table.done)
                 context = make_context(spec, kernels.generated_dir())
                 nworkers = max(1, min(workers, total - initial))
-                execute(run_task, todo, emit, failed=failed, executor=executor,
-                        workers=workers if scheduler else nworkers, scheduler=scheduler,
-                        setup=install_context, setup_args=(context,), interrupts=guard)
+                common = dict(executor=executor, workers=workers if scheduler else nworkers, scheduler=scheduler,
+                              setup=install_context, setup_args=(context,), interrupts=guard)
+                if batched:  # tasks of several runs: each worker's runs of one shape advance in lockstep
+                    size = batch_task_size(total - initial, nworkers)
+                    execute(run_batch_task, chunked(todo, size), emit_all, failed=failed_all,
+                            split=lambda runs: [(run,) for run in runs], **common)
+                else:
+                    execute(run_task, todo, emit, failed=failed, **common)
         except KeyboardInterrupt:
             interrupted = True
             raise

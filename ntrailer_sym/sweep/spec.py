@@ -50,7 +50,7 @@ _SPEC_TOP = {"base", "name", "description", "overrides", "axes", "run"}
 _AXIS_KEYS = {"field", "values", "range", "samples", "group", "note"}
 _RANGE_KEYS = {"start", "stop", "num", "step", "log"}
 _SAMPLE_KEYS = {"n", "low", "high", "kind", "seed", "log"}
-_RUN_KEYS = {"workers", "t_final", "record_every", "clearance"}
+_RUN_KEYS = {"workers", "t_final", "record_every", "clearance", "batch"}
 
 
 # ============================================================================ reading
@@ -298,6 +298,7 @@ class SweepSpec:
     axes: tuple[Axis, ...]
     workers: int | None = None
     clearance: bool = True
+    batch: bool = True  # [run] batch: runs of one shape in lockstep batches (false: one at a time)
     name: str = ""
     overrides: tuple[tuple[str, Any], ...] = ()
     factors: tuple[Factor, ...] = dc_field(default=(), repr=False)
@@ -459,6 +460,7 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
         if _is_number(base_every) and isinstance(base_every, int) and base_every < DEFAULT_RECORD_EVERY:
             overrides.append(("integration.record_every", DEFAULT_RECORD_EVERY))
     clearance = r.boolean(run_tab.get("clearance", True), "run.clearance")
+    batched = r.boolean(run_tab.get("batch", True), "run.batch")
     try:
         base_doc = apply_assignments(base_doc, [(parse_path(f), v) for f, v in overrides])
     except scenario.ScenarioError as err:
@@ -472,7 +474,7 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
                              f"{_short(str(err), 200)}") from None
     axes, factors = _parse_axes(r, data.get("axes", []), base_doc)
     return SweepSpec(str(spec_path), base_path, base_doc, axes, workers=workers, clearance=clearance,
-                     name=name, overrides=tuple(overrides), factors=factors,
+                     batch=batched, name=name, overrides=tuple(overrides), factors=factors,
                      trains=len(base_scenario.trains))
 
 

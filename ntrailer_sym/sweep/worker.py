@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import geometry, kernels, runner, scenario, verify
+from .. import batch, geometry, kernels, runner, scenario, verify
 from ..scenario import ScenarioError
 from .paths import apply_assignments, parse_path
 from .results import PLANNER_COLUMNS, RESULT_COLUMNS, TRAIN_FIELDS
@@ -143,9 +143,10 @@ class _NonFinite(ArithmeticError):
     pass
 
 
-def _simulate(sc: scenario.Scenario, clearance: bool = True) -> tuple[dict, float | None]:
+def _simulate(sc: scenario.Scenario, clearance: bool = True,
+              prepared: batch.PreparedRun | None = None) -> tuple[dict, float | None]:
     """Integrate one scenario: (runner summary, smallest true clearance or None)."""
-    result = runner.run(sc, module=module_for(sc))
+    result = runner.run(sc, module=module_for(sc), prepared=prepared)
     traj = result.trajectory
     if not np.all(np.isfinite(traj.x)):
         raise _NonFinite("non-finite state in the recorded trajectory")
@@ -157,16 +158,21 @@ def _message(s: Any) -> str:
     return s.get("failure") or ""
 
 
-def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
+def result_row(doc: dict, source: str, *, clearance: bool = True, parsed: Any = None,
+               prepared: batch.PreparedRun | None = None) -> dict:
     """``RESULT_COLUMNS`` of the scenario document ``doc`` (consumed), and with several trains
     each train's ``trainK_*`` columns: an ``error`` row with a one-line message if it is invalid
     or its run fails in any way.  With several trains ``final_distance`` is the farthest train's
-    and ``path_length`` the trains' total; ``outcome`` is converged only when every train arrived."""
+    and ``path_length`` the trains' total; ``outcome`` is converged only when every train arrived.
+    ``parsed``: ``parse_run(doc, source)`` done already (a Scenario, or the exception it raised);
+    ``prepared``: the run's direct run from a lockstep batch (``result_rows``)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {}
     try:
-        sc = parse_run(doc, source)
-        s, smallest = _simulate(sc) if clearance else _simulate(sc, False)
+        if isinstance(parsed, BaseException):
+            raise parsed
+        sc = parsed if parsed is not None else parse_run(doc, source)
+        s, smallest = _simulate(sc, clearance, prepared)
         trains = s.get("trains")  # several trains: their outcomes (runner.TrainOutcome.as_dict)
         row.update(outcome=s["outcome"], time_to_converge=s["time_to_converge"],
                    final_distance=max(t["final_distance"] for t in trains) if trains else s["final_distance"],
@@ -184,8 +190,58 @@ def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
         row = {key: None for key in RESULT_COLUMNS}
         row.update(outcome="error", message=one_line(
             str(err) if isinstance(err, (ScenarioError, _NonFinite)) else f"{type(err).__name__}: {err}"))
-    row["wall_time"] = time.perf_counter() - t0
+    ahead = prepared.trajectory.wall_time if prepared is not None else 0.0  # its part of the batch's loop
+    row["wall_time"] = time.perf_counter() - t0 + ahead
     return row
+
+
+MIN_BATCH = 3  # fewer runs of one shape than this go one at a time (a batch computes every lane)
+
+
+def batch_key(sc: scenario.Scenario) -> tuple | None:
+    """Runs with equal keys can share a lockstep batch (None: this one goes alone)."""
+    if len(sc.trains) != 1 or not batch.batchable(sc.variant):
+        return None
+    return (sc.variant, sc.integration)
+
+
+def prepare_batches(scenarios: Sequence[Any]) -> dict[int, batch.PreparedRun]:
+    """The direct runs of the scenarios (None or an exception: not a run) that can share lockstep
+    batches, integrated in them: index -> PreparedRun.  A group whose batch fails in any way is
+    left to the one-run path (its rows then say why, as they would)."""
+    groups: dict[tuple, list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        key = batch_key(sc) if isinstance(sc, scenario.Scenario) else None
+        if key is not None:
+            groups.setdefault(key, []).append(k)
+    out: dict[int, batch.PreparedRun] = {}
+    for (_, options), members in groups.items():
+        if len(members) < MIN_BATCH:
+            continue
+        try:
+            module = module_for(scenarios[members[0]])
+            runs = [batch.BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius)
+                    for sc in (scenarios[k] for k in members)]
+            trajectories = batch.integrate_batch(module, runs, options)
+        except Exception:  # noqa: BLE001 - the one-run path runs them and reports what fails
+            continue
+        out.update({k: batch.PreparedRun(run, options, traj) for k, run, traj in zip(members, runs, trajectories)})
+    return out
+
+
+def result_rows(docs: Sequence[tuple[dict, str]], *, clearance: bool = True, batched: bool = True) -> list[dict]:
+    """``result_row`` of every (document, source), in order; with ``batched`` the direct runs of
+    those that share a single-train static shape and options are integrated first in lockstep
+    batches (``batch``), so each row is the one-run row, from less CPU time."""
+    parsed: list[Any] = []
+    for doc, source in docs:
+        try:
+            parsed.append(parse_run(doc, source))
+        except Exception as err:  # noqa: BLE001 - result_row turns it into the run's error row
+            parsed.append(err)
+    prepared = prepare_batches(parsed) if batched else {}
+    return [result_row(doc, source, clearance=clearance, parsed=sc, prepared=prepared.get(k))
+            for k, ((doc, source), sc) in enumerate(zip(docs, parsed))]
 
 
 def run_one(run_id: str, assignment: Sequence[tuple[str, Any]]) -> dict:
@@ -208,6 +264,27 @@ def run_one(run_id: str, assignment: Sequence[tuple[str, Any]]) -> dict:
 def run_task(run: Any) -> dict:
     """Executor task function of a sweep: ``run`` is a ``spec.Run``."""
     return run_one(run.run_id, run.assignment)
+
+
+def run_batch_task(runs: Sequence[Any]) -> list[dict]:
+    """Executor task function of a batched sweep: the rows of several ``spec.Run``, their direct
+    runs in lockstep batches (``result_rows``); each row's ``wall_time`` is its own run's part."""
+    heads: list[dict] = []
+    docs: list[tuple[dict, str]] = []
+    bad: dict[int, dict] = {}
+    for k, run in enumerate(runs):
+        head: dict[str, Any] = {"run_id": run.run_id, **dict(run.assignment)}
+        try:
+            doc = pickle.loads(_CTX["base"])
+            apply_assignments(doc, [(parse_path(f), v) for f, v in run.assignment])
+        except Exception as err:  # noqa: BLE001
+            bad[k] = error_row(head, str(err) if isinstance(err, ScenarioError) else f"{type(err).__name__}: {err}")
+            doc = None
+        heads.append(head)
+        if doc is not None:
+            docs.append((doc, _CTX["source"]))
+    rows = iter(result_rows(docs, clearance=_CTX.get("clearance", True), batched=True))
+    return [bad[k] if k in bad else {**head, **next(rows)} for k, head in enumerate(heads)]
 
 
 def error_row(keys: dict, message: str) -> dict:
