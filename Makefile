@@ -89,6 +89,7 @@ bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (about 30 minutes; needs th
 	$(PYTHON) bench/maps_bench.py --write
 	$(PYTHON) bench/compile_bench.py
 	$(PYTHON) bench/compile_bench.py --shape 12,6,5 --only before,current
+	$(PYTHON) bench/batch_bench.py
 
 scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce

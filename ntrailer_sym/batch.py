@@ -14,9 +14,10 @@ the callers (sweeps, tune, fields) run those one at a time.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,7 @@ from .integrate import (
 from .variant import Variant
 
 CHUNK_RECORDS = 8192  # record rows per lane before the lane's buffer is emptied into its run's chunks
+MIN_BATCH = 3  # fewer runs of one shape than this go one at a time (a batch computes every lane)
 
 
 def batchable(variant: Variant) -> bool:
@@ -188,3 +190,36 @@ class PreparedRun:
         return (same_goal and bool(arrive_without_stopping) == r.arrive_without_stopping and options == self.options
                 and np.array_equal(np.asarray(x0, dtype=np.float64), r.x0)
                 and np.array_equal(np.asarray(params, dtype=np.float64), r.params))
+
+
+def batch_key(sc: Any) -> tuple | None:
+    """Scenes with equal keys can share a lockstep batch (one train among static obstacles, the same
+    shape and integration options); None: this one goes alone."""
+    if len(sc.trains) != 1 or not batchable(sc.variant):
+        return None
+    return (sc.variant, sc.integration)
+
+
+def prepare_runs(scenarios: Sequence[Any], module_for: Callable[[Any], ModuleType]) -> dict[int, PreparedRun]:
+    """The direct runs of the scenes (``scenario.Scenario``; anything else is skipped) that can
+    share lockstep batches, integrated in them: index -> PreparedRun, for ``runner.run(...,
+    prepared=)``.  ``module_for(scene)``: its kernel module.  A group whose batch fails in any way
+    is left out (the one-run path then runs it and reports what fails, as it would)."""
+    groups: dict[tuple, list[int]] = {}
+    for k, sc in enumerate(scenarios):
+        key = batch_key(sc) if hasattr(sc, "variant") and hasattr(sc, "trains") else None
+        if key is not None:
+            groups.setdefault(key, []).append(k)
+    out: dict[int, PreparedRun] = {}
+    for (_, options), members in groups.items():
+        if len(members) < MIN_BATCH:
+            continue
+        try:
+            module = module_for(scenarios[members[0]])
+            runs = [BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius)
+                    for sc in (scenarios[k] for k in members)]
+            trajectories = integrate_batch(module, runs, options)
+        except Exception:  # noqa: BLE001 - the one-run path runs them and reports what fails
+            continue
+        out.update({k: PreparedRun(run, options, traj) for k, run, traj in zip(members, runs, trajectories)})
+    return out

@@ -265,7 +265,8 @@ def cmd_tune(args: argparse.Namespace) -> int:
     from .tune import run_tune
 
     m = run_tune(Path(args.spec), Path(args.out), trials=args.trials, workers=args.workers,
-                 storage_url=args.storage, progress=not args.no_progress)
+                 storage_url=args.storage, progress=not args.no_progress,
+                 batched=False if args.one_at_a_time else None)
     best = m["best"]
     if best is None:
         print(f"tune {m['study']}: no finished trial")
@@ -310,7 +311,7 @@ def cmd_fields(args: argparse.Namespace) -> int:
         raise InputError("fields: --seeds and --workers must be >= 1")
     result = fields.run_benchmark(Path(args.out), families=args.families, trailers=args.trailers,
                                   seeds=range(args.first_seed, args.first_seed + args.seeds), workers=args.workers,
-                                  progress=not args.no_progress)
+                                  progress=not args.no_progress, batched=not args.one_at_a_time)
     print(result["table"])
     print(f"{result['scenes']} scenes x 2 strategies in {result['seconds']:.0f} s; wrote {args.out}/rows.csv, "
           f"summary.csv, summary.md, success_vs_density.png")
@@ -452,6 +453,9 @@ def build_parser() -> argparse.ArgumentParser:
                                       "server, e.g. postgresql://user@host/db (pip install 'ntrailer_sym[postgres]'; "
                                       "docs/distributed.md)")
     tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tu.add_argument("--one-at-a-time", action="store_true",
+                    help="integrate every scene of a trial alone (default: a trial's scenes of one single-train "
+                         "static shape advance in lockstep batches, same rows; also [run] batch = false)")
     tu.set_defaults(func=cmd_tune)
 
     fl = sub.add_parser("fields", help="benchmark pure LbCS against the escape strategy on random scenes",
@@ -471,6 +475,9 @@ def build_parser() -> argparse.ArgumentParser:
     fl.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
     fl.add_argument("--workers", type=int, help="parallel processes (default: all cores)")
     fl.add_argument("--no-progress", action="store_true", help="no progress counter")
+    fl.add_argument("--one-at-a-time", action="store_true",
+                    help="integrate every run alone (default: the direct runs of scenes of one single-train static "
+                         "shape advance in lockstep batches, same rows; several-train scenes always go one at a time)")
     fl.add_argument("--maps", metavar="DIR",
                     help="instead of random scenes: every map in DIR with its start/target pairs (a TOML per map "
                          "with map = FILE and [[pairs]]; docs/maps.md), e.g. the bundled scenarios/maps")

@@ -29,6 +29,7 @@ import copy
 import csv
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import encounters, geometry, runner, verify
+from . import batch, encounters, geometry, runner, verify
 from .kernels import PROJECT_ROOT
 from .scenario import Scenario, parse, read_toml
 
@@ -263,27 +264,48 @@ ROW_FIELDS = ("scene", "family", "n", "level", "seed", "density", "strategy", "o
 
 def evaluate(spec: SceneSpec) -> list[dict]:
     """Pure LbCS and the escape strategy on one scene: two rows."""
-    try:
-        sc = scene(spec)
-    except ValueError as err:  # a generator that cannot place a valid start (ScenarioError): reported
-        return [{"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed,
-                 "strategy": s, "outcome": "invalid-scene", "note": str(err)} for s in ("pure", "escape")]
-    return evaluate_scene(sc, {"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level,
-                               "seed": spec.seed})
+    return evaluate_many([spec], batched=False)
 
 
-def evaluate_scene(sc: Scenario, labels: dict) -> list[dict]:
+def evaluate_many(spec_list: list[SceneSpec], batched: bool = True) -> list[dict]:
+    """Two rows per scene, in order; with ``batched`` the direct runs (pure LbCS's run, which is
+    also the escape strategy's first leg) of the scenes of one single-train static shape advance
+    in lockstep batches first (``batch.prepare_runs``): the same rows, from less CPU time."""
+    scenes: list[Scenario | ValueError] = []
+    for spec in spec_list:
+        try:
+            scenes.append(scene(spec))
+        except ValueError as err:  # a generator that cannot place a valid start (ScenarioError): reported
+            scenes.append(err)
+    prepared = batch.prepare_runs(scenes, lambda sc: runner.kernels_for(sc, quiet=True)) if batched else {}
+    rows: list[dict] = []
+    for k, (spec, sc) in enumerate(zip(spec_list, scenes)):
+        labels = {"scene": spec.label, "family": spec.family, "n": spec.n, "level": spec.level, "seed": spec.seed}
+        if isinstance(sc, ValueError):
+            rows += [{**labels, "strategy": s, "outcome": "invalid-scene", "note": str(sc)} for s in ("pure", "escape")]
+        else:
+            rows += evaluate_scene(sc, labels, prepared.get(k))
+    return rows
+
+
+def evaluate_batched(spec_list: list[SceneSpec]) -> list[dict]:
+    """``evaluate_many`` with batches (a picklable task function)."""
+    return evaluate_many(spec_list, batched=True)
+
+
+def evaluate_scene(sc: Scenario, labels: dict, prepared: batch.PreparedRun | None = None) -> list[dict]:
     """Pure LbCS and the escape strategy on a valid scenario: two rows starting with ``labels``
-    (scene, family, n, level, seed), shared with ``ntrailer fields --maps``."""
+    (scene, family, n, level, seed), shared with ``ntrailer fields --maps``.  ``prepared``: the
+    direct run from a lockstep batch (its share of the batch's time counts in compute_time)."""
     module = runner.kernels_for(sc, quiet=True)
     density = occupied_fraction(sc)
     density = round(density, 4) if density is not None else None
     rows = []
     for strategy, enabled in (("pure", False), ("escape", True)):
         case = replace(sc, escape=replace(sc.escape, enabled=enabled))
-        started = time.perf_counter()
+        started = time.perf_counter() - (prepared.trajectory.wall_time if prepared is not None else 0.0)
         try:
-            result = runner.run(case, module=module)
+            result = runner.run(case, module=module, prepared=prepared)
         except Exception as err:  # noqa: BLE001 - a failing run is a row, not a lost benchmark
             rows.append({**labels, "density": density, "strategy": strategy, "outcome": "error",
                          "reached": False, "note": f"{type(err).__name__}: {err}"[:120]})
@@ -350,9 +372,10 @@ def specs(families: Iterable[str], trailers: Iterable[int], seeds: Iterable[int]
     return out
 
 
-def warm_kernels(spec_list: list[SceneSpec]) -> None:
+def warm_kernels(spec_list: list[SceneSpec], batched: bool = False) -> None:
     """Generate and compile each shape once, in this process, before the workers start
-    (numba's cache then serves every worker)."""
+    (numba's cache then serves every worker); with ``batched``, a shape that has no batched
+    kernels is named on stderr (its runs go one at a time)."""
     seen = set()
     for spec in spec_list:
         key = (spec.family if spec.family == "s1-random" else SHAPES[spec.family], spec.n)
@@ -364,6 +387,8 @@ def warm_kernels(spec_list: list[SceneSpec]) -> None:
         except ValueError:  # ScenarioError included
             continue
         module = runner.kernels_for(sc, quiet=False)
+        if batched and batch.batch_key(sc) is None:
+            print(f"fields: {batch.why_not_batched(sc.variant)}", file=sys.stderr)
         runner.run(replace(sc, escape=replace(sc.escape, enabled=False)),
                    options=replace(sc.integration, t_final=sc.integration.dt), module=module)
 
@@ -498,19 +523,33 @@ def density_figure(rows: list[dict], path: Path) -> Path:
     return path
 
 
+BATCH_SCENES = 32  # scenes per task with batches (consecutive scenes: one family and n, mostly one shape)
+
+
 def run_benchmark(out: Path, *, families: Iterable[str] = STATIC_FAMILIES, trailers: Iterable[int] = TRAILERS,
-                  seeds: Iterable[int] = range(3), workers: int | None = None, progress: bool = True) -> dict:
-    """Run every scene both ways; write rows.csv, summary.csv, summary.md, success_vs_density.png."""
+                  seeds: Iterable[int] = range(3), workers: int | None = None, progress: bool = True,
+                  batched: bool = True) -> dict:
+    """Run every scene both ways; write rows.csv, summary.csv, summary.md, success_vs_density.png.
+    ``batched``: scenes of one single-train static shape run their direct runs in lockstep
+    batches (the same rows); False: one run at a time."""
     out.mkdir(parents=True, exist_ok=True)
     spec_list = specs(families, trailers, seeds)
     workers = workers or (os.cpu_count() or 1)
     started = time.perf_counter()
-    warm_kernels(spec_list)
+    warm_kernels(spec_list, batched and progress)
     rows: list[dict] = []
-    for k, result in enumerate(parallel_map(evaluate, spec_list, workers)):
+    if batched:
+        size = max(1, min(BATCH_SCENES, -(-len(spec_list) // workers)))
+        tasks: list = [spec_list[i:i + size] for i in range(0, len(spec_list), size)]
+        fn: Callable = evaluate_batched
+    else:
+        tasks, fn = spec_list, evaluate
+    done = 0
+    for result in parallel_map(fn, tasks, workers):
         rows.extend(result)
+        done += len(result) // 2
         if progress:
-            print(f"\rfields: {k + 1}/{len(spec_list)} scenes", end="", flush=True)
+            print(f"\rfields: {done}/{len(spec_list)} scenes", end="", flush=True)
     if progress:
         print()
     summary, table = write_tables(out, rows)

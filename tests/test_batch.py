@@ -19,7 +19,6 @@ import pytest
 from ntrailer_sym import batch, kernels, scenario, sweep
 from ntrailer_sym.escape.drive import with_target
 from ntrailer_sym.integrate import IntegrationOptions, integrate
-from ntrailer_sym.sweep import worker
 from ntrailer_sym.variant import Variant
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -104,8 +103,8 @@ def test_shapes_without_batched_kernels_say_so():
     assert not batch.batchable(Variant((2, 2), 1, 0)) and not batch.batchable(Variant.single(4, 2, 0, timed=True))
     assert "one at a time" in batch.why_not_batched(Variant((2, 2), 1, 0))
     for name in ("trains_small.toml", "moving_small.toml"):  # the sweeps run these one at a time
-        assert worker.batch_key(scenario.load(DATA / name)) is None
-    assert worker.batch_key(scene()) == (Variant.single(4, 8, 4), scene().integration)
+        assert batch.batch_key(scenario.load(DATA / name)) is None
+    assert batch.batch_key(scene()) == (Variant.single(4, 8, 4), scene().integration)
 
 
 def test_prepared_run_is_used_only_for_its_own_inputs():

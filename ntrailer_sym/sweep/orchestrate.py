@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .. import kernels
+from ..batch import batch_key, why_not_batched
 from ..codegen import BATCH_LANES
 from .errors import SweepError
 from .execute import EXECUTORS, Interrupts, default_workers, execute
@@ -40,7 +41,7 @@ _PREPARE_TRIES = 20  # runs tried per variant to find one that parses, for the f
 _MAX_VARIANTS = 64  # trailer-count combinations prepared up front (the others compile in the workers)
 
 
-def prepare_kernels(spec: SweepSpec, quiet: bool) -> None:
+def prepare_kernels(spec: SweepSpec, quiet: bool, batched: bool = False) -> None:
     """Generate (if missing), import and compile the kernels of every variant of the sweep in
     this process, so forked workers inherit them and other workers load numba's cache.
     Variants come from the trailer-count axes (if any: one per train) without walking the grid."""
@@ -65,6 +66,8 @@ def prepare_kernels(spec: SweepSpec, quiet: bool) -> None:
             except Exception:  # noqa: BLE001 - the runs will report it as error rows
                 break
             remember_module(sc.variant, module)
+            if batched and not quiet and batch_key(sc) is None:
+                print(f"sweep: {why_not_batched(sc.variant)}", file=sys.stderr, flush=True)
             try:
                 warm_up(sc, module, spec.clearance)
             except Exception:  # noqa: BLE001
@@ -185,7 +188,7 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
                     if progress:
                         print(f"sweep: {total - initial} of {total} runs to do; loading the kernels first (a shape "
                               "with no cached module compiles for about 20-60 s) ...", file=sys.stderr, flush=True)
-                    prepare_kernels(spec, quiet=not progress)
+                    prepare_kernels(spec, quiet=not progress, batched=batched)
                 bar = Progress(total, initial, progress)
                 todo = (run for run in spec.runs() if run.run_id not in table.done)
                 context = make_context(spec, kernels.generated_dir())

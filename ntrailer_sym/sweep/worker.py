@@ -195,40 +195,6 @@ def result_row(doc: dict, source: str, *, clearance: bool = True, parsed: Any = 
     return row
 
 
-MIN_BATCH = 3  # fewer runs of one shape than this go one at a time (a batch computes every lane)
-
-
-def batch_key(sc: scenario.Scenario) -> tuple | None:
-    """Runs with equal keys can share a lockstep batch (None: this one goes alone)."""
-    if len(sc.trains) != 1 or not batch.batchable(sc.variant):
-        return None
-    return (sc.variant, sc.integration)
-
-
-def prepare_batches(scenarios: Sequence[Any]) -> dict[int, batch.PreparedRun]:
-    """The direct runs of the scenarios (None or an exception: not a run) that can share lockstep
-    batches, integrated in them: index -> PreparedRun.  A group whose batch fails in any way is
-    left to the one-run path (its rows then say why, as they would)."""
-    groups: dict[tuple, list[int]] = {}
-    for k, sc in enumerate(scenarios):
-        key = batch_key(sc) if isinstance(sc, scenario.Scenario) else None
-        if key is not None:
-            groups.setdefault(key, []).append(k)
-    out: dict[int, batch.PreparedRun] = {}
-    for (_, options), members in groups.items():
-        if len(members) < MIN_BATCH:
-            continue
-        try:
-            module = module_for(scenarios[members[0]])
-            runs = [batch.BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius)
-                    for sc in (scenarios[k] for k in members)]
-            trajectories = batch.integrate_batch(module, runs, options)
-        except Exception:  # noqa: BLE001 - the one-run path runs them and reports what fails
-            continue
-        out.update({k: batch.PreparedRun(run, options, traj) for k, run, traj in zip(members, runs, trajectories)})
-    return out
-
-
 def result_rows(docs: Sequence[tuple[dict, str]], *, clearance: bool = True, batched: bool = True) -> list[dict]:
     """``result_row`` of every (document, source), in order; with ``batched`` the direct runs of
     those that share a single-train static shape and options are integrated first in lockstep
@@ -239,7 +205,7 @@ def result_rows(docs: Sequence[tuple[dict, str]], *, clearance: bool = True, bat
             parsed.append(parse_run(doc, source))
         except Exception as err:  # noqa: BLE001 - result_row turns it into the run's error row
             parsed.append(err)
-    prepared = prepare_batches(parsed) if batched else {}
+    prepared = batch.prepare_runs(parsed, module_for) if batched else {}
     return [result_row(doc, source, clearance=clearance, parsed=sc, prepared=prepared.get(k))
             for k, ((doc, source), sc) in enumerate(zip(docs, parsed))]
 

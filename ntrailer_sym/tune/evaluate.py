@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import copy
 import math
+import sys
 from dataclasses import dataclass
 from typing import Any
 
-from .. import kernels, scenario
+from .. import batch, kernels, scenario
 from ..scenario import ScenarioError
-from ._sweep import run_scene, scene_context
+from ._sweep import run_scene, run_scenes, scene_context
 from .spec import Scene, TuneSpec
 
 NO_CLEARANCE = -1.0
@@ -73,12 +74,13 @@ def evaluate(spec: TuneSpec, scene_contexts: list[dict], scenes: tuple[Scene, ..
              assignment: list[tuple[str, Any]], label: str) -> Evaluation:
     """Run every scene with ``assignment`` ((field, value) pairs, e.g. ``spec.assignment(params)``;
     empty for the scenes as they are) in this process, kernels already loaded.  Rows are the
-    sweeps' rows with ``run_id`` = '<label>:<scene index>' and a ``scene`` column."""
-    rows = []
-    for i, (scene, ctx) in enumerate(zip(scenes, scene_contexts)):
-        row = run_scene(ctx, f"{label}:{i}", assignment)
+    sweeps' rows with ``run_id`` = '<label>:<scene index>' and a ``scene`` column.  With
+    ``spec.batch`` the scenes of one single-train static shape run their direct runs in lockstep
+    batches (``sweep.worker.result_rows``: the same rows)."""
+    rows = run_scenes(list(scene_contexts), [f"{label}:{i}" for i in range(len(scenes))], assignment,
+                      batched=spec.batch)
+    for row, scene in zip(rows, scenes):
         row["scene"] = scene.name
-        rows.append(row)
     n_ok, mean_time, value = score(spec, rows)
     clearances = [r["min_clearance"] for r in rows if r.get("min_clearance") is not None
                   and math.isfinite(r["min_clearance"])]
@@ -114,6 +116,8 @@ def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: 
                 continue
             seen.add(variant)
             kernels.load(variant, quiet=quiet)
+            if spec.batch and not quiet and not batch.batchable(variant):
+                print(f"tune: {batch.why_not_batched(variant)}", file=sys.stderr, flush=True)
             dt = float(scene.doc["integration"]["dt"])
             warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
             run_scene(ctx, "warm-up", warm)

@@ -128,6 +128,7 @@ class TuneSpec:
     enqueue: tuple[dict[str, Any], ...]
     time_scale: float  # the objective's time term is mean time to target / time_scale (< 1)
     family: Family | None = None
+    batch: bool = True  # [run] batch: a trial's scenes of one shape in lockstep batches (false: one at a time)
 
     @property
     def multi_objective(self) -> bool:
@@ -155,7 +156,7 @@ _FAMILY_KEYS = {"base", "train", "holdout", "seed", "ellipses", "semi_axes", "re
 _PARAM_KEYS = {"name", "field", "fields", "low", "high", "log", "int", "step", "choices", "note"}
 _OBJECTIVE_KEYS = {"clearance", "min_clearance"}
 _STUDY_KEYS = {"sampler", "seed", "trials", "workers"}
-_RUN_KEYS = {"t_final", "record_every", "clearance"}
+_RUN_KEYS = {"t_final", "record_every", "clearance", "batch"}
 
 
 class _Reader:
@@ -275,6 +276,7 @@ def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
     if "record_every" in run_tab:
         record_every = r.integer(run_tab["record_every"], "run.record_every", 1)
     clearance = r.boolean(run_tab.get("clearance", True), "run.clearance")
+    batched = r.boolean(run_tab.get("batch", True), "run.batch")
 
     def prepare(doc: dict, source: Path, where: str) -> dict:
         """The scene document with the overrides (and the sweeps' recording default)."""
@@ -397,7 +399,7 @@ def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
             horizons.append(float(max(p.choices) if p.kind == "categorical" else p.high))
     time_scale = max(horizons) * (1.0 + 1e-9)
     return TuneSpec(str(spec_path), name.strip(), tuple(scenes), tuple(holdout), tuple(params), mode,
-                    min_clearance, sampler, seed, trials, workers, tuple(enqueue), time_scale, family)
+                    min_clearance, sampler, seed, trials, workers, tuple(enqueue), time_scale, family, batched)
 
 
 def _parse_param(r: _Reader, raw: Any, where: str, scenes: list[Scene], seen: dict[tuple, str]) -> Param:

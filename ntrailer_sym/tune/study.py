@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -330,8 +331,10 @@ def best_summary(study: Any, spec: TuneSpec) -> str:
 
 # ============================================================================ the command
 def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None = None, workers: int | None = None,
-             storage_url: str | None = None, progress: bool = True) -> dict:
+             storage_url: str | None = None, progress: bool = True, batched: bool | None = None) -> dict:
     """Run (or continue) the study of ``spec_path``; write its outputs into ``out_dir``.
+    ``batched``: a trial's scenes of one single-train static shape in lockstep batches (default:
+    the spec's ``[run] batch``, else true); False: one run at a time (the same rows).
 
     Returns the manifest (also DIR/tune.json).  Raises TuneError for a bad spec, bad
     arguments or an unusable storage, before anything is written."""
@@ -339,6 +342,8 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
             raise TuneError(f"{name}: must be a positive integer, got {value!r}")
     spec = load_spec(spec_path)
+    if batched is not None:
+        spec = replace(spec, batch=batched)
     out_dir = Path(out_dir)
     n_target = trials or spec.trials or DEFAULT_TRIALS
     n_workers = workers or spec.workers or 1

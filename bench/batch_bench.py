@@ -1,0 +1,212 @@
+"""Lockstep batches and the single guarded step (issue 21, points 2 and 3), side by side in one run.
+
+1. **The single step**: one guarded RK4 step of the Scenario 1 shape (n=4, q=8, m=4), the
+   project's ``integrate`` over 120 s of Scenario 1 (12,000 steps), with the module of a
+   reference commit (default: main's committed module, imported from a temporary folder) and
+   with the current one, interleaved; and the same run as one lane of a lockstep batch of
+   BATCH_LANES copies (cost per run and step).
+2. **A 64-run gains sweep** (Scenario 1, delta1 x delta2 = 8 x 8 grid over 15..60 x 2..20, as
+   scenarios/sweeps/scenario1_gains.toml without its xi axis), run in this process (serial
+   executor, one core) one run at a time and with batches, interleaved; throughput per core
+   from CPU time (``time.process_time``), which the machine's other jobs do not inflate. The two
+   tables are compared row by row (outcome, steps, time to converge).
+
+Writes its section of BENCHMARKS.md in place (``common.merge_sections``), keeping the others.
+
+Usage: python3 bench/batch_bench.py [--repeats N] [--reference REV] [--no-write]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from common import merge_sections  # noqa: E402  (bench/ is this script's folder, on sys.path)
+
+MARK = "## 8. Lockstep batches and the single guarded step (n=4, q=8, m=4)"
+MODULE = "generated/lbcs_n4_q8_m4_exact.py"
+GUARDED_T = 120.0
+
+
+def log(msg: str) -> None:
+    print(f"[batch bench {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def reference_module(rev: str, tmp: Path):  # noqa: ANN201
+    """The Scenario 1 shape's module as committed at ``rev``, imported from a temporary folder
+    (numba compiles it there: its own cache, apart from the current module's)."""
+    text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"], capture_output=True, text=True,
+                          check=True).stdout
+    path = tmp / "reference" / "lbcs_n4_q8_m4_exact_reference.py"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    spec = importlib.util.spec_from_file_location("ntrailer_reference.lbcs_n4_q8_m4_exact", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
+    from ntrailer_sym import batch, kernels, scenario
+    from ntrailer_sym.integrate import IntegrationOptions, integrate
+    from ntrailer_sym.variant import Variant
+
+    sc = scenario.load(ROOT / "scenarios" / "scenario1.toml")
+    current = kernels.load(Variant.single(4, 8, 4))
+    opts = IntegrationOptions(dt=0.01, t_final=GUARDED_T, record_every=10**6)
+    x0, p = sc.initial_state(), sc.params()
+
+    def one(module):  # noqa: ANN001, ANN202
+        return integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius, options=opts)
+
+    lanes = int(current.BATCH_LANES)
+    runs = [batch.BatchRun(x0, p, tuple(sc.target), sc.target_radius)] * lanes
+
+    def lockstep():  # noqa: ANN202
+        return batch.integrate_batch(current, runs, opts)
+
+    log("step: compile / load the reference, current and batched kernels")
+    ref_traj, cur_traj, lock = one(reference), one(current), lockstep()
+    steps = cur_traj.steps_accepted + cur_traj.steps_rejected
+    assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
+    assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
+    times: dict[str, list[float]] = {"reference": [], "current": [], "lane": []}
+    for _ in range(repeats):  # interleaved, CPU time of this process
+        for key, fn, per in (("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
+                             ("lane", lockstep, steps * lanes)):
+            start = time.process_time()
+            fn()
+            times[key].append((time.process_time() - start) / per)
+    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes,
+            **{k: statistics.median(v) for k, v in times.items()}}
+
+
+def sweep_spec(tmp: Path, runs_side: int, name: str) -> Path:
+    spec = tmp / f"{name}.toml"
+    spec.write_text(f"""
+base = "{ROOT / 'scenarios' / 'scenario1.toml'}"
+[run]
+record_every = 10
+[[axes]]
+field = "convergence.delta1"
+range = {{ start = 15.0, stop = 60.0, num = {runs_side} }}
+[[axes]]
+field = "convergence.delta2"
+range = {{ start = 2.0, stop = 20.0, num = {runs_side} }}
+""")
+    return spec
+
+
+def rows(path: Path) -> dict[str, dict]:
+    with open(path, newline="") as f:
+        return {r["run_id"]: r for r in csv.DictReader(f)}
+
+
+def bench_sweep(tmp: Path, repeats: int) -> dict:
+    from ntrailer_sym import sweep
+
+    log("sweep: warm-up (both paths, 9 runs)")
+    warm = sweep_spec(tmp, 3, "warm")
+    sweep.run_sweep(warm, tmp / "warm-one", executor="serial", progress=False, batched=False)
+    sweep.run_sweep(warm, tmp / "warm-lock", executor="serial", progress=False, batched=True)
+    spec = sweep_spec(tmp, 8, "gains64")
+    cpu: dict[bool, list[float]] = {False: [], True: []}
+    wall: dict[bool, list[float]] = {False: [], True: []}
+    tables: dict[bool, dict] = {}
+    for k in range(repeats):
+        for batched in (False, True):
+            log(f"sweep: repeat {k + 1}/{repeats}, {'batched' if batched else 'one at a time'}")
+            out = tmp / f"run{k}-{int(batched)}"
+            c0, w0 = time.process_time(), time.perf_counter()
+            path = sweep.run_sweep(spec, out, executor="serial", progress=False, batched=batched)
+            cpu[batched].append(time.process_time() - c0)
+            wall[batched].append(time.perf_counter() - w0)
+            tables[batched] = rows(path)
+            shutil.rmtree(out, ignore_errors=True)
+    keys = ("outcome", "steps_accepted", "steps_rejected", "time_to_converge", "final_distance", "min_barrier")
+    one, lock = tables[False], tables[True]
+    same = one.keys() == lock.keys() and all(all(one[r][key] == lock[r][key] for key in keys) for r in one)
+    outcomes: dict[str, int] = {}
+    for r in one.values():
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    steps = sum(int(r["steps_accepted"] or 0) + int(r["steps_rejected"] or 0) for r in one.values())
+    return {"runs": len(one), "steps": steps, "outcomes": outcomes, "identical": same,
+            "cpu_one": statistics.median(cpu[False]), "cpu_lock": statistics.median(cpu[True]),
+            "wall_one": statistics.median(wall[False]), "wall_lock": statistics.median(wall[True])}
+
+
+def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple) -> str:
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    ratio = sw["cpu_one"] / sw["cpu_lock"]
+    step_ok = "met" if st["current"] <= 5e-6 else "**missed**"
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(sw["outcomes"].items()))
+    return "\n".join([
+        MARK, "",
+        f"Written by `python3 bench/batch_bench.py --repeats {repeats} --reference {rev}` on {stamp}; "
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; load average before / after "
+        f"{load[0]:.2f} / {os.getloadavg()[0]:.2f}. All times are CPU time of the process "
+        "(`time.process_time`), medians of the interleaved repeats.", "",
+        f"**One guarded RK4 step** (`integrate`, Scenario 1 from its start, {st['steps']:,} steps, outcome "
+        f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, and the same "
+        f"run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, every lane the same run; "
+        "cost per run and step):", "",
+        "| code | per step | vs reference | target <= 5 us |", "| --- | ---: | ---: | --- |",
+        f"| reference (`{rev}`) | {st['reference'] * 1e6:.2f} us | 1.00x | |",
+        f"| current, one run | {st['current'] * 1e6:.2f} us | {st['reference'] / st['current']:.2f}x | {step_ok} |",
+        f"| current, one lane of a batch of {st['lanes']} | {st['lane'] * 1e6:.2f} us | "
+        f"{st['reference'] / st['lane']:.2f}x | |", "",
+        f"**A {sw['runs']}-run Scenario 1 gains sweep** (delta1 15..60 x delta2 2..20, 8 x 8; record_every 10; "
+        f"{sw['steps']:,} RK4 steps; {counts}), serial executor (one core), one run at a time against lockstep "
+        "batches (the default):", "",
+        "| path | CPU time | runs / CPU s | wall time | throughput per core vs one at a time | target |",
+        "| --- | ---: | ---: | ---: | ---: | --- |",
+        f"| one at a time (`--one-at-a-time`) | {sw['cpu_one']:.2f} s | {sw['runs'] / sw['cpu_one']:.2f} | "
+        f"{sw['wall_one']:.2f} s | 1.00x | |",
+        f"| lockstep batches | {sw['cpu_lock']:.2f} s | {sw['runs'] / sw['cpu_lock']:.2f} | {sw['wall_lock']:.2f} s | "
+        f"{ratio:.2f}x | >= 2.5x: {'met' if ratio >= 2.5 else '**missed**'} |", "",
+        f"Rows identical in outcome, steps, time to converge, final distance and smallest barrier: "
+        f"{'yes' if sw['identical'] else '**no**'}. CPU time includes everything a sweep row costs (parsing, "
+        "start check, route planning and the escape strategy's bookkeeping, the true-clearance post-check, "
+        "the CSV), not only the integration.", "",
+    ])
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats of each measurement")
+    parser.add_argument("--reference", default="main", help="git revision whose committed module is the old code")
+    parser.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
+    args = parser.parse_args()
+    load = os.getloadavg()
+    tmp = Path(tempfile.mkdtemp(prefix="ntrailer_batch_bench_"))
+    try:
+        st = bench_step(reference_module(args.reference, tmp), args.repeats)
+        sw = bench_sweep(tmp, args.repeats)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    text = section(st, sw, args.reference, args.repeats, load)
+    print(text)
+    if not args.no_write:
+        path = ROOT / "BENCHMARKS.md"
+        old = path.read_text() if path.exists() else "# Benchmarks\n"
+        path.write_text(merge_sections(old, text, lambda heading: heading.startswith(MARK), own_preamble=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
