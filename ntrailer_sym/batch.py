@@ -223,3 +223,14 @@ def prepare_runs(scenarios: Sequence[Any], module_for: Callable[[Any], ModuleTyp
             continue
         out.update({k: PreparedRun(run, options, traj) for k, run, traj in zip(members, runs, trajectories)})
     return out
+
+
+def warm_up(sc: Any, module: ModuleType) -> None:
+    """Compile (or load from numba's cache) the batched kernels of a scene's shape with a two-step
+    batch, here: before worker processes are forked, so that none compiles them itself."""
+    if batch_key(sc) is None:
+        return
+    from dataclasses import replace
+
+    options = replace(sc.integration, t_final=2 * sc.integration.dt)
+    integrate_batch(module, [BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius)], options)

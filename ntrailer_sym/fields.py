@@ -389,6 +389,8 @@ def warm_kernels(spec_list: list[SceneSpec], batched: bool = False) -> None:
         module = runner.kernels_for(sc, quiet=False)
         if batched and batch.batch_key(sc) is None:
             print(f"fields: {batch.why_not_batched(sc.variant)}", file=sys.stderr)
+        if batched:
+            batch.warm_up(sc, module)
         runner.run(replace(sc, escape=replace(sc.escape, enabled=False)),
                    options=replace(sc.integration, t_final=sc.integration.dt), module=module)
 
@@ -536,7 +538,7 @@ def run_benchmark(out: Path, *, families: Iterable[str] = STATIC_FAMILIES, trail
     spec_list = specs(families, trailers, seeds)
     workers = workers or (os.cpu_count() or 1)
     started = time.perf_counter()
-    warm_kernels(spec_list, batched and progress)
+    warm_kernels(spec_list, batched)
     rows: list[dict] = []
     if batched:
         size = max(1, min(BATCH_SCENES, -(-len(spec_list) // workers)))

@@ -173,3 +173,15 @@ def test_spec_option_turns_batches_off(tmp_path):
     assert sweep.parse_spec({"base": "sweep_tiny.toml"}, DATA / "x.toml").batch is True
     with pytest.raises(sweep.SweepError, match="run.batch"):
         sweep.parse_spec({"base": "sweep_tiny.toml", "run": {"batch": "yes"}}, DATA / "x.toml")
+
+
+@pytest.mark.slow  # three Scenario 1 scenes, both strategies, twice
+def test_fields_rows_are_the_same_with_and_without_batches():
+    from ntrailer_sym import fields
+
+    specs = [fields.SceneSpec("s1-random", 4, 0.0, seed=s) for s in (3, 4, 5)]
+    lock = fields.evaluate_many(specs, batched=True)
+    one = [row for spec in specs for row in fields.evaluate(spec)]
+    drop = ("compute_time", "simulation_time", "planning_time", "first_planning_time")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in lock] == \
+        [{k: v for k, v in r.items() if k not in drop} for r in one]

@@ -217,13 +217,16 @@ def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed
         pending: dict[Any, Any] = {}
         broken = False
         try:
+            alone: set = set()  # the future of a suspect running alone (until it is done)
             while not broken:
                 guard.check()
-                isolating = bool(suspects)
+                isolating = bool(suspects) or bool(alone)
                 if isolating:
                     if not pending:
                         task = suspects.popleft()
-                        pending[pool.submit(function, task)] = task
+                        fut = pool.submit(function, task)
+                        pending[fut] = task
+                        alone = {fut}
                 else:
                     while len(pending) < window and not exhausted:
                         task = next(source, _END)
@@ -236,13 +239,15 @@ def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed
                 done, _ = wait(list(pending), timeout=POLL, return_when=FIRST_COMPLETED)
                 for fut in done:
                     task = pending.pop(fut)
+                    was_alone = fut in alone  # (a slow suspect can die after many polls)
+                    alone.discard(fut)
                     try:
                         result = fut.result()
                     except BrokenProcessPool:
-                        parts = split(task) if (isolating and split is not None) else []
+                        parts = split(task) if (was_alone and split is not None) else []
                         if len(parts) > 1:  # a batch that kills its worker alone: its parts, one at a time
                             suspects.extendleft(reversed(parts))
-                        elif isolating:
+                        elif was_alone:
                             emit(task, failed(task, "worker process died while running this task"))
                         else:
                             suspects.append(task)

@@ -69,7 +69,7 @@ def prepare_kernels(spec: SweepSpec, quiet: bool, batched: bool = False) -> None
             if batched and not quiet and batch_key(sc) is None:
                 print(f"sweep: {why_not_batched(sc.variant)}", file=sys.stderr, flush=True)
             try:
-                warm_up(sc, module, spec.clearance)
+                warm_up(sc, module, spec.clearance, batched)
             except Exception:  # noqa: BLE001
                 pass
             break

@@ -123,10 +123,13 @@ def true_clearance(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> float
     return float(smallest)
 
 
-def warm_up(sc: scenario.Scenario, module: Any, clearance: bool) -> None:
-    """Compile ``module``'s kernels (and the clearance routines) with a two-step run of ``sc``."""
+def warm_up(sc: scenario.Scenario, module: Any, clearance: bool, batched: bool = False) -> None:
+    """Compile ``module``'s kernels (and the clearance routines) with a two-step run of ``sc``;
+    ``batched``: its batched kernels too (``batch.warm_up``)."""
     from dataclasses import replace
 
+    if batched:
+        batch.warm_up(sc, module)
     short = replace(sc, integration=replace(sc.integration, t_final=2 * sc.integration.dt),
                     escape=replace(sc.escape, enabled=False))
     traj = runner.run(short, module=module).trajectory

@@ -121,3 +121,8 @@ def prepare_kernels(spec: TuneSpec, contexts: list[dict], scenes: tuple, quiet: 
             dt = float(scene.doc["integration"]["dt"])
             warm = [("integration.t_final", 2 * dt)] + ([("mdt", mdt)] if mdt is not None else [])
             run_scene(ctx, "warm-up", warm)
+            if spec.batch:  # before any worker is forked
+                try:
+                    batch.warm_up(scenario.parse(doc, scene.source, check=False), kernels.load(variant, quiet=True))
+                except Exception:  # noqa: BLE001 - the trials report what fails
+                    pass
