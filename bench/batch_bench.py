@@ -150,7 +150,39 @@ def bench_sweep(tmp: Path, repeats: int) -> dict:
             "wall_one": statistics.median(wall[False]), "wall_lock": statistics.median(wall[True])}
 
 
-def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple) -> str:
+def bench_integration(repeats: int) -> dict:
+    """The 64 runs' direct runs alone: ``integrate`` one at a time against ``batch.integrate_batch``."""
+    import copy
+    import tomllib
+
+    from ntrailer_sym import batch, kernels, scenario
+    from ntrailer_sym.integrate import integrate
+    from ntrailer_sym.variant import Variant
+
+    doc = tomllib.loads((ROOT / "scenarios" / "scenario1.toml").read_text())
+    doc["integration"]["record_every"] = 10
+    scenes = []
+    for d1 in [15.0 + 45.0 * k / 7 for k in range(8)]:
+        for d2 in [2.0 + 18.0 * k / 7 for k in range(8)]:
+            d = copy.deepcopy(doc)
+            d["convergence"].update(delta1=d1, delta2=d2)
+            scenes.append(scenario.parse(d, "s1.toml"))
+    module = kernels.load(Variant.single(4, 8, 4))
+    options = scenes[0].integration
+    runs = [batch.BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius) for sc in scenes]
+    cpu: dict[str, list[float]] = {"one": [], "lock": []}
+    for _ in range(repeats):
+        start = time.process_time()
+        for r in runs:
+            integrate(module, r.x0, r.params, target=r.target, target_radius=r.target_radius, options=options)
+        cpu["one"].append(time.process_time() - start)
+        start = time.process_time()
+        batch.integrate_batch(module, runs, options)
+        cpu["lock"].append(time.process_time() - start)
+    return {k: statistics.median(v) for k, v in cpu.items()}
+
+
+def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict) -> str:
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     ratio = sw["cpu_one"] / sw["cpu_lock"]
     step_ok = "met" if st["current"] <= 5e-6 else "**missed**"
@@ -178,11 +210,17 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple) -> str:
         f"| one at a time (`--one-at-a-time`) | {sw['cpu_one']:.2f} s | {sw['runs'] / sw['cpu_one']:.2f} | "
         f"{sw['wall_one']:.2f} s | 1.00x | |",
         f"| lockstep batches | {sw['cpu_lock']:.2f} s | {sw['runs'] / sw['cpu_lock']:.2f} | {sw['wall_lock']:.2f} s | "
-        f"{ratio:.2f}x | >= 2.5x: {'met' if ratio >= 2.5 else '**missed**'} |", "",
+        f"{ratio:.2f}x | >= 2.5x: {'met' if ratio >= 2.5 else '**missed**'} |",
+        f"| the integration alone: 64 x `integrate` | {integ['one']:.2f} s | {sw['runs'] / integ['one']:.2f} "
+        "| | 1.00x | |",
+        f"| the integration alone: `batch.integrate_batch` | {integ['lock']:.2f} s | "
+        f"{sw['runs'] / integ['lock']:.2f} | | {integ['one'] / integ['lock']:.2f}x | |", "",
         f"Rows identical in outcome, steps, time to converge, final distance and smallest barrier: "
         f"{'yes' if sw['identical'] else '**no**'}. CPU time includes everything a sweep row costs (parsing, "
-        "start check, route planning and the escape strategy's bookkeeping, the true-clearance post-check, "
-        "the CSV), not only the integration.", "",
+        "start check, route planning and the escape strategy's bookkeeping, the summary's planner metrics "
+        "(the mean clearance over its samples), the true-clearance post-check, the CSV), not only the "
+        "integration; only the integration is batched, so that rest bounds the sweep's ratio (the last two "
+        "rows: the same 64 direct runs alone).", "",
     ])
 
 
@@ -197,9 +235,11 @@ def main() -> int:
     try:
         st = bench_step(reference_module(args.reference, tmp), args.repeats)
         sw = bench_sweep(tmp, args.repeats)
+        log("integration alone: 64 direct runs, one at a time and batched")
+        integ = bench_integration(args.repeats)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    text = section(st, sw, args.reference, args.repeats, load)
+    text = section(st, sw, args.reference, args.repeats, load, integ)
     print(text)
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
