@@ -163,7 +163,7 @@ def test_sweep_table_is_the_same_with_and_without_batches(tmp_path, monkeypatch)
     for run_id, row in one.items():
         assert {k: v for k, v in lock[run_id].items() if k not in TIMING} == \
             {k: v for k, v in row.items() if k not in TIMING}, run_id
-    assert sum(batched) == 10  # every valid run's direct run went through a batch
+    assert sum(n for n in batched if n > 1) == 10  # every valid run's direct run (and a one-run warm-up)
     assert '"batched": true' in (tmp_path / "lock" / "sweep.json").read_text()
 
 
