@@ -185,3 +185,12 @@ def test_fields_rows_are_the_same_with_and_without_batches():
     drop = ("compute_time", "simulation_time", "planning_time", "first_planning_time")
     assert [{k: v for k, v in r.items() if k not in drop} for r in lock] == \
         [{k: v for k, v in r.items() if k not in drop} for r in one]
+
+
+@pytest.mark.parametrize("command", ["sweep", "tune", "fields"])
+def test_the_switch_back_is_in_every_command_s_help(command, capsys):
+    from ntrailer_sym import cli
+
+    with pytest.raises(SystemExit):
+        cli.main([command, "--help"])
+    assert "--one-at-a-time" in capsys.readouterr().out
