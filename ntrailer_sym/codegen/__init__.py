@@ -11,7 +11,10 @@ for L and its gradient does not scale (DEVELOPERS.md):
   from body poses to the state, the hitch barriers, the kinematics (1), the controllers (18)
   and, where obstacles move, the dL/dt compensation;
 * the public functions (``api``) and the guarded explicit Runge-Kutta loop (``loop``), so one
-  ``cache=True`` module holds everything the integrator calls.
+  ``cache=True`` module holds everything the integrator calls;
+* for a single train among static obstacles, the same closed loop and loop over BATCH_LANES runs
+  at once (``batch``: ``_rhs_batch``, ``integrate_batch``; one run per SIMD lane), which numba
+  compiles only where a batch runs (sweeps, tune, fields).
 
 Obstacle data and every control parameter stay in the runtime vector ``p``
 (``layout.param_fields``; several trains: every train's vector, then rho), the obstacles'

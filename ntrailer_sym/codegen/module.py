@@ -1,8 +1,9 @@
 """One generated module per Variant: header, constants and the pieces in order.
 
 Single train, static: kernels, then per state coordinate system (direct, accurate) _evaluate,
-_rhs and the public functions, then the RK loops. Single train among moving obstacles: the
-timed kernels, _motion, one _evaluate(x, t, p, mo, ...) and _rhs with the compensation.
+_rhs and the public functions, then the RK loops, then the lockstep batches (``batch``).
+Single train among moving obstacles: the timed kernels, _motion, one _evaluate(x, t, p, mo, ...)
+and _rhs with the compensation.
 Several trains: per train _evaluate_t{a}, _chain_t{a}, _kin_t{a} (timed where obstacles move),
 then the joint _evaluate and _rhs (``joint``).
 """
