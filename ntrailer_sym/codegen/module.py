@@ -1,8 +1,9 @@
 """One generated module per Variant: header, constants and the pieces in order.
 
 Single train, static: kernels, then per state coordinate system (direct, accurate) _evaluate,
-_rhs and the public functions, then the RK loops. Single train among moving obstacles: the
-timed kernels, _motion, one _evaluate(x, t, p, mo, ...) and _rhs with the compensation.
+_rhs and the public functions, then the RK loops, then the lockstep batches (``batch``).
+Single train among moving obstacles: the timed kernels, _motion, one _evaluate(x, t, p, mo, ...)
+and _rhs with the compensation.
 Several trains: per train _evaluate_t{a}, _chain_t{a}, _kin_t{a} (timed where obstacles move),
 then the joint _evaluate and _rhs (``joint``).
 """
@@ -17,6 +18,7 @@ from ..layout import Shape
 from ..variant import Variant
 from .api import public_api
 from .barriers import TERM_KERNEL_NAMES, emit_term_kernel, emit_vertex_side, term_kernels, vertex_side_kernel
+from .batch import BATCH_LANES, batch_loop, emit_rhs_batch
 from .identity import GENERATOR, generator_hash
 from .inline import inline_calls
 from .joint import JointLayout, emit_joint
@@ -104,6 +106,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         f"WORK_SIZE = {6 * nb}",
         f"TARGET_OFFSET = {offs['target']}",
         f"LIMITS_OFFSET = {offs['limits']}",
+        f"BATCH_LANES = {BATCH_LANES}",
     ]
     src += HELPERS.splitlines()
     for kernel in kernels:
@@ -115,6 +118,10 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         src += public_api(variant, ", ".join(state_names(n, coords)), len(names), suffix, coords).splitlines()
     for coords in coordinates:
         src += rk_loop(variant, coords).splitlines()
+    for coords in coordinates:  # the lockstep batches (codegen.batch), compiled only where a batch runs
+        suffix = COORDINATE_SUFFIX[coords]
+        src += emit_rhs_batch(shape, blocks, per_coords[coords], offs, kernels, suffix)
+        src += batch_loop(shape, suffix)
     return src, ops
 
 

@@ -117,6 +117,7 @@ class Drive:
     planning: float = 0.0  # wall seconds of route planning
     kind: str = ""  # the kind of the next leg's event
     x0: np.ndarray | None = None  # the state the first leg starts from (default: x)
+    prepared: Any = None  # batch.PreparedRun: the first leg, integrated ahead, taken if its inputs match
 
     def __post_init__(self) -> None:
         if self.x0 is None:
@@ -179,7 +180,13 @@ class Drive:
             goal["arrive_without_stopping"] = not final
         if variant.timed:  # the obstacles where they are at the leg's own time (the run's clock, not 0)
             goal.update(motion=scenario.motion_vector(), start_time=self.t)
-        leg = integrate(module, self.x, p, options=replace(options, t_final=remaining, max_steps=budget), **goal)
+        leg_options = replace(options, t_final=remaining, max_steps=budget)
+        ahead, self.prepared = self.prepared, None  # only ever the first leg
+        if ahead is not None and not self.pieces and not (variant.several or variant.timed) \
+                and ahead.matches(self.x, p, target, radius, leg_options, goal["arrive_without_stopping"]):
+            leg = ahead.trajectory
+        else:
+            leg = integrate(module, self.x, p, options=leg_options, **goal)
         self.pieces.append(replace(leg, t=leg.t + self.t))
         self.records += len(leg.t)
         self.t += leg.t_end

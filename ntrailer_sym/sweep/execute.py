@@ -117,7 +117,8 @@ def default_workers() -> int:
 def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T, Any], None], *,
             failed: Callable[[T, str], Any], executor: str = "process", workers: int = 1,
             scheduler: str | None = None, setup: Callable[..., None] | None = None, setup_args: tuple = (),
-            window: int | None = None, interrupts: Interrupts | None = None) -> None:
+            window: int | None = None, interrupts: Interrupts | None = None,
+            split: Callable[[T], list[T]] | None = None) -> None:
     """Run ``function(task)`` for every task and hand each result to ``emit(task, result)``.
 
     ``function`` and ``setup`` must be module-level (picklable) functions; ``setup(*setup_args)``
@@ -128,7 +129,10 @@ def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T,
     learns from finished trials passes ``workers``).  ``executor``: "serial", "process"
     (fork on Linux, so workers inherit what this process compiled) or "dask" (``scheduler``
     address, else a local cluster of ``workers`` processes).  Ctrl-C: see ``Interrupts``;
-    pass the caller's own to keep it in force around the call.
+    pass the caller's own to keep it in force around the call.  ``split(task)``: the smaller
+    tasks a task of several parts stands for (a batch of runs); a task that kills its worker even
+    when run alone is then retried as those parts, one at a time, so only the part that kills
+    its worker gets the stand-in result (process executor).
     """
     if executor not in EXECUTORS:
         raise SweepError(f"--executor: must be one of {', '.join(EXECUTORS)}, got {executor!r}")
@@ -140,7 +144,7 @@ def execute(function: Callable[[T], Any], tasks: Iterable[T], emit: Callable[[T,
         if executor == "serial":
             _execute_serial(function, tasks, emit, failed, setup, setup_args, guard)
         elif executor == "process":
-            _execute_process(function, tasks, emit, failed, workers, setup, setup_args, window, guard)
+            _execute_process(function, tasks, emit, failed, workers, setup, setup_args, window, guard, split)
         else:
             _execute_dask(function, tasks, emit, failed, workers, scheduler, setup, setup_args, window, guard)
 
@@ -196,7 +200,8 @@ def _stop_pool(pool: Any) -> None:
 
 
 def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed: Callable, workers: int,
-                     setup: Callable | None, setup_args: tuple, window: int, guard: Interrupts) -> None:
+                     setup: Callable | None, setup_args: tuple, window: int, guard: Interrupts,
+                     split: Callable | None = None) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -212,13 +217,16 @@ def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed
         pending: dict[Any, Any] = {}
         broken = False
         try:
+            alone: set = set()  # the future of a suspect running alone (until it is done)
             while not broken:
                 guard.check()
-                isolating = bool(suspects)
+                isolating = bool(suspects) or bool(alone)
                 if isolating:
                     if not pending:
                         task = suspects.popleft()
-                        pending[pool.submit(function, task)] = task
+                        fut = pool.submit(function, task)
+                        pending[fut] = task
+                        alone = {fut}
                 else:
                     while len(pending) < window and not exhausted:
                         task = next(source, _END)
@@ -231,10 +239,15 @@ def _execute_process(function: Callable, tasks: Iterable, emit: Callable, failed
                 done, _ = wait(list(pending), timeout=POLL, return_when=FIRST_COMPLETED)
                 for fut in done:
                     task = pending.pop(fut)
+                    was_alone = fut in alone  # (a slow suspect can die after many polls)
+                    alone.discard(fut)
                     try:
                         result = fut.result()
                     except BrokenProcessPool:
-                        if isolating:
+                        parts = split(task) if (was_alone and split is not None) else []
+                        if len(parts) > 1:  # a batch that kills its worker alone: its parts, one at a time
+                            suspects.extendleft(reversed(parts))
+                        elif was_alone:
                             emit(task, failed(task, "worker process died while running this task"))
                         else:
                             suspects.append(task)

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import clearance, geometry, kernels, runner, scenario, verify
+from .. import batch, clearance, geometry, kernels, runner, scenario, verify
 from ..scenario import ScenarioError
 from .paths import apply_assignments, parse_path
 from .results import PLANNER_COLUMNS, RESULT_COLUMNS, TRAIN_FIELDS
@@ -123,10 +123,13 @@ def true_clearance(sc: scenario.Scenario, t: np.ndarray, X: np.ndarray) -> float
     return float(smallest)
 
 
-def warm_up(sc: scenario.Scenario, module: Any, clearance: bool) -> None:
-    """Compile ``module``'s kernels (and the clearance routines) with a two-step run of ``sc``."""
+def warm_up(sc: scenario.Scenario, module: Any, clearance: bool, batched: bool = False) -> None:
+    """Compile ``module``'s kernels (and the clearance routines) with a two-step run of ``sc``;
+    ``batched``: its batched kernels too (``batch.warm_up``)."""
     from dataclasses import replace
 
+    if batched:
+        batch.warm_up(sc, module)
     short = replace(sc, integration=replace(sc.integration, t_final=2 * sc.integration.dt),
                     escape=replace(sc.escape, enabled=False))
     traj = runner.run(short, module=module).trajectory
@@ -143,9 +146,10 @@ class _NonFinite(ArithmeticError):
     pass
 
 
-def _simulate(sc: scenario.Scenario, clearance: bool = True) -> tuple[dict, float | None]:
+def _simulate(sc: scenario.Scenario, clearance: bool = True,
+              prepared: batch.PreparedRun | None = None) -> tuple[dict, float | None]:
     """Integrate one scenario: (runner summary, smallest true clearance or None)."""
-    result = runner.run(sc, module=module_for(sc))
+    result = runner.run(sc, module=module_for(sc), prepared=prepared)
     traj = result.trajectory
     if not np.all(np.isfinite(traj.x)):
         raise _NonFinite("non-finite state in the recorded trajectory")
@@ -157,16 +161,21 @@ def _message(s: Any) -> str:
     return s.get("failure") or ""
 
 
-def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
+def result_row(doc: dict, source: str, *, clearance: bool = True, parsed: Any = None,
+               prepared: batch.PreparedRun | None = None) -> dict:
     """``RESULT_COLUMNS`` of the scenario document ``doc`` (consumed), and with several trains
     each train's ``trainK_*`` columns: an ``error`` row with a one-line message if it is invalid
     or its run fails in any way.  With several trains ``final_distance`` is the farthest train's
-    and ``path_length`` the trains' total; ``outcome`` is converged only when every train arrived."""
+    and ``path_length`` the trains' total; ``outcome`` is converged only when every train arrived.
+    ``parsed``: ``parse_run(doc, source)`` done already (a Scenario, or the exception it raised);
+    ``prepared``: the run's direct run from a lockstep batch (``result_rows``)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {}
     try:
-        sc = parse_run(doc, source)
-        s, smallest = _simulate(sc) if clearance else _simulate(sc, False)
+        if isinstance(parsed, BaseException):
+            raise parsed
+        sc = parsed if parsed is not None else parse_run(doc, source)
+        s, smallest = _simulate(sc, clearance, prepared)
         trains = s.get("trains")  # several trains: their outcomes (runner.TrainOutcome.as_dict)
         row.update(outcome=s["outcome"], time_to_converge=s["time_to_converge"],
                    final_distance=max(t["final_distance"] for t in trains) if trains else s["final_distance"],
@@ -184,8 +193,24 @@ def result_row(doc: dict, source: str, *, clearance: bool = True) -> dict:
         row = {key: None for key in RESULT_COLUMNS}
         row.update(outcome="error", message=one_line(
             str(err) if isinstance(err, (ScenarioError, _NonFinite)) else f"{type(err).__name__}: {err}"))
-    row["wall_time"] = time.perf_counter() - t0
+    ahead = prepared.trajectory.wall_time if prepared is not None else 0.0  # its part of the batch's loop
+    row["wall_time"] = time.perf_counter() - t0 + ahead
     return row
+
+
+def result_rows(docs: Sequence[tuple[dict, str]], *, clearance: bool = True, batched: bool = True) -> list[dict]:
+    """``result_row`` of every (document, source), in order; with ``batched`` the direct runs of
+    those that share a single-train static shape and options are integrated first in lockstep
+    batches (``batch``), so each row is the one-run row, from less CPU time."""
+    parsed: list[Any] = []
+    for doc, source in docs:
+        try:
+            parsed.append(parse_run(doc, source))
+        except Exception as err:  # noqa: BLE001 - result_row turns it into the run's error row
+            parsed.append(err)
+    prepared = batch.prepare_runs(parsed, module_for) if batched else {}
+    return [result_row(doc, source, clearance=clearance, parsed=sc, prepared=prepared.get(k))
+            for k, ((doc, source), sc) in enumerate(zip(docs, parsed))]
 
 
 def run_one(run_id: str, assignment: Sequence[tuple[str, Any]]) -> dict:
@@ -208,6 +233,27 @@ def run_one(run_id: str, assignment: Sequence[tuple[str, Any]]) -> dict:
 def run_task(run: Any) -> dict:
     """Executor task function of a sweep: ``run`` is a ``spec.Run``."""
     return run_one(run.run_id, run.assignment)
+
+
+def run_batch_task(runs: Sequence[Any]) -> list[dict]:
+    """Executor task function of a batched sweep: the rows of several ``spec.Run``, their direct
+    runs in lockstep batches (``result_rows``); each row's ``wall_time`` is its own run's part."""
+    heads: list[dict] = []
+    docs: list[tuple[dict, str]] = []
+    bad: dict[int, dict] = {}
+    for k, run in enumerate(runs):
+        head: dict[str, Any] = {"run_id": run.run_id, **dict(run.assignment)}
+        try:
+            doc = pickle.loads(_CTX["base"])
+            apply_assignments(doc, [(parse_path(f), v) for f, v in run.assignment])
+        except Exception as err:  # noqa: BLE001
+            bad[k] = error_row(head, str(err) if isinstance(err, ScenarioError) else f"{type(err).__name__}: {err}")
+            doc = None
+        heads.append(head)
+        if doc is not None:
+            docs.append((doc, _CTX["source"]))
+    rows = iter(result_rows(docs, clearance=_CTX.get("clearance", True), batched=True))
+    return [bad[k] if k in bad else {**head, **next(rows)} for k, head in enumerate(heads)]
 
 
 def error_row(keys: dict, message: str) -> dict:
