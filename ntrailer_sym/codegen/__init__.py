@@ -18,7 +18,7 @@ for L and its gradient does not scale (DEVELOPERS.md):
 
 Obstacle data and every control parameter stay in the runtime vector ``p``
 (``layout.param_fields``; several trains: every train's vector, then rho), the obstacles'
-motion in ``mo`` (``moving.motion_vector``), so a module serves every scene of its variant.
+motion in ``mo`` (``Scenario.motion_vector``), so a module serves every scene of its variant.
 """
 
 from __future__ import annotations
