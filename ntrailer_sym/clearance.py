@@ -28,9 +28,16 @@ def _exact(corners: np.ndarray, kinds: np.ndarray, ell: np.ndarray, seg: np.ndar
     if is_seg.any():
         s = seg[kinds[is_seg] - q]
         out[is_seg] = geometry.rectangle_segment_clearance_many(corners[is_seg], s[:, :2], s[:, 2:])
-    for k in np.unique(kinds[~is_seg]):  # one ellipse at a time (its routine takes one ellipse)
-        sel = kinds == k
-        out[sel] = geometry.rectangle_ellipse_clearance_many(corners[sel], ell[k, :2], ell[k, 2:])
+    if (~is_seg).any():
+        # every ellipse in one call, each pair with its own centre and semi-axes: exact for disjoint
+        # pairs; an overlap's penetration measure is per ellipse, so those pairs are redone one
+        # ellipse at a time (the routine's own case)
+        ke = kinds[~is_seg]
+        vals = geometry.rectangle_ellipse_clearance_many(corners[~is_seg], ell[ke, None, :2], ell[ke, None, 2:])
+        for k in np.unique(ke[~(vals > 0.0)]):
+            sel = ~(vals > 0.0) & (ke == k)
+            vals[sel] = geometry.rectangle_ellipse_clearance_many(corners[~is_seg][sel], ell[k, :2], ell[k, 2:])
+        out[~is_seg] = vals
     return out
 
 

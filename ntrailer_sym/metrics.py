@@ -59,9 +59,10 @@ def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotG
         idx = np.zeros(1, dtype=int)
     else:
         idx = np.minimum(np.searchsorted(t, np.linspace(t[0], t[-1], MEAN_CLEARANCE_SAMPLES)), len(t) - 1)
-    per = clearance.trajectory_clearance(traj.x[idx], robot, scenario.ellipse_array(), scenario.line_array(),
+    rows, weight = np.unique(idx, return_counts=True)  # a short run's records are sampled many times
+    per = clearance.trajectory_clearance(traj.x[rows], robot, scenario.ellipse_array(), scenario.line_array(),
                                          *scenario.workspace).per_record
-    return float(np.mean(per))
+    return float(np.dot(per, weight) / weight.sum())
 
 
 def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, simulation_time: float) -> dict:

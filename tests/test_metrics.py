@@ -111,3 +111,16 @@ def test_summary_json_carries_every_metric():
     summary = runner.summarize(sc, _trajectory(sc, t, x), {"planning_time": 0.5})
     assert set(metrics.METRIC_KEYS) <= set(summary)
     assert summary["planning_time"] == 0.5 and summary["simulation_time"] == 0.25
+
+
+def test_mean_clearance_of_a_short_run_weighs_each_record_by_its_instants():
+    """Three records unevenly spaced in time: the time average takes, at each of the evenly
+    spaced instants, the record at or after it (clearance 60 - 2.8 - |x| by hand)."""
+    t = np.array([0.0, 1.0, 10.0])
+    xs = np.array([-10.0, -9.0, 0.0])
+    sc = _scenario(0)
+    m = metrics.run_metrics(sc, _trajectory(sc, t, _states(xs, 0 * xs, 0 * xs, np.ones(3))),
+                            planning_time=0.0, simulation_time=0.0)
+    instants = np.linspace(0.0, 10.0, metrics.MEAN_CLEARANCE_SAMPLES)
+    by_hand = [60.0 - 2.8 - abs(xs[next(k for k in range(3) if t[k] >= s)]) for s in instants]
+    assert m["clearance_mean"] == pytest.approx(float(np.mean(by_hand)), abs=1e-9)
