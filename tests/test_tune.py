@@ -400,12 +400,12 @@ def test_nsga2_pareto_front_and_cmaes(tmp_path):
 # ============================================================================ kill -9, two processes
 SLOW_SCRIPT = """
 import sys, time
-from ntrailer_sym.tune import evaluate, run_tune
+from ntrailer_sym.tune import evaluate, run_tune, study
 original = evaluate.evaluate
 def slow(*args, **kwargs):
     time.sleep({delay})
     return original(*args, **kwargs)
-evaluate.evaluate = slow
+evaluate.evaluate = study.evaluate = slow  # the trial loop (tune.study) calls its own imported name
 run_tune(sys.argv[1], sys.argv[2], trials=int(sys.argv[3]), workers=int(sys.argv[4]),
          storage_url=sys.argv[5] if len(sys.argv) > 5 else None, progress=False)
 """

@@ -41,12 +41,12 @@ DELAY = 0.4  # s added to every trial, so one is surely in flight when the kill 
 TUNE = """
 import sys, time
 from ntrailer_sym import cli
-from ntrailer_sym.tune import evaluate
+from ntrailer_sym.tune import evaluate, study
 original = evaluate.evaluate
 def slow(*args, **kwargs):
     time.sleep({delay})
     return original(*args, **kwargs)
-evaluate.evaluate = slow
+evaluate.evaluate = study.evaluate = slow  # the trial loop (tune.study) calls its own imported name
 sys.exit(cli.main(sys.argv[1:]))
 """
 

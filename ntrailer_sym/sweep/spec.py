@@ -3,9 +3,9 @@
 A spec names a base scenario, fixed overrides and axes over numeric scenario fields
 (``paths``).  Its runs are the grid product of its factors (one per independent axis, one
 per jointly sampled group); they are generated lazily, so a grid of millions of runs costs
-no memory before its first row.  The pieces a tune spec needs too (``SpecReader``,
-``read_document``, ``read_base``, ``parse_overrides``, ``field_value``, ``check_field``)
-are public here.
+no memory before its first row.  The pieces a tune spec needs too (``read_base``,
+``parse_overrides``, ``field_value``, ``check_field``) are public here; the typed reader is
+``sweep.reader``.
 """
 
 from __future__ import annotations
@@ -38,12 +38,12 @@ from .paths import (
     trailer_table,
     train_prefix,
 )
+from .reader import MAX_FILE_BYTES, ReadFailure, SpecReader, flatten, read_document, short
 from .results import RESULT_COLUMNS, train_columns
 
 MAX_RUNS = 10_000_000  # runs of one sweep (the grid is streamed; this bounds its id space and run time)
 MAX_AXIS_VALUES = 1_000_000  # values of one axis (each axis's values are held in memory)
 MAX_WORKERS = 512  # parallel workers of one sweep
-MAX_FILE_BYTES = 8 * 2**20  # a spec or scenario file larger than this is refused before it is read
 DEFAULT_RECORD_EVERY = 10  # sweeps record every 10th nominal step unless the spec says otherwise
 
 _SPEC_TOP = {"base", "name", "description", "overrides", "axes", "run"}
@@ -51,91 +51,6 @@ _AXIS_KEYS = {"field", "values", "range", "samples", "group", "note"}
 _RANGE_KEYS = {"start", "stop", "num", "step", "log"}
 _SAMPLE_KEYS = {"n", "low", "high", "kind", "seed", "log"}
 _RUN_KEYS = {"workers", "t_final", "record_every", "clearance", "batch"}
-
-
-# ============================================================================ reading
-class _ReadFailure(Exception):
-    pass
-
-
-def read_document(path: Path) -> dict:
-    """A TOML file as data (``scenario.read_toml``); every failure (unreadable, too large,
-    not UTF-8, nested too deeply, an integer too long to convert, not TOML) is a
-    ``_ReadFailure`` with a one-line reason that starts with the file name."""
-    try:
-        size = path.stat().st_size
-    except OSError:
-        size = 0  # let the reader name the problem
-    if size > MAX_FILE_BYTES:
-        raise _ReadFailure(f"{path}: too large ({size} bytes; a spec or scenario file is at most "
-                           f"{MAX_FILE_BYTES} bytes)")
-    try:
-        return scenario.read_toml(path, _ReadFailure)
-    except _ReadFailure:
-        raise
-    except UnicodeDecodeError as err:
-        raise _ReadFailure(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from None
-    except RecursionError:
-        raise _ReadFailure(f"{path}: not valid TOML: nested too deeply") from None
-    except (ValueError, MemoryError) as err:  # e.g. an integer with more than 4,300 digits
-        raise _ReadFailure(f"{path}: not valid TOML: {' '.join(str(err).split())[:200]}") from None
-
-
-class SpecReader:
-    """Typed access to spec values; every failure is a ``SweepError`` '<spec>: <where>: <reason>'."""
-
-    def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, reason: str) -> SweepError:
-        return SweepError(" ".join(f"{self.source}: {where}: {reason}".split()))  # always one line
-
-    def number(self, value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(where, f"must be a number, got {type(value).__name__} {_short(value)}")
-        try:
-            finite = math.isfinite(value)  # an int beyond the float range raises OverflowError
-        except OverflowError:
-            finite = False
-        if not finite:
-            raise self.fail(where, f"must be a finite number within the float range, got {_short(value)}")
-        return value
-
-    def integer(self, value: Any, where: str, minimum: int, maximum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(where, f"must be an integer, got {type(value).__name__} {_short(value)}")
-        if value < minimum:
-            raise self.fail(where, f"must be >= {minimum}, got {_short(value)}")
-        if maximum is not None and value > maximum:
-            raise self.fail(where, f"must be <= {maximum}, got {_short(value)}")
-        return value
-
-    def boolean(self, value: Any, where: str) -> bool:
-        if not isinstance(value, bool):
-            raise self.fail(where, "must be true or false")
-        return value
-
-    def string(self, value: Any, where: str) -> str:
-        if not isinstance(value, str):
-            raise self.fail(where, f"must be a string, got {type(value).__name__}")
-        return value
-
-    def table(self, value: Any, where: str, keys: set[str]) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(where, f"must be a table, got {type(value).__name__}")
-        unknown = sorted(set(value) - keys)
-        if unknown:
-            raise self.fail(f"{where}.{_short(unknown[0], 60)}",
-                            f"unknown key (allowed: {', '.join(sorted(keys))})")
-        return value
-
-
-def _short(value: Any, limit: int = 80) -> str:
-    """repr for messages, cut short (a hostile value may be huge); ints by digit count."""
-    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 10**30:
-        return f"an integer of {len(str(abs(value))) if abs(value) < 10**4000 else 'over 4000'} digits"
-    text = repr(value) if not isinstance(value, str) else value
-    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 # ============================================================================ values
@@ -168,7 +83,7 @@ def field_value(r: SpecReader, path: tuple, value: Any, where: str, *, rounding:
     kept, as numbers); the trailer count is bounded by ``layout.MAX_TRAILERS``."""
     if isinstance(value, list):
         if not _numeric_value(value) or not _finite_value(value):
-            raise r.fail(where, f"must be a finite number or a list of finite numbers, got {_short(value)}")
+            raise r.fail(where, f"must be a finite number or a list of finite numbers, got {short(value)}")
         return json.loads(json.dumps(value))
     r.number(value, where)
     if is_integer_field(path):
@@ -186,7 +101,7 @@ def field_value(r: SpecReader, path: tuple, value: Any, where: str, *, rounding:
 def check_trailers(r: SpecReader, n: Any, where: str) -> None:
     if _is_number(n) and not 0 <= n <= MAX_TRAILERS:
         raise r.fail(where, f"robot.trailers must be between 0 and {MAX_TRAILERS} (the largest n this project "
-                            f"builds kernels for), got {_short(n)}")
+                            f"builds kernels for), got {short(n)}")
 
 
 def check_field(r: SpecReader, doc: dict, path: tuple, where: str) -> None:
@@ -197,7 +112,7 @@ def check_field(r: SpecReader, doc: dict, path: tuple, where: str) -> None:
         raise r.fail(where, f"{format_path(path)}: {err}") from None
     if current is not None and not _numeric_value(current):
         raise r.fail(where, f"{format_path(path)} is not a numeric field "
-                            f"(it holds {type(current).__name__} {_short(current)})")
+                            f"(it holds {type(current).__name__} {short(current)})")
 
 
 def _range_values(r: SpecReader, spec: Any, where: str) -> tuple[list[Any], bool]:
@@ -346,7 +261,7 @@ def load_spec(path: str | Path) -> SweepSpec:
     path = Path(path)
     try:
         data = read_document(path)
-    except _ReadFailure as err:
+    except ReadFailure as err:
         raise SweepError(str(err)) from None
     return parse_spec(data, path)
 
@@ -403,27 +318,16 @@ def parse_overrides(r: SpecReader, raw: Any, base_doc: dict, where: str = "overr
     if not isinstance(raw, dict):
         raise r.fail(where, "must be a table of field = value")
     out: list[tuple[str, Any]] = []
-    for fname, value in _flatten(raw):
+    for fname, value in flatten(raw):
         here = f"{where}.{fname}" if "[" not in fname else f"{where}.\"{fname}\""
         try:
             fpath = parse_path(fname)
             check_path(base_doc, fpath)
         except ValueError as err:
-            raise r.fail(_short(here, 120), str(err)) from None
+            raise r.fail(short(here, 120), str(err)) from None
         if is_integer_field(fpath):
             value = field_value(r, fpath, value, here)
         out.append((format_path(fpath), value))
-    return out
-
-
-def _flatten(table: dict, prefix: str = "") -> list[tuple[str, Any]]:
-    out: list[tuple[str, Any]] = []
-    for key, value in table.items():
-        name = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, dict):
-            out.extend(_flatten(value, name))
-        else:
-            out.append((name, value))
     return out
 
 
@@ -432,7 +336,7 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
         raise r.fail("(top level)", "must be a table")
     unknown = sorted(set(data) - _SPEC_TOP)
     if unknown:
-        raise r.fail(_short(unknown[0], 60), f"unknown key (allowed: {', '.join(sorted(_SPEC_TOP))})")
+        raise r.fail(short(unknown[0], 60), f"unknown key (allowed: {', '.join(sorted(_SPEC_TOP))})")
     if "base" not in data:
         raise r.fail("base", "missing key: the base scenario file, relative to the spec")
     base_path, base_doc = read_base(r, spec_path, data["base"])
@@ -471,7 +375,7 @@ def _parse_spec(r: SpecReader, data: Any, spec_path: Path) -> SweepSpec:
         raise r.fail("base", f"the base scenario with the overrides is invalid: {err}") from None
     except Exception as err:  # noqa: BLE001 - a loader that trips over a hostile base: still one line
         raise r.fail("base", f"the base scenario with the overrides is invalid: {type(err).__name__}: "
-                             f"{_short(str(err), 200)}") from None
+                             f"{short(str(err), 200)}") from None
     axes, factors = _parse_axes(r, data.get("axes", []), base_doc)
     return SweepSpec(str(spec_path), base_path, base_doc, axes, workers=workers, clearance=clearance,
                      batch=batched, name=name, overrides=tuple(overrides), factors=factors,
@@ -515,7 +419,7 @@ def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axi
         seen_fields[fpath] = k
         kinds = [key for key in ("values", "range", "samples") if key in ax]
         if len(kinds) != 1:
-            raise r.fail(where, f"give exactly one of values, range or samples for {_short(ax['field'])}"
+            raise r.fail(where, f"give exactly one of values, range or samples for {short(ax['field'])}"
                          + (f" (got {', '.join(kinds)})" if kinds else ""))
         kind = kinds[0]
         group = ax.get("group")
@@ -568,7 +472,7 @@ def _parse_axes(r: SpecReader, axes_raw: Any, base_doc: dict) -> tuple[tuple[Axi
                 raise r.fail(f"{where}.samples", f"high - low overflows the float range ({low:g} to {high:g})")
             skind = sm.get("kind", "random")
             if skind not in ("random", "lhs"):
-                raise r.fail(f"{where}.samples.kind", f"must be 'random' or 'lhs', got {_short(skind)}")
+                raise r.fail(f"{where}.samples.kind", f"must be 'random' or 'lhs', got {short(skind)}")
             seed = r.integer(sm.get("seed", 0), f"{where}.samples.seed", 0, 2**128)
             log = r.boolean(sm.get("log", False), f"{where}.samples.log")
             if log and low <= 0:

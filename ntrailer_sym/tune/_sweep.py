@@ -14,6 +14,7 @@ from ..scenario import ScenarioError
 from ..sweep.errors import SweepError  # noqa: F401 - re-exported
 from ..sweep.execute import Interrupts  # noqa: F401 - re-exported: Ctrl-C deferred outside interruptible blocks
 from ..sweep.paths import apply_assignments, check_path, format_path, is_integer_field, is_trailers, parse_path  # noqa: F401
+from ..sweep.reader import SpecReader, flatten  # noqa: F401 - re-exported: the typed reader of spec files
 from ..sweep.results import RESULT_COLUMNS
 from ..sweep.spec import DEFAULT_RECORD_EVERY  # noqa: F401
 from ..sweep.worker import one_line, result_row, result_rows

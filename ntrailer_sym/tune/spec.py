@@ -52,9 +52,11 @@ from .. import scenario
 from ..scenario import ScenarioError
 from ._sweep import (
     DEFAULT_RECORD_EVERY,
+    SpecReader,
     SweepError,
     apply_assignments,
     check_path,
+    flatten,
     format_path,
     is_integer_field,
     is_trailers,
@@ -159,52 +161,14 @@ _STUDY_KEYS = {"sampler", "seed", "trials", "workers"}
 _RUN_KEYS = {"t_final", "record_every", "clearance", "batch"}
 
 
-class _Reader:
+class _Reader(SpecReader):
+    """The sweeps' typed reader, failing with TuneError; numbers come back as floats."""
+
     def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, where: str, reason: str) -> TuneError:
-        return TuneError(f"{self.source}: {where}: {reason}")
-
-    def table(self, value: Any, where: str, keys: set[str]) -> dict:
-        if not isinstance(value, dict):
-            raise self.fail(where, f"must be a table, got {type(value).__name__}")
-        unknown = sorted(set(value) - keys)
-        if unknown:
-            raise self.fail(f"{where}.{unknown[0]}", f"unknown key (allowed: {', '.join(sorted(keys))})")
-        return value
+        super().__init__(source, TuneError)
 
     def number(self, value: Any, where: str) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(where, f"must be a number, got {type(value).__name__} {value!r}")
-        if not math.isfinite(value):
-            raise self.fail(where, "must be finite")
-        return float(value)
-
-    def integer(self, value: Any, where: str, minimum: int, maximum: int | None = None) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise self.fail(where, f"must be an integer, got {type(value).__name__} {value!r}")
-        if value < minimum:
-            raise self.fail(where, f"must be >= {minimum}, got {value}")
-        if maximum is not None and value > maximum:
-            raise self.fail(where, f"must be <= {maximum}, got {value}")
-        return value
-
-    def boolean(self, value: Any, where: str) -> bool:
-        if not isinstance(value, bool):
-            raise self.fail(where, "must be true or false")
-        return value
-
-
-def _flatten(table: dict, prefix: str = "") -> list[tuple[str, Any]]:
-    out: list[tuple[str, Any]] = []
-    for key, value in table.items():
-        name = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, dict):
-            out.extend(_flatten(value, name))
-        else:
-            out.append((name, value))
-    return out
+        return float(super().number(value, where))
 
 
 def _quoted(name: str) -> str:
@@ -258,7 +222,7 @@ def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
     if not isinstance(overrides_raw, dict):
         raise r.fail("overrides", "must be a table of field = value")
     overrides: list[tuple[tuple, Any, str]] = []
-    for fname, value in _flatten(overrides_raw):
+    for fname, value in flatten(overrides_raw):
         where = f"overrides.{_quoted(fname)}"
         try:
             fpath = parse_path(fname)
@@ -383,7 +347,7 @@ def parse_spec(data: dict, spec_path: str | Path) -> TuneSpec:
         if not isinstance(raw, dict):
             raise r.fail(where, "must be a table of parameter = value")
         point: dict[str, Any] = {}
-        for key, value in _flatten(raw):
+        for key, value in flatten(raw):
             param = by_name.get(key) or by_field.get(key)
             if param is None:
                 raise r.fail(f"{where}.{_quoted(key)}", f"not a parameter (parameters: {', '.join(by_name)})")
