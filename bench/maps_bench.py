@@ -118,16 +118,43 @@ def best_of(fn, repeats: int = 3) -> float:  # noqa: ANN001
     return best
 
 
+def per_barrier(module, sc, barriers: int) -> tuple[float, float]:  # noqa: ANN001
+    """(``_rhs`` per call, guarded RK4 step) per barrier, ns, of ``module`` at the scene's start."""
+    x0, p = sc.initial_state(), sc.params()
+    opts = replace(sc.integration, t_final=2000 * sc.integration.dt, record_every=100)
+    steps = []
+    for _ in range(3):
+        t0 = CLOCK()
+        traj = integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius, options=opts)
+        steps.append((CLOCK() - t0) / max(traj.steps_accepted + traj.steps_rejected, 1))
+    return 1e9 * rhs_per_call(module, x0, p) / barriers, 1e9 * float(np.median(steps)) / barriers
+
+
+def reference() -> dict:
+    """The Scenario 1 shape (n=4, q=8, m=4), measured the same way in the same run: the shape
+    whose per-barrier cost 'Where the generated code spends its time' quotes."""
+    from ntrailer_sym import scenario
+
+    sc = scenario.load(ROOT / "scenarios" / "scenario1.toml")
+    shape = sc.shape
+    barriers = 2 + shape.n + shape.bodies * (4 * shape.q + 4 * shape.m + 8)
+    module = kernels.load(sc.variant, quiet=True)
+    integrate(module, sc.initial_state(), sc.params(), target=sc.target, target_radius=sc.target_radius,
+              options=replace(sc.integration, t_final=5 * sc.integration.dt))  # compiled before timing
+    rhs, step = per_barrier(module, sc, barriers)
+    return {"barriers": barriers, "rhs_per_barrier_ns": rhs, "step_per_barrier_ns": step}
+
+
 def measure(m: int, folder: Path) -> dict:
     sc, import_time = scenario_for(m, folder)
     shape = sc.shape
     barriers = 2 + shape.n + shape.bodies * (4 * shape.q + 4 * shape.m + 8)
     kdir = folder / f"kernels_m{m}"
     t0 = CLOCK()
-    codegen.write_module(shape.n, shape.q, shape.m, sc.mdt, kdir)
+    codegen.write_module(sc.variant, kdir)
     gen_time = CLOCK() - t0
     t0 = CLOCK()
-    module = kernels.load(shape.n, shape.q, shape.m, sc.mdt, directory=kdir, quiet=True)
+    module = kernels.load(sc.variant, directory=kdir, quiet=True)
     x0, p = sc.initial_state(), sc.params()
     integrate(module, x0, p, target=sc.target, target_radius=sc.target_radius,
               options=replace(sc.integration, t_final=5 * sc.integration.dt))
@@ -186,7 +213,7 @@ def growth(rows: list[dict], key: str) -> str:
     return f"m^{math.log(b[key] / a[key]) / math.log(b['m'] / a['m']):.2f}"
 
 
-def report(rows: list[dict], machine: str) -> str:
+def report(rows: list[dict], machine: str, ref: dict) -> str:
     cols = [("import", "import_s", 1e3, "ms"), ("generate", "gen_s", 1.0, "s"), ("compile", "compile_s", 1.0, "s"),
             ("`_rhs` / barrier", "rhs_per_barrier_ns", 1.0, "ns"),
             ("guarded step / barrier", "step_per_barrier_ns", 1.0, "ns"),
@@ -220,7 +247,13 @@ def report(rows: list[dict], machine: str) -> str:
                   f"{1e3 * at500['plan_s']:.0f} ms ({'met' if at500['plan_s'] <= 0.2 else 'missed'}); verification "
                   f"of a 20,000-record run <= 5 s: {at500['verify_s']:.2f} s "
                   f"({'met' if at500['verify_s'] <= 5.0 else 'missed'}); closed loop per barrier ~6.5 ns: "
-                  f"{at500['rhs_per_barrier_ns']:.1f} ns per `_rhs` call."]
+                  f"{at500['rhs_per_barrier_ns']:.1f} ns per `_rhs` call, against "
+                  f"{ref['rhs_per_barrier_ns']:.1f} ns for the Scenario 1 shape (n=4, q=8, m=4: {ref['barriers']} "
+                  f"barriers) measured the same way in this run (guarded step {ref['step_per_barrier_ns']:.1f} ns "
+                  f"per barrier against {at500['step_per_barrier_ns']:.1f}): the ~6.5 ns is that shape's figure on "
+                  "the machine of 'Where the generated code spends its time' (an Intel Xeon, 2026-12-15); per "
+                  f"barrier, m = 500 costs {at500['rhs_per_barrier_ns'] / ref['rhs_per_barrier_ns']:.2f}x what "
+                  "the Scenario 1 shape costs on this machine."]
     return "\n".join(lines) + "\n"
 
 
@@ -244,6 +277,8 @@ def main() -> int:
     import platform
 
     start = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    ref = reference()
+    print(json.dumps({"reference": ref}), flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="ntrailer_maps_bench_") as tmp:
         for m in sorted(args.m):
@@ -251,9 +286,10 @@ def main() -> int:
             print(json.dumps(rows[-1]), flush=True)
     load = " / ".join(f"{v:.2f}" for v in os.getloadavg())
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {start}, load at end {load}"
-    text = report(rows, machine)
+    text = report(rows, machine, ref)
     print(text)
-    (ROOT / "bench" / "maps_last_run.json").write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
+    data = {"machine": machine, "reference": ref, "rows": rows}
+    (ROOT / "bench" / "maps_last_run.json").write_text(json.dumps(data, indent=1) + "\n")
     if args.write:
         write_section(text)
     return 0
