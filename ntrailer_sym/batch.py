@@ -27,9 +27,13 @@ from .integrate import (
     IntegrationOptions,
     Trajectory,
     barrier_label,
+    check_record_bytes,
+    checked_inputs,
     first_call,
     loop_trajectory,
     module_variant,
+    one_train_inputs,
+    uses_accurate,
 )
 from .variant import Variant
 
@@ -72,11 +76,12 @@ def integrate_batch(module: ModuleType, runs: Sequence[BatchRun], options: Integ
     if not runs:
         return []
     nx, npar, lanes = variant.state_size, module.PARAM_SIZE, int(module.BATCH_LANES)
-    accurate = options.coordinates == "accurate"
+    check_record_bytes(options, variant)
+    accurate = uses_accurate(variant, options)
     entry = "integrate_batch_accurate" if accurate else "integrate_batch"
     kernel = getattr(module, entry)
     tab_a, tab_b = METHODS[options.method].arrays()
-    prepared = [_prepare(module, variant, run, options, accurate) for run in runs]
+    prepared = [_prepare(module, variant, run, options) for run in runs]
     cap = min(options.records_bound, CHUNK_RECORDS)
     xb, pb = np.zeros((nx, lanes)), np.zeros((npar, lanes))
     goals = np.zeros((6, lanes))  # target x, y, radius, v_tol, w_tol, arrive
@@ -91,7 +96,7 @@ def integrate_batch(module: ModuleType, runs: Sequence[BatchRun], options: Integ
                options.max_steps, goals[5], rec_t, rec_x, rec_s, counters)
 
     def assign(b: int, r: int) -> None:
-        z0, p, goal = prepared[r]
+        z0, p, goal, _ = prepared[r]
         xb[:, b], pb[:, b], goals[:, b] = z0, p, goal
         counters[b] = 0.0
         lane_run[b] = r
@@ -136,36 +141,25 @@ def integrate_batch(module: ModuleType, runs: Sequence[BatchRun], options: Integ
     steps = np.array([e[0] + e[1] for e in ends], dtype=float)
     share = steps / steps.sum() if steps.sum() > 0 else np.full(len(runs), 1.0 / len(runs))
     out = []
-    for r, (run, (_, _, _), end) in enumerate(zip(runs, prepared, ends)):
+    for r, ((_, _, _, frame), end) in enumerate(zip(prepared, ends)):
         pieces = chunks[r]
         rec = tuple(np.concatenate([c[i] for c in pieces]) if pieces else np.empty((0,) + shape)
                     for i, shape in enumerate(((), (nx,), (6,))))
-        frame = AccurateFrame.of(module, run.params) if accurate else None
         out.append(loop_trajectory(module, variant, *rec, end, options, frame, float(wall * share[r]),
                                    compile_time if r == 0 else 0.0,
                                    lambda index: barrier_label(module, variant, index, train_names)))
     return out
 
 
-def _prepare(module: ModuleType, variant: Variant, run: BatchRun, options: IntegrationOptions,
-             accurate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(state in the integrator's coordinates, params, per-lane goal column) of one run, checked as
-    ``integrate`` checks them."""
-    x0 = np.ascontiguousarray(run.x0, dtype=np.float64)
-    params = np.ascontiguousarray(run.params, dtype=np.float64)
-    if x0.shape != (variant.state_size,):
-        raise ValueError(f"state must have {variant.state_size} entries, got {x0.shape}")
-    if params.shape != (module.PARAM_SIZE,):
-        raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
-    tx, ty, radius = float(run.target[0]), float(run.target[1]), float(run.target_radius)
-    v_tol, w_tol = options.v_tol, options.w_tol
-    if accurate:
-        frame = AccurateFrame.of(module, params)
-        x0 = frame.to_internal(x0)
-        v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
-        tx, ty = tx - frame.origin[0], ty - frame.origin[1]
+def _prepare(module: ModuleType, variant: Variant, run: BatchRun, options: IntegrationOptions
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, AccurateFrame | None]:
+    """(state in the integrator's coordinates, params, per-lane goal column, accurate frame) of one
+    run, checked as ``integrate`` checks them."""
+    x0, params = checked_inputs(module, variant, run.x0, run.params)
+    z0, (tx, ty, radius), v_tol, w_tol, frame = one_train_inputs(module, variant, x0, params, run.target,
+                                                                 run.target_radius, options)
     arrive = 1.0 if run.arrive_without_stopping else 0.0
-    return x0, params, np.array([tx, ty, radius, v_tol, w_tol, arrive])
+    return z0, params, np.array([tx, ty, radius, v_tol, w_tol, arrive]), frame
 
 
 @dataclass(frozen=True)

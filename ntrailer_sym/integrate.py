@@ -35,7 +35,8 @@ from .trajectory import Event, Trajectory
 from .variant import Variant
 
 __all__ = ["AccurateFrame", "ButcherTableau", "Event", "IntegrationOptions", "OptionError", "Trajectory",
-           "compile_seconds_unreported", "first_call", "integrate", "loop_trajectory", "module_variant"]
+           "checked_inputs", "compile_seconds_unreported", "first_call", "integrate", "loop_trajectory",
+           "module_variant", "one_train_inputs", "uses_accurate"]
 
 OUTCOMES = ("converged", "left-domain", "stalled", "timeout", "no-route")  # no-route: escape, before any step
 FAILURE_KINDS = ("barrier not positive", "non-finite value", "L increased beyond round-off")
@@ -279,7 +280,7 @@ def run_growing(loop: LoopCall, x0: np.ndarray, columns: int, records_bound: int
 
 def start_carry(start_time: float, dt: float, record_dt: float) -> np.ndarray:
     """The counters of a run that starts at time ``start_time`` (the loop's resume carry, see
-    ``templates.rk_loop``: t, the step dt, the next record time, not slow), with no steps yet."""
+    ``codegen.loop.rk_loop``: t, the step dt, the next record time, not slow), with no steps yet."""
     carry = np.zeros(16)
     carry[8], carry[9], carry[10], carry[11], carry[12] = 1.0, start_time, dt, start_time + record_dt, -1.0
     return carry
@@ -370,6 +371,37 @@ def compile_seconds_unreported(module: ModuleType) -> float:
 
 
 # ----------------------------------------------------------------------------- the run
+def checked_inputs(module: ModuleType, variant: Variant, x0: np.ndarray, params: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``x0`` and ``params`` as contiguous float arrays of the module's sizes; ValueError otherwise."""
+    x0 = np.ascontiguousarray(x0, dtype=np.float64)
+    params = np.ascontiguousarray(params, dtype=np.float64)
+    if x0.shape != (variant.state_size,):
+        raise ValueError(f"state must have {variant.state_size} entries, got {x0.shape}")
+    if params.shape != (module.PARAM_SIZE,):
+        raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
+    return x0, params
+
+
+def uses_accurate(variant: Variant, options: IntegrationOptions) -> bool:
+    """Does a run with ``options`` integrate in the accurate coordinates of this module?"""
+    return options.coordinates == "accurate" and "accurate" in variant.coordinates
+
+
+def one_train_inputs(module: ModuleType, variant: Variant, x0: np.ndarray, params: np.ndarray, target: object,
+                     target_radius: object, options: IntegrationOptions
+                     ) -> tuple[np.ndarray, tuple[float, float, float], float, float, AccurateFrame | None]:
+    """What a one-train loop takes in its own coordinates: (state, (target x, y, radius), v_tol,
+    w_tol, the accurate frame or None), shared by ``integrate`` and ``batch.integrate_batch``."""
+    goal = (float(target[0]), float(target[1]), float(target_radius))  # type: ignore[index, arg-type]
+    v_tol, w_tol = options.v_tol, options.w_tol
+    if not uses_accurate(variant, options):
+        return x0, goal, v_tol, w_tol, None
+    frame = AccurateFrame.of(module, params)
+    return (frame.to_internal(x0), (goal[0] - frame.origin[0], goal[1] - frame.origin[1], goal[2]),
+            frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1), frame)
+
+
 def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target, target_radius,  # noqa: ANN001
               options: IntegrationOptions = IntegrationOptions(), motion: np.ndarray | None = None,
               arrive_without_stopping: bool = False, train_names: tuple[str, ...] = (),
@@ -386,12 +418,7 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
     tau from 0 as any run's do.
     """
     variant = module_variant(module)
-    x0 = np.ascontiguousarray(x0, dtype=np.float64)
-    params = np.ascontiguousarray(params, dtype=np.float64)
-    if x0.shape != (variant.state_size,):
-        raise ValueError(f"state must have {variant.state_size} entries, got {x0.shape}")
-    if params.shape != (module.PARAM_SIZE,):
-        raise ValueError(f"parameter vector must have {module.PARAM_SIZE} entries, got {params.shape}")
+    x0, params = checked_inputs(module, variant, x0, params)
     if variant.timed and motion is None:
         raise ValueError("a module with moving obstacles needs the motion vector")
     start_time = float(start_time)
@@ -411,12 +438,8 @@ def integrate(module: ModuleType, x0: np.ndarray, params: np.ndarray, *, target,
             raise ValueError(f"one target and one radius per train ({len(variant.trains)}) are needed")
         goals = (np.array([0, *np.cumsum([s.state_size for s in variant.shapes])], dtype=np.int64), *goals)
     else:
-        goals = (float(target[0]), float(target[1]), float(target_radius))
-        if options.coordinates == "accurate" and "accurate" in variant.coordinates:
-            frame = AccurateFrame.of(module, params)
-            entry, x0 = "integrate_accurate", frame.to_internal(x0)
-            v_tol, w_tol = frame.speed_tolerance(v_tol, 0), frame.speed_tolerance(w_tol, 1)
-            goals = (goals[0] - frame.origin[0], goals[1] - frame.origin[1], goals[2])
+        x0, goals, v_tol, w_tol, frame = one_train_inputs(module, variant, x0, params, target, target_radius, options)
+        entry = "integrate_accurate" if frame is not None else entry
     run = getattr(module, entry)
     data = (params, np.ascontiguousarray(motion, dtype=np.float64)) if variant.timed else (params,)
     tail = (1.0 if arrive_without_stopping else 0.0,) if not (variant.timed or variant.several) else ()
