@@ -539,5 +539,23 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
 
 
+def entry() -> None:
+    """The process's entry point (the ``ntrailer`` script, ``python -m ntrailer_sym.cli``).
+
+    Once a command has returned, its outputs are in place; a Ctrl-C while the interpreter shuts
+    down (numba's and matplotlib's exit hooks take a moment) must not turn a finished command into
+    a death by SIGINT, so it is ignored from then on. One that lands just before is an interrupt
+    like any other: exit 130."""
+    import signal
+
+    try:
+        code = main()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except KeyboardInterrupt:
+        print("ntrailer: interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

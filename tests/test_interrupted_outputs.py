@@ -116,30 +116,44 @@ def test_ctrl_c_during_run_leaves_out_as_it_was(cli_kernel_dir, tmp_path):
     assert {"summary.json", "trajectory.npz", "trajectory.png", "lyapunov.png"} <= set(before)
     rng = random.Random(0)
     interrupted = 0
-    for round_ in range(2):
+    # random moments while it integrates or writes, then the moment it reports its outputs
+    # (the signal lands while it prints, returns or shuts the interpreter down)
+    for round_, when in enumerate([rng.uniform(0.0, 3.0), rng.uniform(0.0, 3.0), "outputs"]):
         proc = subprocess.Popen(base + ["--t-final", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env)
         staged = tmp_path / f".out.incomplete-{proc.pid}"
-        deadline = time.monotonic() + 300
-        while not staged.exists() and proc.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.01)  # the run has passed every check and is integrating or writing
-        time.sleep(rng.uniform(0.0, 3.0))
+        early = ""
+        if when == "outputs":
+            for line in proc.stderr:
+                early += line
+                if "outputs in" in line:
+                    break
+            time.sleep(0.1)  # it is returning or shutting down (the old entry point died by SIGINT here)
+        else:
+            deadline = time.monotonic() + 300
+            while not staged.exists() and proc.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.01)  # the run has passed every check and is integrating or writing
+            time.sleep(when)
         proc.send_signal(signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=300)
-        assert proc.returncode in (0, 130), stderr[-2000:]
+        stderr = early + stderr
+        assert proc.returncode in (0, 130), stderr[-2000:]  # never a death by SIGINT (-2)
         assert _leftovers(tmp_path) == [], round_
         after = _contents(out)
-        if proc.returncode == 130:
-            interrupted += 1
-            assert after == before, f"round {round_}: an interrupted run changed --out"
-            assert "nothing partial written" in stderr or "interrupted" in stderr
-            assert "converged" not in stdout and "timeout" not in stdout  # no result line for an unfinished run
-        else:  # it finished before the signal: a complete new run
-            summary = json.loads(after["summary.json"])
-            assert summary["time"] != json.loads(before["summary.json"])["time"]
+        complete_new = after != before
+        if complete_new:  # a new run only ever arrives whole
+            summary = json.loads(after["summary.json"])  # whole JSON, and the 40 s run's own
+            assert summary["time"] > 5.0 + 1e-9 or summary["outcome"] == "converged"
             assert {"trajectory.npz", "trajectory.png", "velocities.png", "controllers.png",
                     "lyapunov.png"} <= set(after)
-            before = after
+            assert f"outputs in {out}" in stderr
+        if proc.returncode == 130 and not complete_new:
+            interrupted += 1
+            assert "nothing partial written" in stderr
+            assert "converged" not in stdout and "timeout" not in stdout  # no result line for an unfinished run
+        if proc.returncode == 0:
+            assert complete_new, f"round {round_}: exit 0 without a new run in --out"
+        before = after
     assert interrupted >= 1, "no round was interrupted: the signal came too late every time"
 
 
