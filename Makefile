@@ -82,7 +82,7 @@ check: $(ENV_READY)  ## derivation check at random states: make check N=2 [CHECK
 lint: $(TEST_READY)
 	$(PYTHON) -m ruff check ntrailer_sym tests bench
 
-bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (about 30 minutes; needs the bench extra for JAX/CasADi)
+bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (long: each section says how long its run took; JAX/CasADi rows need the bench extra)
 	$(PYTHON) bench/run_all.py
 	$(PYTHON) bench/sweep_bench.py
 	$(PYTHON) bench/tune_bench.py
@@ -90,6 +90,7 @@ bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (about 30 minutes; needs th
 	$(PYTHON) bench/compile_bench.py
 	$(PYTHON) bench/compile_bench.py --shape 12,6,5 --only before,current
 	$(PYTHON) bench/batch_bench.py
+	$(PYTHON) bench/escape_bench.py
 
 scenarios: $(ENV_READY)  ## the paper's three scenarios with figures and a summary table
 	$(PYTHON) -m ntrailer_sym.reproduce

@@ -1,7 +1,8 @@
 """``make bench``: every benchmark of the project, written to BENCHMARKS.md.
 
 Only the preamble and the sections this script writes (``GENERATED``) are replaced: the other
-sections of BENCHMARKS.md (escape benchmark, sweeps, tune, notes kept by hand) are kept in place.
+sections of BENCHMARKS.md are written by the other scripts ``make bench`` runs (sweeps, tune,
+maps, compile levers, batches, escape) and are kept in place.
 
     python3 bench/run_all.py            # full run (about 15-20 min on 2 cores) -> BENCHMARKS.md
     python3 bench/run_all.py --quick    # reduced sizes and repeats (< ~2 min) -> bench/BENCHMARKS.quick.md
@@ -941,8 +942,8 @@ def owned_by_run(text: str, *, partial: bool):  # noqa: ANN201
 
 
 # The sections write_report writes (heading prefixes): a rerun replaces these and the preamble;
-# every other section of the file (the escape benchmark, sweep_bench.py's section 5, tune_bench.py's
-# section 6, notes kept by hand) stays as it is, where it is.
+# every other section of the file (written by the other bench scripts make bench runs) stays as it
+# is, where it is.
 GENERATED = ("## 1. ", "## 2. ", "## 3. ", "## 4. ", "## Where the generated code spends its time", "## Targets",
              "## Errors during the run")
 

@@ -519,7 +519,8 @@ def density_figure(rows: list[dict], path: Path) -> Path:
     ax.set_ylabel("share of scenes reaching the target")
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
-    ax.legend()
+    if ax.get_legend_handles_labels()[0]:  # no density for moving obstacles or several trains
+        ax.legend()
     ax.set_title("ntrailer fields: success rate against obstacle density (scenes with a route)", fontsize=10)
     fig.savefig(path, dpi=110)
     return path

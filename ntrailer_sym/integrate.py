@@ -339,13 +339,17 @@ def _cached_on_disk(entry: object) -> bool | None:
         return None
 
 
-def _compile_notice(variant: Variant) -> str:
+ENTRY_TEXT = {"integrate": "the guarded RK4 loop", "integrate_accurate": "the guarded RK4 loop",
+              "integrate_batch": "the lockstep batch loop", "integrate_batch_accurate": "the lockstep batch loop"}
+
+
+def _compile_notice(variant: Variant, entry_name: str) -> str:
     kind = ", ".join(filter(None, ("several trains" if variant.several else "",
                                    "moving obstacles" if variant.timed else "")))
     trains = "-".join(str(n) for n in variant.trains)
-    about = "40" if (variant.several or variant.timed) else "20"
+    what = ENTRY_TEXT.get(entry_name, entry_name)
     return (f"compiling kernels for n={trains} q={variant.q} m={variant.m} {variant.mdt}{f' ({kind})' if kind else ''}"
-            f" (first use of this shape on this machine, ~{about} s; numba caches the result)")
+            f": {what} (first use of this shape on this machine: up to a minute, once; numba caches the result)")
 
 
 def first_call(module: ModuleType, entry_name: str, variant: Variant, call: Callable[[], None]) -> float:
@@ -356,7 +360,7 @@ def first_call(module: ModuleType, entry_name: str, variant: Variant, call: Call
     if key in _WARM:
         return 0.0
     if _cached_on_disk(getattr(module, entry_name)) is False:
-        print(_compile_notice(variant), file=sys.stderr, flush=True)
+        print(_compile_notice(variant, entry_name), file=sys.stderr, flush=True)
     start = time.perf_counter()
     call()
     seconds = time.perf_counter() - start

@@ -1,5 +1,5 @@
 """bench/run_all.py and bench/sweep_bench.py write their own sections of BENCHMARKS.md and keep
-every other section (escape benchmark, tune, notes kept by hand) as it is, where it is."""
+every other section as it is, where it is; so does bench/escape_bench.py."""
 
 from __future__ import annotations
 
@@ -114,3 +114,31 @@ def test_a_partial_run_replaces_only_the_sections_it_ran():
     # a full run still drops an owned section it no longer writes
     full = common.merge_sections(old, NEW, run_all.owned_by_run(NEW, partial=False), own_preamble=True)
     assert "old error" not in full and "day 2" in full
+
+
+def _group(family: str, n: object, scenes: int, pure: int, escape: int) -> list[dict]:
+    base = {"family": family, "n": n, "scenes": scenes, "collisions": 0, "success_rate_feasible": escape / scenes,
+            "time_ratio_median": 1.0, "time_ratio_max": 1.2}
+    return [dict(base, strategy="pure", reached=pure), dict(base, strategy="escape", reached=escape)]
+
+
+def test_the_escape_section_counts_what_it_ran_and_replaces_its_earlier_headings():
+    eb = _bench_module("escape_bench")
+    summaries = {"static": _group("walls", 4, 3, 1, 2) + _group("walls", 12, 3, 0, 3) + _group("all", "-", 6, 1, 5)}
+    rows = [{"family": "swap", "layout": "a", "pure": {"reached": False, "collision": False, "outcome": "stopped"},
+             "escape": {"reached": True, "collision": False, "outcome": "arrived", "time": 150.2}},
+            {"family": "swap", "layout": "b", "pure": {"reached": False, "collision": True, "outcome": "x"},
+             "escape": {"reached": False, "collision": False, "outcome": "arrived/moving", "time": None}}]
+    meta = {"machine": common.machine_description(), "date": "d", "load_start": "1", "load_end": "2", "minutes": 3.0}
+    text = eb.section(summaries, {"swap": rows}, eb.QUICK, meta)
+    lines = text.splitlines()
+    assert "| walls | 4 | 3 | 1 / 3 (33.3%) | 2 / 3 (66.7%) | 66.7% | 0 / 0 | 1.000, 1.200 |" in lines
+    assert [line.split(" | ")[1] for line in lines if line.startswith("| walls")] == ["4", "12"]  # n in order
+    assert any(line.startswith("| all | - | 6 | 1 / 6") for line in lines)
+    assert any("| 2 | 0 / 2 (0.0%) | 1 / 2 (50.0%) | 1 / 0 | 150-150 s |" in line for line in lines)
+    assert "- swap, b: escape arrived/moving" in lines
+    old = ("# B\n\n## Escape benchmark (`ntrailer fields`)\n\nold fields\n\n## 8. batches\n\nkeep\n\n"
+           "## Escape on several trains and moving obstacles (`bench/escape_scenes_bench.py`)\n\nold layouts\n")
+    merged = eb.merged(old, text)
+    assert [h for h, _ in common.split_sections(merged)[1]] == [eb.HEADING, "## 8. batches"]
+    assert "old fields" not in merged and "old layouts" not in merged and "keep" in merged
