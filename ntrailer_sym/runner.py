@@ -149,7 +149,7 @@ def run(scenario: Any, *, options: IntegrationOptions | None = None,
     started = time.perf_counter()
     module = module or kernels_for(scenario)
     options = options or scenario.integration
-    wanted = bool(getattr(getattr(scenario, "escape", None), "enabled", False))
+    wanted = scenario.escape.enabled
     report: dict | None = None
     if wanted:
         from . import escape

@@ -239,9 +239,9 @@ class OrderedLegs(Stage):
     name = "ordered-legs"
 
     def applies(self, scenario: Scenario) -> str | None:
-        if len(getattr(scenario, "trains", ())) < 2:  # as ``stage.static_one_train`` reads a scene
+        if len(scenario.trains) < 2:
             return ONE_TRAIN
-        if getattr(scenario, "is_moving", False):
+        if scenario.is_moving:
             return TRAINS_MOVING
         return None
 

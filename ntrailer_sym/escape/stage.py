@@ -103,11 +103,10 @@ def goals(scenario: Scenario) -> tuple:
 
 def static_one_train(scenario: Scenario) -> str | None:
     """None on a scene with one train among static obstacles (where the planned stages are
-    sound), else why not. ``trains``: the scene model with several trains; a scene without the
-    attribute has one."""
-    if getattr(scenario, "is_moving", False):
+    sound), else why not."""
+    if scenario.is_moving:
         return MOVING
-    if len(getattr(scenario, "trains", ())) > 1:
+    if len(scenario.trains) > 1:
         return SEVERAL_TRAINS
     return None
 

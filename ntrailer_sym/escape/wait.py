@@ -51,7 +51,7 @@ class WaitLegs(Stage):
     name = "wait"
 
     def applies(self, scenario: Scenario) -> str | None:
-        return None if getattr(scenario, "is_moving", False) else STATIC
+        return None if scenario.is_moving else STATIC
 
     def attempt(self, context: Context) -> StageResult:
         if context.converged:
