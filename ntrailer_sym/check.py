@@ -96,16 +96,6 @@ def random_train_state(shape: Shape, p: np.ndarray, centre: np.ndarray, rng: np.
     return np.concatenate([centre, thetas, [rng.uniform(-0.9, 0.9) * v_max, rng.uniform(-0.9, 0.9) * w_max]])
 
 
-def random_admissible_state(module, p: np.ndarray, shape: Shape, rng: np.random.Generator,  # noqa: ANN001
-                            tries: int = 10_000) -> np.ndarray:
-    """A state of a single-train static module with every barrier above 1e-3."""
-    for _ in range(tries):
-        x = random_train_state(shape, p, rng.uniform(-35, 35, 2), rng)
-        if module.evaluate(x, p)[4] > 1e-3:
-            return x
-    raise RuntimeError("no admissible state found")
-
-
 def random_motion(rng: np.random.Generator, reference: tuple[float, float]) -> moving.Motion | None:
     kind = rng.integers(3)
     if kind == 0:

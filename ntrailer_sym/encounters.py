@@ -18,7 +18,6 @@ same scene).
 from __future__ import annotations
 
 import copy
-import math
 
 import numpy as np
 
@@ -92,9 +91,3 @@ def crossing_document(base: dict, rng: np.random.Generator, level: float, name: 
             continue
         return doc
     raise ScenarioError(f"{name}: no admissible crossing in {ATTEMPTS} draws")
-
-
-def route_speed(doc: dict) -> float:
-    """The crossing ellipse's largest speed (for tests and tables)."""
-    pts = [[0.0, *doc["ellipses"][0]["centre"]], *doc["ellipses"][0]["motion"]["waypoints"]]
-    return max(math.hypot(b[1] - a[1], b[2] - a[2]) / (b[0] - a[0]) for a, b in zip(pts, pts[1:]))

@@ -31,10 +31,6 @@ class JointSystem:
     trains: tuple[TimedSystem, ...]
     rho: sp.Symbol
 
-    def pair_term(self, F_a: sp.Expr, F_b: sp.Expr, distances) -> sp.Expr:  # noqa: ANN001
-        """(F_a + F_b) sum rho / D over the body pairs of two trains (``distances``: the D_ij)."""
-        return (F_a + F_b) * sp.Add(*[self.rho / D for D in distances])
-
     @staticmethod
     def ldot(parts) -> sp.Expr:  # noqa: ANN001 - (Lt, v, w, delta1, delta2, kappa, eps) per train
         """L-dot of the joint closed loop: the sum of each train's one-train identity."""
