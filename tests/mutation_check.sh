@@ -18,7 +18,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
 PYTHON="${PYTHON:-python3}"
-TESTS=(tests/test_model_physics.py tests/test_geometry.py tests/test_scenarios.py tests/test_integrator.py)
+TESTS=(tests/test_model_physics.py tests/test_failure_reports.py tests/test_geometry.py tests/test_scenarios.py tests/test_integrator.py)
 GOLDEN="tests/test_codegen.py::test_regeneration_matches_committed_files"
 
 mutate() {  # mutate LETTER DIR: apply one mutation in DIR, exit 3 if its pattern is gone

@@ -17,7 +17,7 @@ from ntrailer_sym.kernels import PROJECT_ROOT
 
 DATA = PROJECT_ROOT / "tests" / "data"
 FILES = {"moving": DATA / "moving_small.toml", "trains": DATA / "trains_small.toml",
-         "trains_moving": PROJECT_ROOT / "scenarios" / "trains" / "crossing_moving.toml"}
+         "trains_moving": DATA / "trains_moving_small.toml"}
 # trains_small with its passage narrowed to a 9-wide gap: the two trains meet head-on in it
 GAP = {"lines[0].to": [0.0, -4.0], "ellipses[0].centre": [0.0, 17.0], "ellipses[0].semi_axes": [3.0, 12.0]}
 

@@ -1,214 +1,196 @@
-"""The model against physics and geometry, not against ``symbolic/``.
+"""The model against physics and geometry, not against ``symbolic/``, for every kind of scene.
 
-The derivation tests compare the generated kernels with SymPy's derivative of ``symbolic/``;
-a mistake in the model itself passes them.  This file checks the generated kernels against
-facts written here from ``shared/paper/errata.md`` in plain numpy, sharing no code with
-``symbolic/`` or ``codegen/``:
+The derivation tests compare the generated kernels with SymPy's derivative of ``symbolic/``; a
+mistake in the model itself passes them.  Here each property is one test, parametrised over the
+kinds of scene (one train, static or among moving obstacles; several trains, static or among
+moving obstacles), and checked against facts written in plain numpy from
+``shared/paper/errata.md`` (tests/model_reference.py, no code shared with ``symbolic/`` or
+``codegen/``) or against finite differences of a trajectory integrated here:
 
-* kinematics (eq 1): each body's wheel axle moves along its heading (no lateral slip), the
-  tractor's rear axle moves at speed v and its heading turns at omega; the bodies form one
-  chain (the hitch point from the front body equals the one from the rear body, eq 2);
-* every barrier value, looked up by its name in ``layout.barrier_name``, equals the value
-  computed here from the independent geometry (S1, S2, the hitch barriers, W and W* as the
-  least elliptic value along the side, R and R* from ``geometry.segment_distance``, U and
-  U* from the corners of eq 14), and the kernels' smallest-barrier index is the argmin;
-* the same for modules with moving obstacles (each obstacle where ``scenario.motion.displacement`` puts it)
-  and several trains (each train's barriers, and every inter-train D_ij against shapely);
-* the guarded integrator's failure reports: a real run into an ellipse names the body, the
-  obstacle and the side; "L increased" and "non-finite" are produced and reported.
+* no-slip kinematics (eq 1): at random states, each body's wheel-axle velocity by the chain rule
+  on eq (2) is along its heading, the tractor's at speed v, its heading turning at omega, and the
+  kernels' body positions (seen through the wall barriers) are eq (2)'s; along trajectories, the
+  axle velocities by finite differences of the axle positions are along the headings too;
+* every barrier by name (``layout.barrier_name``) equals the independent geometry (S1, S2, the
+  hitch barriers, W and W* as the least elliptic value along the side, R and R* from
+  ``geometry.segment_distance``, U and U* from the corners of eq 14), with each obstacle where
+  ``scenario.motion.displacement`` puts it at time t, and each inter-train D_ij half the squared
+  distance of the two rectangles (shapely); the kernels' smallest barrier is the minimum;
+* the L-dot identity: dL/dt along a trajectory of the closed loop, by finite differences in time
+  of the kernels' L, equals the kernels' L-dot and the derived value: -delta1 v^2 - delta2 omega^2
+  summed over trains (<= 0, eq 18) for static scenes; among moving obstacles each train's own
+  dL_a/dt (finite differences in t at fixed x) enters with its compensation (docs/trains.md).
 
-The kernels are the committed modules for Scenarios 1 and 2 (compiled once per session and
-shared with the scenario tests).
+The shapes are those the rest of the suite compiles: Scenarios 1 and 2 (n = 4 and 8) and the small
+scenes of tests/data: moving_small (n = 1), trains_small and trains_moving_small (n = 0 and 1).
 """
 
 from __future__ import annotations
 
-import copy
-import math
-import re
-import tomllib
-from dataclasses import replace
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
+from model_reference import (
+    NAME_PATTERNS,
+    axle_points,
+    axle_velocities,
+    centres,
+    corner,
+    expected_barrier,
+    normal,
+    random_states,
+    side_ends,
+    side_samples_elliptic,
+    unit,
+    unpack,
+)
 
-from ntrailer_sym import check, geometry, integrate, kernels, layout, runner, scenario
+from ntrailer_sym import layout, runner, scenario
 from ntrailer_sym.kernels import PROJECT_ROOT
 from ntrailer_sym.scenario import motion as moving
-from ntrailer_sym.variant import Variant
 
 SCENARIOS = PROJECT_ROOT / "scenarios"
-GENERATED = PROJECT_ROOT / "generated"
+DATA = Path(__file__).parent / "data"
+OBSTACLE_WEIGHTS = ("xi", "xi_star", "varsigma", "varsigma_star")  # weights of the W, W*, R, R* terms
 
 
-def load_doc(name: str) -> dict:
-    return tomllib.loads((SCENARIOS / f"{name}.toml").read_text())
-
-
-@pytest.fixture(scope="module", params=["scenario1", "scenario2"])
-def case(request):
-    sc = scenario.load(SCENARIOS / f"{request.param}.toml")
-    shape = sc.shape
-    module = kernels.load(shape.n, shape.q, shape.m, sc.mdt, directory=GENERATED, quiet=True)
-    return sc, module
-
-
-def unpack(shape: layout.Shape, p: np.ndarray) -> dict[str, np.ndarray]:
-    """The parameter vector by field name (the layout is data, shared with the kernels)."""
-    return {f.name: p[f.offset: f.offset + f.size].reshape(f.shape) for f in layout.param_fields(shape)}
-
-
-# ----------------------------------------------------------------------------- independent geometry
-def unit(th):
-    return np.array([np.cos(th), np.sin(th)])
-
-
-def normal(th):
-    """Lateral direction m = (sin th, -cos th) (errata notation)."""
-    return np.array([np.sin(th), -np.cos(th)])
-
-
-def centres(x: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Body centres (n+1, 2) from eq (2) as corrected, written out as the explicit sum:
-    x_i = x0 - (l0/2) cos th0 - sum_{k=1}^{i-1} l_k cos th_k - (l_i/2) cos th_i."""
-    nb = len(lengths)
-    th = x[2: 2 + nb]
-    out = [np.array([x[0], x[1]])]
-    for i in range(1, nb):
-        c = np.array([x[0], x[1]]) - lengths[0] / 2 * unit(th[0]) - lengths[i] / 2 * unit(th[i])
-        for k in range(1, i):
-            c = c - lengths[k] * unit(th[k])
-        out.append(c)
-    return np.array(out)
-
-
-def axle_velocities(x: np.ndarray, dx: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """d/dt of each body's wheel-axle point (n+1, 2), by the chain rule on the position formula.
-
-    Tractor: the rear axle, P_0 = (x0, y0) - (l0/2) u_0 (the state point is the midpoint
-    between the axles). Trailer i: its axle is l_i behind its hitch, P_i = P_{i-1} - l_i u_i
-    (zero hitch offset). With d u_k / dt = th_k' (-sin th_k, cos th_k)."""
-    nb = len(lengths)
-    th, thd = x[2: 2 + nb], dx[2: 2 + nb]
-
-    def du(k):
-        return thd[k] * np.array([-np.sin(th[k]), np.cos(th[k])])
-
-    vel = [np.array([dx[0], dx[1]]) - lengths[0] / 2 * du(0)]
-    for i in range(1, nb):
-        vel.append(vel[-1] - lengths[i] * du(i))
-    return np.array(vel)
-
-
-def side_ends(c: np.ndarray, th: float, A: float, B: float, kind: str, j: int):
-    """Side j of a body's protective rectangle (eqs 6, 7, 9, 10 with the errata's exponent fix).
-
-    Short side j: points C - (-1)^j A u + lambda 2B m; long side j: C + (-1)^j B m + lambda 2A u;
-    lambda in [-1/2, 1/2]."""
-    u, m, sg = unit(th), normal(th), (-1.0) ** j
-    mid, half = (c - sg * A * u, B * m) if kind == "short" else (c + sg * B * m, A * u)
-    return mid - half, mid + half
-
-
-def side_min_elliptic(s1: np.ndarray, s2: np.ndarray, ell: np.ndarray) -> float:
-    """min over the side of (1/2)((z1-o1)^2/a^2 + (z2-o2)^2/b^2 - 1): a quadratic in the side
-    parameter, minimised in closed form over the side (what exact-mode W must equal)."""
-    e = ell[2:]
-    r0, d = (s1 - ell[:2]) / e, (s2 - s1) / e
-    t = float(np.clip(-(r0 @ d) / (d @ d), 0.0, 1.0))
-    r = r0 + t * d
-    return 0.5 * (r @ r - 1.0)
-
-
-def side_samples_elliptic(s1: np.ndarray, s2: np.ndarray, ell: np.ndarray, k: int = 257) -> np.ndarray:
-    t = np.linspace(0.0, 1.0, k)[:, None]
-    r = (s1 + t * (s2 - s1) - ell[:2]) / ell[2:]
-    return 0.5 * (np.sum(r * r, axis=1) - 1.0)
-
-
-def corner(c: np.ndarray, th: float, A: float, B: float, j: int) -> np.ndarray:
-    """Corner j = 1..4 of eq (14) with floor(j/2) (errata):
-    (x_i - (-1)^j B sin th + (-1)^floor(j/2) A cos th, y_i + (-1)^j B cos th + (-1)^floor(j/2) A sin th)."""
-    s_lat, s_lon = (-1.0) ** j, (-1.0) ** (j // 2)
-    return np.array([c[0] - s_lat * B * math.sin(th) + s_lon * A * math.cos(th),
-                     c[1] + s_lat * B * math.cos(th) + s_lon * A * math.sin(th)])
-
-
-BODY = r"body (\d+) \((tractor|trailer \d+)\)"
-NAME_PATTERNS = {
-    "S1": re.compile(r"S1: speed limit \|v\| < v_max$"),
-    "S2": re.compile(r"S2: turn-rate limit \|omega\| < v_max tan\(phi_max\)/l0$"),
-    "hitch": re.compile(r"S(\d+): bending angle of hitch (\d+) \(\|theta(\d+) - theta(\d+)\| < theta_max\)$"),
-    "ellipse": re.compile(BODY + r" vs ellipse (\d+): (W\*?) \((short|long) side j=(\d)\)$"),
-    "line": re.compile(BODY + r" vs line (\d+): (R\*?) \((short|long) side j=(\d)\)$"),
-    "corner": re.compile(BODY + r" corner (\d) vs workspace: (U\*?) \(walls ([xy]) = \+-eta([12])\)$"),
+KINDS = {
+    "one-train": SCENARIOS / "scenario1.toml",
+    "one-train-n8": SCENARIOS / "scenario2.toml",
+    "one-train-moving": DATA / "moving_small.toml",
+    "trains": DATA / "trains_small.toml",
+    "trains-moving": DATA / "trains_moving_small.toml",
 }
+RUN_SECONDS = 30.0
 
 
-def expected_barrier(name: str, x: np.ndarray, P: dict[str, np.ndarray], n: int,
-                     body_centres: np.ndarray | None = None) -> float:
-    """The value barrier ``name`` must have at state x, from the geometry of its name alone."""
-    matches = {kind: pat.match(name) for kind, pat in NAME_PATTERNS.items()}
-    hits = [(kind, mt) for kind, mt in matches.items() if mt]
-    assert len(hits) == 1, f"barrier name not understood: {name!r}"
-    kind, mt = hits[0]
-    v, w = x[-2], x[-1]
-    v_max, w_max, th_max = P["limits"]
-    th = x[2: 3 + n]
-    if kind == "S1":
-        return 0.5 * (v_max**2 - v**2)
-    if kind == "S2":
-        return 0.5 * (w_max**2 - w**2)
-    if kind == "hitch":
-        s_index, i, a, b = (int(g) for g in mt.groups())
-        assert (s_index, a, b) == (i + 2, i, i - 1), name   # S_{2+i} bends hitch i: theta_i - theta_{i-1}
-        assert 1 <= i <= n, name
-        return 0.5 * (th_max**2 - (th[i] - th[i - 1]) ** 2)
-    body = int(mt.group(1))
-    assert mt.group(2) == ("tractor" if body == 0 else f"trailer {body}"), name
-    assert 0 <= body <= n, name
-    c = (centres(x, P["lengths"]) if body_centres is None else body_centres)[body]
-    A, B = P["half_length"][body], P["half_width"][body]
-    if kind in ("ellipse", "line"):
-        obstacle, symbol, side, j = int(mt.group(3)) - 1, mt.group(4), mt.group(5), int(mt.group(6))
-        assert symbol.endswith("*") == (side == "long") and j in (1, 2), name
-        s1, s2 = side_ends(c, th[body], A, B, side, j)
-        if kind == "ellipse":
-            return side_min_elliptic(s1, s2, P["ellipses"][obstacle])
-        seg = P["lines"][obstacle]
-        return 0.5 * geometry.segment_distance(s1, s2, seg[:2], seg[2:]) ** 2
-    j, symbol, axis, eta = int(mt.group(3)), mt.group(4), mt.group(5), int(mt.group(6))
-    assert (axis, eta) == (("x", 1) if symbol == "U" else ("y", 2)) and 1 <= j <= 4, name
-    z = corner(c, th[body], A, B, j)
-    eta1, eta2 = P["workspace"]
-    return 0.5 * (eta1**2 - z[0] ** 2) if symbol == "U" else 0.5 * (eta2**2 - z[1] ** 2)
+@dataclass(frozen=True)
+class Kind:
+    """A scene, its module and a run of it (the states the trajectory tests start from)."""
+
+    name: str
+    sc: scenario.Scenario
+    module: ModuleType
+    run: object  # Trajectory
+
+    @property
+    def variant(self):  # noqa: ANN201
+        return self.sc.variant
+
+    @property
+    def shapes(self) -> tuple[layout.Shape, ...]:
+        return self.variant.shapes
+
+    @property
+    def xo(self) -> np.ndarray:
+        return self.sc.state_offsets()
+
+    @property
+    def po(self) -> np.ndarray:
+        return self.sc.param_offsets()
+
+    @property
+    def bo(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum([layout.barrier_count(sh) for sh in self.shapes])])
+
+    def call(self, name: str, x: np.ndarray, t: float, p: np.ndarray, mo: np.ndarray):  # noqa: ANN201
+        fn = getattr(self.module, name)
+        return fn(x, t, p, mo) if self.variant.timed else fn(x, p)
+
+    def train_params(self, p: np.ndarray, a: int) -> dict[str, np.ndarray]:
+        sh = self.shapes[a]
+        return unpack(sh, p[self.po[a]: self.po[a] + layout.param_size(sh)])
 
 
-def random_states(shape: layout.Shape, P: dict[str, np.ndarray], rng: np.random.Generator, count: int) -> np.ndarray:
-    """States with the train near an obstacle half of the time (clamps in every regime)."""
-    v_max, w_max, th_max = P["limits"]
-    spots = np.concatenate([P["ellipses"][:, :2], 0.5 * (P["lines"][:, :2] + P["lines"][:, 2:])])
-    out = []
-    for k in range(count):
-        heading = rng.uniform(-np.pi, np.pi)
-        thetas = heading + np.concatenate([[0.0], np.cumsum(rng.uniform(-0.9, 0.9, shape.n) * th_max)])
-        near = spots[rng.integers(len(spots))] + rng.uniform(-8, 8, 2) if k % 2 else rng.uniform(-40, 40, 2)
-        out.append(np.concatenate([near, thetas, [rng.uniform(-0.95, 0.95) * v_max, rng.uniform(-0.95, 0.95) * w_max]]))
-    return np.array(out)
+@pytest.fixture(scope="module", params=list(KINDS))
+def kind(request) -> Kind:
+    path = KINDS[request.param]
+    doc = scenario.read_toml(path)
+    doc.setdefault("integration", {}).update(t_final=RUN_SECONDS, record_every=1)
+    doc["escape"] = {"enabled": False}  # one integration of the closed loop
+    sc = scenario.parse(doc, path.name)
+    module = runner.kernels_for(sc, quiet=True)
+    assert sc.variant.timed == request.param.endswith("moving")
+    assert sc.variant.several == request.param.startswith("trains")
+    return Kind(request.param, sc, module, runner.run(sc, module=module).trajectory)
 
 
-def random_scene(sc: scenario.Scenario, rng: np.random.Generator) -> np.ndarray:
-    """The scenario's robot with its obstacles moved and resized at random (same shape)."""
-    shape = sc.shape
-    p = sc.params().copy()
-    f_e, f_l = layout.field(shape, "ellipses"), layout.field(shape, "lines")
-    p[f_e.offset: f_e.offset + f_e.size] = np.column_stack(
-        [rng.uniform(-40, 40, (shape.q, 2)), rng.uniform(0.5, 6, (shape.q, 2))]).ravel()
-    p[f_l.offset: f_l.offset + f_l.size] = rng.uniform(-40, 40, (shape.m, 4)).ravel()
-    return p
+# ----------------------------------------------------------------------------- random scenes
+def random_scene(kind: Kind, rng: np.random.Generator, own: bool = False):
+    """(p, motions, mo, t): the scene's trains with their obstacles moved and resized at random
+    (the same obstacles in every train's block), random constant velocities and a random time
+    where the obstacles move.  ``own``: the scene's own obstacles and motions."""
+    p, q, m = kind.sc.params().copy(), kind.variant.q, kind.variant.m
+    if own:
+        motions = tuple(kind.sc.motions) or (None,) * (q + m)
+    else:
+        ell = np.column_stack([rng.uniform(-40, 40, (q, 2)), rng.uniform(0.5, 6, (q, 2))]).ravel()
+        lines = rng.uniform(-40, 40, (m, 4)).ravel()
+        for a, sh in enumerate(kind.shapes):
+            for name, values in (("ellipses", ell), ("lines", lines)):
+                f = layout.field(sh, name)
+                p[kind.po[a] + f.offset: kind.po[a] + f.offset + f.size] = values
+        motions = tuple(moving.Motion.constant_velocity(*rng.uniform(-3, 3, 2)) for _ in range(q + m))
+    if not kind.variant.timed:
+        return p, (None,) * (q + m), np.zeros(0), 0.0
+    return p, motions, moving.motion_vector(motions, kind.sc.motion_control), float(rng.uniform(0, 20))
 
 
-# ----------------------------------------------------------------------------- kinematics (eq 1, 2)
+def displaced(P: dict[str, np.ndarray], motions, t: float) -> dict[str, np.ndarray]:
+    """The parameters by field with every obstacle where it is at time t (numpy.interp)."""
+    q = len(P["ellipses"])
+    shift = np.array([moving.displacement(mo_, t) for mo_ in motions]).reshape(-1, 2)
+    return {**P, "ellipses": P["ellipses"] + np.hstack([shift[:q], np.zeros((q, 2))]),
+            "lines": P["lines"] + np.hstack([shift[q:], shift[q:]])}
+
+
+def random_state(kind: Kind, p: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    return np.concatenate([random_states(sh, kind.train_params(p, a), rng, 1)[0] for a, sh in enumerate(kind.shapes)])
+
+
+def rk4(kind: Kind, x: np.ndarray, t: float, p: np.ndarray, mo: np.ndarray, h: float, steps: int):
+    """The closed loop integrated here (classical RK4, fixed step h): (times, states)."""
+    xs, ts = [x], [t]
+    for _ in range(steps):
+        k1 = kind.call("rhs", x, t, p, mo)
+        k2 = kind.call("rhs", x + h / 2 * k1, t + h / 2, p, mo)
+        k3 = kind.call("rhs", x + h / 2 * k2, t + h / 2, p, mo)
+        k4 = kind.call("rhs", x + h * k3, t + h, p, mo)
+        x, t = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), t + h
+        xs.append(x)
+        ts.append(t)
+    return np.array(ts), np.array(xs)
+
+
+def differences(series: list[np.ndarray], h: float, rtol: float = 1e-7):
+    """Fourth-order central differences in time of each series (first axis: the steps h apart) at
+    the points 4 .. len - 5, and where they are smooth: where the differences with step 2h agree
+    to ``rtol`` of the largest value.  The closed loop is continuous but its derivative is not
+    where a clamp switches or a barrier term turns on; such points get O(h) errors and are left out
+    (a wrong model is just as smooth, so leaving them out hides nothing)."""
+    out, ok = [], None
+    for v in series:
+        n = len(v)
+        d1 = (-v[6:n - 2] + 8 * v[5:n - 3] - 8 * v[3:n - 5] + v[2:n - 6]) / (12 * h)
+        d2 = (-v[8:] + 8 * v[6:n - 2] - 8 * v[2:n - 6] + v[:n - 8]) / (24 * h)
+        gap = np.abs(d1 - d2).reshape(len(d1), -1).max(axis=1)
+        good = gap <= rtol * (1.0 + np.abs(d1).max())
+        ok = good if ok is None else ok & good
+        out.append(d1)
+    return out, ok
+
+
+def windows(kind: Kind, count: int = 3):
+    """(t, x) of records spread over the run, where the trains move: the trajectory tests start there."""
+    traj = kind.run
+    picks = [int(k) for k in np.linspace(0, len(traj.t) - 1, count + 2)[1:-1]]
+    return [(float(traj.t[k]), traj.x[k].copy()) for k in picks]
+
+
+# ----------------------------------------------------------------------------- no-slip kinematics
 def assert_kinematics(x: np.ndarray, dx: np.ndarray, P: dict[str, np.ndarray]) -> None:
     lengths = P["lengths"]
     nb = len(lengths)
@@ -230,11 +212,10 @@ def assert_kinematics(x: np.ndarray, dx: np.ndarray, P: dict[str, np.ndarray]) -
         assert np.allclose(from_front, from_rear, rtol=0, atol=1e-12 * (1 + np.abs(c).max())), i
 
 
-def assert_positions_match_kernel(module, x: np.ndarray, p: np.ndarray, P: dict[str, np.ndarray]) -> None:
-    """The kernels' body positions (seen through the wall barriers U, U* of every corner) are
-    the positions of eq (2): (eta1^2 - 2 U_ij, eta2^2 - 2 U*_ij) = corner j squared."""
-    shape = layout.Shape(module.N_TRAILERS, module.N_ELLIPSES, module.N_LINES)
-    bars = module.barriers(x, p)
+def assert_positions_match_kernel(bars: np.ndarray, shape: layout.Shape, x: np.ndarray,
+                                  P: dict[str, np.ndarray]) -> None:
+    """The kernels' body positions (seen through one train's wall barriers U, U* of every corner)
+    are the positions of eq (2): (eta1^2 - 2 U_ij, eta2^2 - 2 U*_ij) = corner j squared."""
     c = centres(x, P["lengths"])
     th = x[2: 3 + shape.n]
     eta1, eta2 = P["workspace"]
@@ -247,238 +228,162 @@ def assert_positions_match_kernel(module, x: np.ndarray, p: np.ndarray, P: dict[
             assert np.allclose(got, z**2, rtol=1e-12, atol=1e-12 * max(eta1, eta2) ** 2), (i, j, got, z**2)
 
 
-def test_kinematics_no_slip_at_random_states(case):
-    sc, module = case
+def test_no_slip_kinematics_at_random_states(kind):
     rng = np.random.default_rng(12)
     for _ in range(4):
-        p = random_scene(sc, rng)
-        P = unpack(sc.shape, p)
-        for x in random_states(sc.shape, P, rng, 25):
-            dx = module.rhs(x, p)
-            assert np.all(np.isfinite(dx[:-2])), x
-            assert_kinematics(x, dx, P)
-            assert_positions_match_kernel(module, x, p, P)
+        p, _, mo, t = random_scene(kind, rng)
+        for _ in range(25):
+            x = random_state(kind, p, rng)
+            dx, bars = kind.call("rhs", x, t, p, mo), kind.call("barriers", x, t, p, mo)
+            for a, sh in enumerate(kind.shapes):
+                xa, dxa, P = x[kind.xo[a]: kind.xo[a + 1]], dx[kind.xo[a]: kind.xo[a + 1]], kind.train_params(p, a)
+                assert np.all(np.isfinite(dxa[:-2])), x
+                assert_kinematics(xa, dxa, P)
+                assert_positions_match_kernel(bars[kind.bo[a]: kind.bo[a + 1]], sh, xa, P)
 
 
-def test_kinematics_no_slip_along_a_trajectory(case):
-    """Every recorded state of a real run (the train turning and bending) obeys eq (1)."""
-    sc, module = case
-    sc = replace(sc, integration=replace(sc.integration, t_final=30.0, record_every=5))
-    traj = runner.run(sc, module=module).trajectory
-    assert traj.outcome == "timeout" and len(traj.t) > 500
-    p = sc.params()
-    P = unpack(sc.shape, p)
-    bends = np.abs(np.diff(traj.x[:, 2: 3 + sc.shape.n], axis=1)).max()
-    assert bends > 0.05, "the run should bend the train, or the check is weak"
-    for x in traj.x:
-        assert_kinematics(x, module.rhs(x, p), P)
-    assert_positions_match_kernel(module, traj.x[len(traj.x) // 2], p, P)
+def test_no_slip_kinematics_along_trajectories(kind):
+    """Every recorded state of a real run (the trains turning and bending) obeys eq (1), and along
+    short trajectories integrated here each axle's velocity by central differences of its position
+    is along its heading, the tractor's at speed v, its heading turning at omega."""
+    traj, p, mo = kind.run, kind.sc.params(), kind.sc.motion_vector()
+    h, moved, bent, smooth, points = 1e-3, 0.0, 0.0, 0, 0
+    for t0, x0 in windows(kind):
+        ts, xs = rk4(kind, x0, t0, p, mo, h, 48)
+        for a in range(len(kind.shapes)):
+            X, P = xs[:, kind.xo[a]: kind.xo[a + 1]], kind.train_params(p, a)
+            nb = len(P["lengths"])
+            axles = np.array([axle_points(x, P["lengths"]) for x in X])  # (steps, bodies, 2)
+            (vel, thd), ok = differences([axles, X[:, 2: 2 + nb]], h)
+            th, v, w = X[4:-4, 2: 2 + nb], X[4:-4, -2], X[4:-4, -1]
+            scale = 1.0 + np.abs(v).max() + P["lengths"].sum() * (np.abs(w).max() + np.abs(thd).max())
+            along = np.einsum("kbi,kbi->kb", vel, np.stack([np.cos(th), np.sin(th)], axis=-1))
+            slip = np.einsum("kbi,kbi->kb", vel, np.stack([np.sin(th), -np.cos(th)], axis=-1))
+            worst = np.abs(slip[ok]).max(initial=0.0)
+            assert worst <= 1e-6 * scale, f"{kind.name}: lateral slip by differences {worst}"
+            assert np.all(np.abs(along[ok, 0] - v[ok]) <= 1e-6 * scale), "the tractor's axle moves at speed v"
+            assert np.all(np.abs(thd[ok, 0] - w[ok]) <= 1e-6 * scale), "the tractor's heading turns at omega"
+            smooth, points = smooth + int(ok.sum()), points + len(ok)
+            moved = max(moved, float(np.abs(v).max()))
+            bent = max(bent, float(np.abs(np.diff(X[:, 2: 2 + nb], axis=1)).max()) if nb > 1 else bent)
+    assert len(traj.t) > 500
+    for x, t in zip(traj.x[::5], traj.t[::5]):
+        dx = kind.call("rhs", x, float(t), p, mo)
+        for a in range(len(kind.shapes)):
+            assert_kinematics(x[kind.xo[a]: kind.xo[a + 1]], dx[kind.xo[a]: kind.xo[a + 1]], kind.train_params(p, a))
+    assert smooth >= 0.7 * points, (smooth, points)
+    assert moved > 0.3, "the trains should move in the windows, or the check is weak"
+    assert bent > 0.05 or max(kind.variant.trains) == 0, "a train should bend, or the check is weak"
 
 
 # ----------------------------------------------------------------------------- barriers by name
-def test_every_barrier_by_name_matches_independent_geometry(case):
-    sc, module = case
-    shape = sc.shape
-    names = [layout.barrier_name(shape, k) for k in range(layout.barrier_count(shape))]
-    assert len(set(names)) == len(names) == module.N_BARRIERS
-    ellipse_sides = [(k, NAME_PATTERNS["ellipse"].match(name)) for k, name in enumerate(names)]
-    ellipse_sides = [(k, int(mt.group(1)), int(mt.group(3)) - 1, mt.group(5), int(mt.group(6)))
-                     for k, mt in ellipse_sides if mt]
-    assert len(ellipse_sides) == 4 * shape.q * shape.bodies
-    rng = np.random.default_rng(3)
-    clamped = 0
-    for scene in range(3):
-        p = sc.params() if scene == 0 else random_scene(sc, rng)
-        P = unpack(shape, p)
-        for x in random_states(shape, P, rng, 8):
-            bars = module.barriers(x, p)
-            c = centres(x, P["lengths"])
-            want = np.array([expected_barrier(name, x, P, shape.n, c) for name in names])
-            bad = np.abs(bars - want) > 1e-9 * (1 + np.abs(want))
-            assert not bad.any(), [(names[k], bars[k], want[k]) for k in np.nonzero(bad)[0][:5]]
-            # W is the elliptic form at some point of the side: never above its value at any sampled point
-            for k, body, obstacle, side, j in ellipse_sides:
-                s1, s2 = side_ends(c[body], x[2 + body], P["half_length"][body], P["half_width"][body], side, j)
-                samples = side_samples_elliptic(s1, s2, P["ellipses"][obstacle])
-                assert bars[k] <= samples.min() + 1e-9 * (1 + abs(samples.min())), (k, names[k])
-                clamped += int(np.argmin(samples) in (0, len(samples) - 1))
-            # the smallest barrier and its index, as the integrator sees them
-            out = module.evaluate(x, p)
-            assert out[4] == bars.min() and int(out[5]) == int(np.argmin(bars)), (out[4:], bars.min())
-    assert clamped > 50  # many sides whose least value is at an end point (the clamp active)
-
-
-# ----------------------------------------------------------------------------- every kind of variant
-# The same two properties for modules with moving obstacles and with several trains: each train's
-# kinematics is eq (1) without slip, and every barrier by name is the independent geometry, with each
-# obstacle where ``scenario.motion.displacement`` puts it at time t, and each inter-train barrier D_ij half
-# the squared distance of the two rectangles (shapely). Shapes shared with test_derivation.
-TIMED_VARIANTS = [Variant.single(1, 1, 1, timed=True), Variant((0, 1), 1, 1, timed=True)]
-
-
-@pytest.fixture(scope="module", params=TIMED_VARIANTS, ids=["moving", "trains-moving"])
-def timed_case(request):
-    return request.param, kernels.load(request.param, quiet=True)
-
-
-def timed_scene(variant: Variant, rng: np.random.Generator):
-    """Every train's parameters (obstacles and walls shared), the obstacles' motion, a time."""
-    ps = []
-    for sh in variant.shapes:
-        p = check.random_params(sh, rng)
-        for name in ("ellipses", "lines", "workspace"):
-            f0, f = layout.field(variant.shapes[0], name), layout.field(sh, name)
-            p[f.offset: f.offset + f.size] = (ps[0] if ps else p)[f0.offset: f0.offset + f0.size]
-        ps.append(p)
-    motions = tuple(moving.Motion.constant_velocity(*rng.uniform(-3, 3, 2)) for _ in range(variant.q + variant.m))
-    mo = moving.motion_vector(motions, moving.MotionControl())
-    p = np.concatenate([*ps, [0.05]]) if variant.several else ps[0]
-    return ps, p, motions, mo, float(rng.uniform(0, 20))
-
-
-def displaced(shape: layout.Shape, p: np.ndarray, motions, t: float) -> dict[str, np.ndarray]:
-    """The parameters by field with every obstacle where it is at time t."""
-    P = unpack(shape, p)
-    shift = np.array([moving.displacement(mo_, t) for mo_ in motions]).reshape(-1, 2)
-    P["ellipses"] = P["ellipses"] + np.hstack([shift[: shape.q], np.zeros((shape.q, 2))])
-    P["lines"] = P["lines"] + np.hstack([shift[shape.q:], shift[shape.q:]])
-    return P
-
-
-def train_states(variant: Variant, ps, rng: np.random.Generator) -> np.ndarray:
-    parts = []
-    for sh, p in zip(variant.shapes, ps):
-        parts.append(random_states(sh, unpack(sh, p), rng, 1)[0])
-    return np.concatenate(parts)
-
-
-def rectangles(x: np.ndarray, P: dict[str, np.ndarray], n: int) -> list:
+def test_every_barrier_by_name_matches_independent_geometry(kind):
     from shapely.geometry import Polygon
 
-    c = centres(x, P["lengths"])
-    out = [Polygon([corner(c[i], x[2 + i], P["half_length"][i], P["half_width"][i], j) for j in (1, 3, 2, 4)])
-           for i in range(n + 1)]
-    for i, r in enumerate(out):  # a proper rectangle 2A x 2B, corners in order
-        assert r.area == pytest.approx(4 * P["half_length"][i] * P["half_width"][i], rel=1e-12)
-    return out
+    rng = np.random.default_rng(3)
+    clamped = sides = pairs = 0
+    for scene in range(3):
+        p, motions, mo, t = random_scene(kind, rng, own=scene == 0)
+        for _ in range(8):
+            x = random_state(kind, p, rng)
+            bars = kind.call("barriers", x, t, p, mo)
+            assert len(bars) == kind.module.N_BARRIERS
+            rects = []
+            for a, sh in enumerate(kind.shapes):
+                xa, P = x[kind.xo[a]: kind.xo[a + 1]], displaced(kind.train_params(p, a), motions, t)
+                names = [layout.barrier_name(sh, k) for k in range(layout.barrier_count(sh))]
+                assert len(set(names)) == len(names)
+                c = centres(xa, P["lengths"])
+                got, want = bars[kind.bo[a]: kind.bo[a + 1]], np.array([expected_barrier(nm, xa, P, sh.n, c)
+                                                                          for nm in names])
+                bad = np.abs(got - want) > 1e-9 * (1 + np.abs(want))
+                assert not bad.any(), [(names[k], got[k], want[k]) for k in np.nonzero(bad)[0][:5]]
+                # W is the elliptic form at some point of the side: never above its value at any sampled point
+                for k, name in enumerate(names):
+                    mt = NAME_PATTERNS["ellipse"].match(name)
+                    if not mt:
+                        continue
+                    body, obstacle, side, j = int(mt.group(1)), int(mt.group(3)) - 1, mt.group(5), int(mt.group(6))
+                    s1, s2 = side_ends(c[body], xa[2 + body], P["half_length"][body], P["half_width"][body], side, j)
+                    samples = side_samples_elliptic(s1, s2, P["ellipses"][obstacle])
+                    assert got[k] <= samples.min() + 1e-9 * (1 + abs(samples.min())), (k, name)
+                    clamped += int(np.argmin(samples) in (0, len(samples) - 1))
+                    sides += 1
+                rects.append([Polygon([corner(c[i], xa[2 + i], P["half_length"][i], P["half_width"][i], j)
+                                       for j in (1, 3, 2, 4)]) for i in range(sh.bodies)])
+                for i, r in enumerate(rects[-1]):  # a proper rectangle 2A x 2B, corners in order
+                    assert r.area == pytest.approx(4 * P["half_length"][i] * P["half_width"][i], rel=1e-12)
+            # every inter-train barrier D_ij: half the squared distance of two disjoint rectangles
+            pair_offsets = getattr(kind.module, "PAIR_BARRIER_OFFSETS", ())
+            for (a, b), base in zip(getattr(kind.module, "PAIRS", ()), pair_offsets):
+                for i, ri in enumerate(rects[a]):
+                    for j, rj in enumerate(rects[b]):
+                        if not ri.intersects(rj):
+                            assert bars[base + i * len(rects[b]) + j] == pytest.approx(0.5 * ri.distance(rj) ** 2,
+                                                                                       rel=1e-9), (a, b, i, j)
+                            pairs += 1
+            # the smallest barrier and its index, as the integrator sees them
+            out, cols = kind.call("evaluate", x, t, p, mo), kind.variant.record_columns
+            assert out[cols.index("minb")] == bars.min() and int(out[cols.index("h")]) == int(np.argmin(bars))
+    assert pairs > 20 or not kind.variant.several
+    # sides whose least value is at an end point (the clamp active) and sides where it is inside
+    assert 0.015 * sides < clamped < sides, (clamped, sides)
 
 
-def test_every_kind_of_variant_moves_without_slip(timed_case):
-    variant, module = timed_case
-    rng = np.random.default_rng(21)
-    xo = np.concatenate([[0], np.cumsum([sh.state_size for sh in variant.shapes])])
-    for _ in range(20):
-        ps, p, motions, mo, t = timed_scene(variant, rng)
-        x = train_states(variant, ps, rng)
-        dx = module.rhs(x, t, p, mo)
-        for a, sh in enumerate(variant.shapes):
-            assert np.all(np.isfinite(dx[xo[a]: xo[a + 1] - 2])), x
-            assert_kinematics(x[xo[a]: xo[a + 1]], dx[xo[a]: xo[a + 1]], unpack(sh, ps[a]))
+# ----------------------------------------------------------------------------- the L-dot identity
+def train_time_derivative(kind: Kind, x: np.ndarray, t: float, p: np.ndarray, mo: np.ndarray, a: int,
+                          e: float = 1e-3) -> float:
+    """dL_a/dt of train a at fixed x by central differences in t of the kernels' L with every other
+    train's obstacle weights 0 (the inter-train terms do not depend on t)."""
+    pa = p.copy()
+    for b, sh in enumerate(kind.shapes):
+        if b != a:
+            for name in OBSTACLE_WEIGHTS:
+                f = layout.field(sh, name)
+                pa[kind.po[b] + f.offset: kind.po[b] + f.offset + f.size] = 0.0
+    L = [kind.call("lyapunov", x, t + k * e, pa, mo) for k in (-2, -1, 1, 2)]
+    return (-L[3] + 8 * L[2] - 8 * L[1] + L[0]) / (12 * e)
 
 
-def test_every_kind_of_variants_barriers_by_name_match_independent_geometry(timed_case):
-    variant, module = timed_case
-    rng = np.random.default_rng(22)
-    xo = np.concatenate([[0], np.cumsum([sh.state_size for sh in variant.shapes])])
-    bo = np.concatenate([[0], np.cumsum([layout.barrier_count(sh) for sh in variant.shapes])])
-    checked_pairs = 0
-    for _ in range(12):
-        ps, p, motions, mo, t = timed_scene(variant, rng)
-        x = train_states(variant, ps, rng)
-        bars = module.barriers(x, t, p, mo)
-        assert len(bars) == module.N_BARRIERS
-        for a, sh in enumerate(variant.shapes):
-            P, xa = displaced(sh, ps[a], motions, t), x[xo[a]: xo[a + 1]]
-            names = [layout.barrier_name(sh, k) for k in range(layout.barrier_count(sh))]
-            want = np.array([expected_barrier(name, xa, P, sh.n) for name in names])
-            got = bars[bo[a]: bo[a + 1]]
-            bad = np.abs(got - want) > 1e-9 * (1 + np.abs(want))
-            assert not bad.any(), [(names[k], got[k], want[k]) for k in np.nonzero(bad)[0][:5]]
-        if variant.several:
-            (a, b), base = module.PAIRS[0], module.PAIR_BARRIER_OFFSETS[0]
-            Pa, Pb = unpack(variant.shapes[a], ps[a]), unpack(variant.shapes[b], ps[b])
-            ra = rectangles(x[xo[a]: xo[a + 1]], Pa, variant.trains[a])
-            rb = rectangles(x[xo[b]: xo[b + 1]], Pb, variant.trains[b])
-            for i, ri in enumerate(ra):
-                for j, rj in enumerate(rb):
-                    if ri.intersects(rj):
-                        continue  # D_ij is the distance only between disjoint rectangles
-                    want = 0.5 * ri.distance(rj) ** 2
-                    assert bars[base + i * len(rb) + j] == pytest.approx(want, rel=1e-9), (i, j)
-                    checked_pairs += 1
-        out = module.evaluate(x, t, p, mo)
-        minb = out[2] if variant.several else out[4]
-        assert minb == bars.min()
-    assert checked_pairs > 0 or not variant.several
+def derived_ldot(kind: Kind, x: np.ndarray, t: float, p: np.ndarray, mo: np.ndarray) -> tuple[float, float]:
+    """(the derived L-dot, the largest |dL_a/dt|): the sum over trains of -delta1 v^2 - delta2
+    omega^2, plus among moving obstacles dL_a/dt - kappa max(dL_a/dt, 0) s_a / (s_a + eps^2),
+    s_a = v_a^2 + omega_a^2 (docs/moving_obstacles.md, docs/trains.md)."""
+    total, largest = 0.0, 0.0
+    for a in range(len(kind.shapes)):
+        c = kind.sc.train_scenario(a).control
+        v, w = x[kind.xo[a + 1] - 2], x[kind.xo[a + 1] - 1]
+        total += -c.delta1 * v**2 - c.delta2 * w**2
+        if kind.variant.timed:
+            lt, mc, s = train_time_derivative(kind, x, t, p, mo, a), kind.sc.motion_control, v**2 + w**2
+            total += lt - mc.kappa * max(lt, 0.0) * s / (s + mc.eps**2)
+            largest = max(largest, abs(lt))
+    return total, largest
 
 
-# ----------------------------------------------------------------------------- failure reports
-def test_left_domain_run_names_body_obstacle_and_side():
-    """Scenario 1 driving east into an ellipse across its path with negligible ellipse weights:
-    the guard cannot keep the tractor out at dt_min = 1e-4 and reports which barrier went
-    non-positive; independent geometry confirms that body, obstacle and side."""
-    doc = load_doc("scenario1")
-    doc["target"]["position"] = [50.0, 50.0]
-    doc["ellipses"][2]["centre"] = [-5.0, 50.0]
-    doc["ellipses"][2]["semi_axes"] = [3.0, 4.0]
-    doc["control"]["xi"] = doc["control"]["xi_star"] = 1e-12
-    doc["integration"].update(t_final=60.0, dt_min=1e-4)
-    doc["escape"] = {"enabled": False}  # the guard's report of one integration, not a route around
-    sc = scenario.parse(doc, "crash.toml")
-    result = runner.run(sc)
-    s = result.summary
-    assert s["outcome"] == "left-domain", s
-    assert s["failure"].startswith("barrier not positive at t="), s["failure"]
-    assert s["failure"].endswith("body 0 (tractor) vs ellipse 3: W (short side j=1)"), s["failure"]
-    # geometry: at the last accepted state the tractor's front side is what nearly touches ellipse 3
-    x = result.trajectory.x[-1]
-    g = geometry.RobotGeometry.of(sc.robot.lengths, sc.robot.half_lengths, sc.robot.half_width)
-    rep = geometry.clearance_report(x, g, sc.ellipse_array(), sc.line_array(), *sc.workspace)
-    assert (rep.body, rep.kind, rep.index) == (0, geometry.KIND_ELLIPSE, 2) and 0 < rep.minimum < 1e-2
-    c, th = centres(x, np.array(sc.robot.lengths))[0], x[2]
-    A, B = sc.robot.half_lengths[0], sc.robot.half_width
-    ell = sc.ellipse_array()[2]
-    sides = {(kind, j): side_min_elliptic(*side_ends(c, th, A, B, kind, j), ell)
-             for kind in ("short", "long") for j in (1, 2)}
-    assert min(sides, key=sides.get) == ("short", 1)
-    # and the summary line printed by `ntrailer run` carries the same name
-    assert "ellipse 3: W (short side j=1)" in runner.one_line(s)
+def test_ldot_identity_along_trajectories(kind):
+    """dL/dt of the closed loop by differences in time of L along trajectories integrated here is
+    the kernels' L-dot and the derived value (<= 0 where the obstacles are static, eq 18)."""
+    p, mo, h = kind.sc.params(), kind.sc.motion_vector(), 2e-3
+    checked = skipped = 0
+    largest_lt = largest_ldot = 0.0
+    for t0, x0 in windows(kind):
+        ts, xs = rk4(kind, x0, t0, p, mo, h, 32)
+        (fd,), ok = differences([np.array([kind.call("lyapunov", x, t, p, mo) for t, x in zip(ts, xs)])], h)
+        ldot = np.array([kind.call("lyapunov_dot", x, t, p, mo) for t, x in zip(ts[4:-4], xs[4:-4])])
+        scale = max(1.0, float(np.abs(ldot).max()))
+        for k in np.nonzero(ok)[0]:
+            x, t = xs[k + 4], float(ts[k + 4])
+            target, lt = derived_ldot(kind, x, t, p, mo)
+            assert abs(fd[k] - ldot[k]) <= 1e-6 * scale, (kind.name, t, fd[k], ldot[k])
+            assert abs(target - ldot[k]) <= 1e-6 * scale, (kind.name, t, target, ldot[k])
+            if not kind.variant.timed:
+                assert fd[k] <= 1e-6 * scale and ldot[k] <= 1e-12 * scale, (kind.name, t, ldot[k])
+            largest_lt = max(largest_lt, lt)
+        checked, skipped = checked + int(ok.sum()), skipped + int((~ok).sum())
+        largest_ldot = max(largest_ldot, float(np.abs(ldot).max()))
+    assert checked >= 0.8 * (checked + skipped) and checked >= 30, (checked, skipped)
+    assert largest_ldot > 1.0  # the trains move: L-dot is not trivially 0
+    if kind.variant.timed:
+        assert largest_lt > 1e-3, largest_lt  # the obstacles' motion enters L
 
-
-def test_l_increase_is_produced_and_reported():
-    """With no round-off allowance (l_rtol = l_atol = 0) the train stalled in front of a large
-    ellipse makes L rise by round-off, and with dt_min = dt no refinement is allowed: the run
-    ends as left-domain with the 'L increased' kind and the size of the rise."""
-    doc = load_doc("scenario1")
-    doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
-    doc["integration"].update(t_final=40.0, l_rtol=0.0, l_atol=0.0, dt_min=doc["integration"]["dt"])
-    doc["escape"] = {"enabled": False}  # the stall in front of the ellipse is the point here
-    sc = scenario.parse(doc, "trap.toml")
-    s = runner.run(sc).summary
-    assert s["outcome"] == "left-domain", s
-    mt = re.fullmatch(r"L increased beyond round-off at t=(\S+) with dt below (\S+): (.+) \(L rose by (\S+)\)",
-                      s["failure"])
-    assert mt, s["failure"]
-    rise = float(mt.group(4))
-    assert 0.0 < rise < 1e-9 * s["L_start"]  # a round-off rise, which the default allowance accepts
-    assert mt.group(3) in {layout.barrier_name(sc.shape, k) for k in range(layout.barrier_count(sc.shape))}
-
-
-def test_non_finite_start_is_reported_by_real_kernels():
-    sc = scenario.load(SCENARIOS / "scenario1.toml")
-    module = runner.kernels_for(sc, quiet=True)
-    p = sc.params()
-    p[layout.field(sc.shape, "delta").offset] = np.nan
-    traj = integrate.integrate(module, sc.initial_state(), p, target=sc.target, target_radius=sc.target_radius,
-                               options=replace(sc.integration, t_final=1.0))
-    assert traj.outcome == "left-domain"
-    assert traj.failure.startswith("non-finite value at t=0 "), traj.failure
-
-
-def test_default_allowance_accepts_the_same_round_off():
-    """The run of test_l_increase... with the default l_rtol, l_atol does not fail there."""
-    doc = copy.deepcopy(load_doc("scenario1"))
-    doc["ellipses"][2]["semi_axes"] = [7.0, 4.0]
-    doc["integration"].update(t_final=40.0, dt_min=doc["integration"]["dt"])
-    s = runner.run(scenario.parse(doc, "trap.toml")).summary
-    assert s["outcome"] in ("timeout", "stalled"), s

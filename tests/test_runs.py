@@ -23,7 +23,7 @@ from ntrailer_sym.scenario.motion import displacement, obstacles_at
 DATA = Path(__file__).parent / "data"
 FILES = {"static": PROJECT_ROOT / "scenarios" / "scenario1.toml", "moving": DATA / "moving_small.toml",
          "trains": DATA / "trains_small.toml",
-         "trains_moving": PROJECT_ROOT / "scenarios" / "trains" / "crossing_moving.toml"}
+         "trains_moving": DATA / "trains_moving_small.toml"}
 KINDS = tuple(FILES)
 SEVERAL = ("trains", "trains_moving")
 TIMED = ("moving", "trains_moving")

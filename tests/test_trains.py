@@ -1,7 +1,7 @@
-"""Several trains: rectangle distance geometry (vs shapely), schema, joint derivation check,
-golden generation, an end-to-end run checked by independent train-train and train-obstacle
-geometry. One small shape (trains n = 0 and 1, q = 1, m = 1) serves the default tests; the
-bundled two-train scenario runs under ``-m slow``."""
+"""Several trains: rectangle distance geometry (vs shapely), schema, an end-to-end run checked by
+independent train-train and train-obstacle geometry. One small shape (trains n = 0 and 1, q = 1,
+m = 1) serves the default tests; the bundled several-train scenes (with a moving obstacle in
+crossing_moving) run under ``-m slow``."""
 
 from __future__ import annotations
 
@@ -77,7 +77,7 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000
     ms = scenario.load(SMALL)
     with np.load(tmp_path / "trajectory.npz") as z:
-        t, X, L, ldot = z["t"], z["x"], z["lyapunov"], z["lyapunov_dot"]
+        t, X, L = z["t"], z["x"], z["lyapunov"]
     off = ms.state_offsets()
     # train vs train at every record: true rectangle distances, every body pair
     ra = ms.trains[0].robot.rectangles(X[:, off[0]: off[1]])
@@ -92,16 +92,14 @@ def test_end_to_end_run_collision_free_by_independent_geometry(tmp_path):
         tc = geometry.trajectory_clearance(X[:, off[a]: off[a + 1]], g, train.ellipse_array(), train.line_array(),
                                            *train.workspace)
         assert tc.minimum > 0.0
-    # Lyapunov facts of the joint L
+    # the joint L never rises beyond round-off over the whole run (its L-dot identity at every record:
+    # tests/test_runs.py; along trajectories against differences of L: tests/test_model_physics.py)
     opts = ms.integration
     assert np.all(np.diff(L) <= opts.l_rtol * np.abs(L[:-1]) + opts.l_atol)
-    target = sum(-tr.control.delta1 * X[:, off[a + 1] - 2] ** 2 - tr.control.delta2 * X[:, off[a + 1] - 1] ** 2
-                 for a, tr in enumerate(ms.trains))
-    assert np.max(np.abs(ldot - target) / np.maximum(1.0, np.abs(target))) < 1e-9
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["swap", "bays"])
+@pytest.mark.parametrize("name", ["swap", "bays", "crossing_moving"])
 def test_bundled_scenarios_converge_collision_free(name):
     ms = scenario.load(PROJECT / "scenarios" / "trains" / f"{name}.toml")
     result = runner.run(ms)
