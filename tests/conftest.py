@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -16,7 +17,8 @@ TINY = Path(__file__).parent / "data" / "sweep_tiny.toml"  # n = 1, q = 1, m = 1
 
 def pytest_configure(config: pytest.Config) -> None:
     """Before pytest-xdist starts its workers, compile the kernels the default suite uses, in as
-    many processes as there are workers (tests/prewarm.py; numba's cache is then shared by all).
+    many processes as there are workers, each taking the next job not yet taken (tests/prewarm.py;
+    numba's cache is then shared by all).
 
     Only for a distributed run of the whole default suite (no file or node given, not -m slow):
     a run of one file compiles what it uses itself.  NTRAILER_TEST_PREWARM=0 turns it off."""
@@ -29,9 +31,10 @@ def pytest_configure(config: pytest.Config) -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     env.pop("NTRAILER_GENERATED_DIR", None)
     started = time.perf_counter()
-    procs = [subprocess.Popen([sys.executable, str(Path(__file__).parent / "prewarm.py"), str(k), str(workers)],
-                              env=env, cwd=ROOT) for k in range(workers)]
-    codes = [p.wait() for p in procs]
+    with tempfile.TemporaryDirectory(prefix="ntrailer-prewarm-") as claims:  # which process takes which job
+        procs = [subprocess.Popen([sys.executable, str(Path(__file__).parent / "prewarm.py"), claims, str(k)],
+                                  env=env, cwd=ROOT) for k in range(workers)]
+        codes = [p.wait() for p in procs]
     print(f"conftest: kernels compiled before the workers start in {time.perf_counter() - started:.0f} s"
           f"{'' if not any(codes) else f' (a prewarm process exited with {codes})'}", file=sys.stderr)
 

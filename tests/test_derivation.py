@@ -177,8 +177,12 @@ def test_symbolic_lyapunov_has_no_min_max(case: Case) -> None:
 # check of ``ntrailer check`` (SymPy's L_a(x_a, t) per train, the geometric inter-train terms, finite
 # differences in x and t, the L-dot identity summed over trains). The same property for every kind:
 # the generated L, its gradient, dL/dt and the closed loop are SymPy's, and L-dot is the identity.
+# The default suite checks two trains among moving obstacles (a bare tractor and a one-trailer train
+# with a moving ellipse and a moving segment: the one-train moving L_a(x, t) of n = 1 is part of it);
+# -m slow adds the one-train moving module (~40 s of SymPy, the same L_a), the static trains and a
+# static train, which the state-by-state tests above cover.
 VARIANTS = [
-    pytest.param(Variant.single(1, 1, 1, timed=True), 4, id="moving"),
+    pytest.param(Variant.single(1, 1, 1, timed=True), 4, id="moving", marks=pytest.mark.slow),
     pytest.param(Variant((0, 1), 1, 1, timed=True), 3, id="trains-moving"),
     pytest.param(Variant((0, 1), 1, 1), 4, id="trains", marks=pytest.mark.slow),
     pytest.param(Variant.single(0, 1, 1), 4, id="one-train", marks=pytest.mark.slow),
