@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = Path(__file__).parent / "data" / "sweep_tiny.toml"  # n = 1, q = 1, m = 1
+FIRST_RUN_SCENE = Path(__file__).parent / "data" / "first_run_tiny.toml"  # n = 0, q = 0, m = 0: the quickest compile
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -41,16 +41,17 @@ def pytest_configure(config: pytest.Config) -> None:
 
 @pytest.fixture(scope="session")
 def cli_first_run(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path, Path]:
-    """`ntrailer run` of the tiny scenario into an empty kernel folder (NTRAILER_GENERATED_DIR):
-    its kernels are generated on demand.  Returns (process, output folder, kernel folder).
+    """`ntrailer run` of the smallest scene (tests/data/first_run_tiny.toml) into an empty kernel
+    folder (NTRAILER_GENERATED_DIR): its kernels are generated on demand.  Returns (process,
+    output folder, kernel folder).
 
     Only the on-demand promise needs the empty folder; other ``ntrailer`` subprocesses use
-    ``cli_kernel_dir``, where the tiny shape is already compiled."""
+    ``cli_kernel_dir``, where the shapes the tests use are already compiled."""
     gen_dir = tmp_path_factory.mktemp("cli_generated")
     out = tmp_path_factory.mktemp("cli_first_run") / "out"
     env = dict(os.environ, NTRAILER_GENERATED_DIR=str(gen_dir),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "run", str(TINY), "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "run", str(FIRST_RUN_SCENE), "--out", str(out)],
                           capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)
     return proc, out, gen_dir
 

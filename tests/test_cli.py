@@ -99,17 +99,14 @@ def test_scenarios_help_names_every_bundled_folder():
     assert folders and all(f"{name}/" in text for name in folders), (folders, text)
 
 
-def test_gen_writes_a_byte_identical_module(tmp_path, capsys):
+def test_gen_writes_the_generators_module_byte_for_byte(tmp_path, capsys):
+    """`ntrailer gen` writes exactly codegen's text under the variant's name (that the text is the
+    same in a fresh interpreter with another hash seed: tests/test_codegen.py)."""
     assert cli.main(["gen", "--n", "2", "--q", "1", "--m", "1", "--out", str(tmp_path / "a")]) == 0
     assert "wrote" in capsys.readouterr().out
-    # the same command in a fresh interpreter (other hash seed) writes the same bytes
-    env = dict(os.environ, PYTHONHASHSEED="12345")
-    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "gen", "--n", "2", "--q", "1", "--m", "1",
-                           "--out", str(tmp_path / "b")], capture_output=True, text=True, env=env,
-                          cwd=PROJECT_ROOT, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    name = f"{codegen.module_name(Variant.single(2, 1, 1))}.py"
-    assert (tmp_path / "b" / name).read_bytes() == (tmp_path / "a" / name).read_bytes()
+    variant = Variant.single(2, 1, 1)
+    written = (tmp_path / "a" / f"{codegen.module_name(variant)}.py").read_bytes()
+    assert written == codegen.generate(variant).source.encode()
 
 
 def test_gen_rejects_negative_n(capsys):

@@ -26,6 +26,7 @@ from ntrailer_sym.variant import Variant
 
 DATA = Path(__file__).parent / "data"
 TINY = DATA / "sweep_tiny.toml"  # n = 1, q = 1, m = 1; converges at t ~ 22 s
+FIRST_RUN_SCENE = DATA / "first_run_tiny.toml"  # what the first run into an empty folder runs (conftest)
 
 
 def ntrailer(*args: str, gen_dir: Path, cwd: Path = PROJECT_ROOT) -> subprocess.CompletedProcess:
@@ -55,15 +56,15 @@ def first_run(cli_first_run):
 def test_on_demand_generation_note_goes_to_stderr_and_line_starts_with_name(cli_first_run):
     proc, out, empty_dir = cli_first_run
     assert proc.returncode == 0, proc.stderr
-    assert (empty_dir / f"{codegen.module_name(Variant.single(1, 1, 1))}.py").exists()
-    assert re.search(r"^ntrailer: generating kernels for n=1, q=1, m=1, mdt=exact "
+    assert (empty_dir / f"{codegen.module_name(Variant.single(0, 0, 0))}.py").exists()
+    assert re.search(r"^ntrailer: generating kernels for n=0, q=0, m=0, mdt=exact "
                      r"\(first use of this shape on this machine\) -> ", proc.stderr, re.M)
     assert "generating" not in proc.stdout
     lines = proc.stdout.strip().splitlines()
     assert len(lines) == 1, proc.stdout  # one line, and it starts with the scenario name and the outcome
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] == "converged"
-    assert lines[0].startswith("sweep_tiny: converged at t=")
+    assert lines[0].startswith("first_run_tiny: converged at t=")
     assert float(re.search(r"at t=(\S+) s", lines[0]).group(1)) == pytest.approx(summary["time"], abs=0.005)
 
 
@@ -205,7 +206,7 @@ def test_ldot_tolerance_is_the_documented_one(first_run):
     assert check.LDOT_TOL == 1e-9
     assert report(0.0).passed() and not report(2e-9).passed() and report(0.9e-9).passed()
     _, out = first_run
-    sc = scenario.load(TINY)
+    sc = scenario.load(FIRST_RUN_SCENE)
     traj = Trajectory.load(out / "trajectory.npz")
     target = -sc.control.delta1 * traj.x[:, -2] ** 2 - sc.control.delta2 * traj.x[:, -1] ** 2
     assert target[0] == 0.0 and abs(target).max() > 10.0  # starts at rest, then drives
