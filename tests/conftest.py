@@ -5,18 +5,20 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-TINY = Path(__file__).parent / "data" / "sweep_tiny.toml"  # n = 1, q = 1, m = 1
+FIRST_RUN_SCENE = Path(__file__).parent / "data" / "first_run_tiny.toml"  # n = 0, q = 0, m = 0: the quickest compile
 
 
 def pytest_configure(config: pytest.Config) -> None:
     """Before pytest-xdist starts its workers, compile the kernels the default suite uses, in as
-    many processes as there are workers (tests/prewarm.py; numba's cache is then shared by all).
+    many processes as there are workers, each taking the next job not yet taken (tests/prewarm.py;
+    numba's cache is then shared by all).
 
     Only for a distributed run of the whole default suite (no file or node given, not -m slow):
     a run of one file compiles what it uses itself.  NTRAILER_TEST_PREWARM=0 turns it off."""
@@ -29,25 +31,27 @@ def pytest_configure(config: pytest.Config) -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     env.pop("NTRAILER_GENERATED_DIR", None)
     started = time.perf_counter()
-    procs = [subprocess.Popen([sys.executable, str(Path(__file__).parent / "prewarm.py"), str(k), str(workers)],
-                              env=env, cwd=ROOT) for k in range(workers)]
-    codes = [p.wait() for p in procs]
+    with tempfile.TemporaryDirectory(prefix="ntrailer-prewarm-") as claims:  # which process takes which job
+        procs = [subprocess.Popen([sys.executable, str(Path(__file__).parent / "prewarm.py"), claims, str(k)],
+                                  env=env, cwd=ROOT) for k in range(workers)]
+        codes = [p.wait() for p in procs]
     print(f"conftest: kernels compiled before the workers start in {time.perf_counter() - started:.0f} s"
           f"{'' if not any(codes) else f' (a prewarm process exited with {codes})'}", file=sys.stderr)
 
 
 @pytest.fixture(scope="session")
 def cli_first_run(tmp_path_factory) -> tuple[subprocess.CompletedProcess, Path, Path]:
-    """`ntrailer run` of the tiny scenario into an empty kernel folder (NTRAILER_GENERATED_DIR):
-    its kernels are generated on demand.  Returns (process, output folder, kernel folder).
+    """`ntrailer run` of the smallest scene (tests/data/first_run_tiny.toml) into an empty kernel
+    folder (NTRAILER_GENERATED_DIR): its kernels are generated on demand.  Returns (process,
+    output folder, kernel folder).
 
     Only the on-demand promise needs the empty folder; other ``ntrailer`` subprocesses use
-    ``cli_kernel_dir``, where the tiny shape is already compiled."""
+    ``cli_kernel_dir``, where the shapes the tests use are already compiled."""
     gen_dir = tmp_path_factory.mktemp("cli_generated")
     out = tmp_path_factory.mktemp("cli_first_run") / "out"
     env = dict(os.environ, NTRAILER_GENERATED_DIR=str(gen_dir),
                PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "run", str(TINY), "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "ntrailer_sym.cli", "run", str(FIRST_RUN_SCENE), "--out", str(out)],
                           capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)
     return proc, out, gen_dir
 
