@@ -10,12 +10,13 @@ check compares both against SymPy's full chain rule.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import sympy as sp
 
 from .. import symbolic
 from ..symbolic import Barrier, BodySymbols
+from .inline import inline_calls
 from .printer import JIT, Block, cse_block
 
 
@@ -146,6 +147,16 @@ def emit_term_kernel(kernel: TermKernel) -> list[str]:
     out += [f"    {line}" for line in kernel.post]
     out.append(f"    return ({returns})")
     return out
+
+
+def written_in(kernel: TermKernel, args: str, pad: str) -> list[str]:
+    """The kernel's statements written in place of a call with ``args`` (indented by ``pad``), its
+    results in ``v{k}, dx{k}, dy{k}, dt{k}`` (and ``dw{k}``); without the post lines (the exact
+    crossing test), which a caller that vectorises the kernel runs apart."""
+    targets = ", ".join(outputs_of(kernel, k) for k in range(kernel.count))
+    text = inline_calls(f"{chr(10).join(emit_term_kernel(replace(kernel, post=())))}\n\n"
+                        f"def _caller():\n{pad}({targets}) = {kernel.name}({args})\n", [kernel.name])
+    return [line for line in text.split("def _caller():\n", 1)[1].split("\n") if line.strip()]
 
 
 def vertex_side_kernel(kind: str) -> TermKernel:

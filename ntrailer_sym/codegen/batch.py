@@ -17,12 +17,10 @@ needs no runtime alias checks beyond one between ``pb`` and the scratch ``wb``.
 from __future__ import annotations
 
 import re
-from dataclasses import replace
 
 from .. import layout
 from ..layout import Shape
-from .barriers import TermKernel, emit_term_kernel
-from .inline import inline_calls
+from .barriers import TermKernel, written_in
 from .printer import JIT, Block
 from .state import state_unpack
 
@@ -47,13 +45,6 @@ def scratch_rows(shape: Shape) -> dict[str, int]:
 
 def _row(rows: dict[str, int], name: str) -> str:
     return f"wb[{rows[name] * BATCH_LANES} + b]"
-
-
-def _kernel_lines(kernel: TermKernel, count: int, args: str, pad: str) -> list[str]:
-    targets = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" for k in range(count))
-    text = inline_calls(f"{chr(10).join(emit_term_kernel(replace(kernel, post=())))}\n\n"
-                        f"def _caller():\n{pad}({targets}) = {kernel.name}({args})\n", [kernel.name])
-    return [line for line in text.split("def _caller():\n", 1)[1].split("\n") if line.strip()]
 
 
 def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
@@ -133,7 +124,7 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
                 lines += [f"{inner}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, a1, b1, a2, b2):",
                           f"{inner}        {_row(rows, f'z{k}')} = 1.0"]
         lines += [f"            {lanes_loop}", *(inner + line for line in pose + load)]
-        lines += _kernel_lines(by_name[kernel], 4, f"X, Y, c, s, A, B, {', '.join(names)}", inner)
+        lines += written_in(by_name[kernel], f"X, Y, c, s, A, B, {', '.join(names)}", inner)
         if crossing:
             lines += [f"{inner}v{k} = 0.0 if {_row(rows, f'z{k}')} > 0.0 else v{k}" for k in range(4)]
         lines += [inner + line for line in acc_in]
@@ -151,7 +142,7 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
     inner = " " * 12
     eta = [f"eta1 = pb[{offs['workspace'] * L} + b]", f"eta2 = pb[{(offs['workspace'] + 1) * L} + b]"]
     out += [f"        {lanes_loop}", *(inner + line for line in pose + eta)]
-    out += _kernel_lines(by_name["_walls"], 8, "X, Y, c, s, A, B, eta1, eta2", inner)
+    out += written_in(by_name["_walls"], "X, Y, c, s, A, B, eta1, eta2", inner)
     out += [inner + line for line in acc_in]
     for k in range(8):
         corner, star = divmod(k, 2)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from .. import layout
 from ..layout import Shape
 from .printer import JIT
+from .train import evaluate_work
 
 
 @dataclass(frozen=True)
@@ -40,8 +41,7 @@ class JointLayout:
 
     @property
     def wo(self) -> tuple[int, ...]:
-        extra = 4 * (self.shapes[0].q + self.shapes[0].m) if self.timed else 0  # the obstacles' motion
-        return self._offsets(lambda sh: 6 * sh.bodies + extra)
+        return self._offsets(lambda sh: evaluate_work(sh, self.timed)["size"])
 
     @property
     def bo(self) -> tuple[int, ...]:

@@ -25,7 +25,7 @@ from .joint import JointLayout, emit_joint
 from .loop import rk_loop
 from .state import COORDINATE_SUFFIX, compensation_block, coordinate_code, state_code, state_names
 from .templates import HELPERS, MOTION, PAIR
-from .train import emit_chain, emit_evaluate, emit_kin, emit_rhs
+from .train import emit_chain, emit_evaluate, emit_kin, emit_rhs, evaluate_work
 
 
 @dataclass(frozen=True)
@@ -55,6 +55,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
     shape = variant.shapes[0]
     n, q, m, mdt, nb = shape.n, shape.q, shape.m, variant.mdt, shape.bodies
     kernels = term_kernels(mdt, variant.timed)
+    by_name = {k.name: k for k in kernels}
     blocks = state_code(shape)
     coordinates = variant.coordinates
     per_coords = {coords: coordinate_code(shape, coords) for coords in coordinates}
@@ -72,12 +73,12 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
                 f"N_TRAILERS = {n}", f"N_ELLIPSES = {q}", f"N_LINES = {m}", f"MDT = {mdt!r}", "MOVING = True",
                 f"STATE = {names!r}", f"PARAM_SIZE = {layout.param_size(shape)}",
                 f"N_BARRIERS = {layout.barrier_count(shape)}", f"GENERATOR_HASH = {generator_hash()!r}",
-                f"OP_COUNTS = {ops!r}", f"MOTION_BASE = {6 * nb}", f"WORK_SIZE = {6 * nb + 4 * (q + m)}"]
+                f"OP_COUNTS = {ops!r}", f"MOTION_BASE = {6 * nb}", f"WORK_SIZE = {evaluate_work(shape, True)['size']}"]
         src += HELPERS.splitlines() + MOTION.splitlines()
         for kernel in kernels:
             src += emit_term_kernel(kernel)
         coord_blocks = {**blocks, **per_coords["direct"]}
-        src += emit_evaluate(shape, blocks, coord_blocks, offs, "_evaluate", timed=True)
+        src += emit_evaluate(shape, blocks, coord_blocks, offs, "_evaluate", by_name, timed=True)
         src += emit_rhs(shape, coord_blocks, "", comp, offs)
         src += public_api(variant, ", ".join(names), len(names)).splitlines()
         src += rk_loop(variant).splitlines()
@@ -103,7 +104,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         f"N_BARRIERS = {layout.barrier_count(shape)}",
         f"GENERATOR_HASH = {generator_hash()!r}",
         f"OP_COUNTS = {ops!r}",
-        f"WORK_SIZE = {6 * nb}",
+        f"WORK_SIZE = {evaluate_work(shape)['size']}",
         f"TARGET_OFFSET = {offs['target']}",
         f"LIMITS_OFFSET = {offs['limits']}",
         f"BATCH_LANES = {BATCH_LANES}",
@@ -113,7 +114,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         src += emit_term_kernel(kernel)
     for coords in coordinates:
         suffix = COORDINATE_SUFFIX[coords]
-        src += emit_evaluate(shape, blocks, per_coords[coords], offs, f"_evaluate{suffix}")
+        src += emit_evaluate(shape, blocks, per_coords[coords], offs, f"_evaluate{suffix}", by_name)
         src += emit_rhs(shape, per_coords[coords], suffix)
         src += public_api(variant, ", ".join(state_names(n, coords)), len(names), suffix, coords).splitlines()
     for coords in coordinates:
@@ -138,6 +139,7 @@ def _several(variant: Variant) -> tuple[list[str], dict[str, int]]:
     ns, q, m, mdt, timed = variant.trains, variant.q, variant.m, variant.mdt, variant.timed
     shapes = variant.shapes
     kernels = term_kernels(mdt, timed)
+    by_name = {k.name: k for k in kernels}
     vs = [vertex_side_kernel("short"), vertex_side_kernel("long")]
     comp = compensation_block() if timed else None
     ops = {k.name: k.block.ops for k in kernels} | {k.name: k.block.ops for k in vs}
@@ -184,7 +186,7 @@ def _several(variant: Variant) -> tuple[list[str], dict[str, int]]:
     for a, sh in enumerate(shapes):
         blocks = {**state_code(sh), **coordinate_code(sh, "direct")}  # the paper's state
         offs = {f.name: f.offset for f in layout.param_fields(sh)}
-        src += emit_evaluate(sh, blocks, blocks, offs, f"_evaluate_t{a}", timed)
+        src += emit_evaluate(sh, blocks, blocks, offs, f"_evaluate_t{a}", by_name, timed)
         src += emit_chain(a, sh, blocks)
         src += emit_kin(a, sh, blocks, comp, offs)
     src += emit_joint(jl)

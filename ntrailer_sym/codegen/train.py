@@ -6,18 +6,58 @@ from __future__ import annotations
 
 from .. import layout
 from ..layout import Shape
+from .barriers import TermKernel, written_in
 from .printer import JIT, Block
 from .state import state_names, state_unpack
 
+# Per barrier of an obstacle pass, the rows its branch-free loop writes for the ordered pass:
+# the value, its reciprocal, d/dX, d/dY, d/dTH (and dB/dt where obstacles move).
+_FIELDS = ("v", "inv", "dx", "dy", "dt")
+_TIMED_FIELDS = (*_FIELDS, "dw")
+LANES = 4  # the obstacle loops run over a multiple of this many (AVX2: 4 doubles), no scalar remainder
+
+
+def padded(count: int) -> int:
+    """``count`` rounded up to a multiple of LANES: the trip count of a branch-free obstacle loop
+    (a constant LLVM vectorises only when no scalar remainder and no runtime alias check is needed)."""
+    return -(-count // LANES) * LANES
+
+
+def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
+    """Where ``_evaluate`` keeps what in ``work``: rows 0..6nb-1 poses and pose gradients, then (moving
+    obstacles) every obstacle's displacement and velocity, the cos and sin of every body's angle,
+    the obstacles' coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
+    of the last obstacle, then the scratch of the obstacle passes (one body's barrier rows, 4 per
+    obstacle, and the segments' may-meet flags); ``size`` in all."""
+    nb, q, m = shape.bodies, shape.q, shape.m
+    qp, mp = padded(q), padded(m)
+    coords = 6 if timed else 4
+    motion = 6 * nb
+    trig = motion + (4 * (q + m) if timed else 0)
+    ellipses = trig + 2 * nb
+    lines = ellipses + coords * qp
+    scratch = lines + coords * mp
+    rows = 4 * len(_TIMED_FIELDS if timed else _FIELDS)
+    return {"motion": motion, "cos": trig, "sin": trig + nb, "ellipses": ellipses, "lines": lines,
+            "scratch": scratch, "size": scratch + max(rows * qp, (rows + 1) * mp)}
+
 
 def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
-                  name: str, timed: bool = False) -> list[str]:
+                  name: str, kernels: dict[str, TermKernel], timed: bool = False) -> list[str]:
     """``name(x, p, grad, work, bar_out)`` -> L, F, S0, S1, minb, argmin; ``timed``: ``name(x, t, p, mo, ...)``
     with every obstacle at its written pose plus its displacement at t (``_motion`` into
-    work[6 nb:]) and dL/dt = F sum_k -w_k (dB_k/dt) / B_k^2 returned last."""
+    work[6 nb:]) and dL/dt = F sum_k -w_k (dB_k/dt) / B_k^2 returned last.
+
+    Each body's obstacles of one kind go through two loops: a branch-free one (no calls, no early
+    exit: LLVM vectorises it over the obstacles) that writes every barrier's value, derivatives,
+    w / B and w / B^2 into work, then an ordered one that takes the smallest barrier, stores
+    bar_out and sums P and the pose gradient in the order of one loop over obstacles and barriers;
+    the segments' exact crossing test runs there, only where the bounding boxes may meet."""
     n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
     bpb = layout.barriers_per_body(shape)
-    motion = 6 * nb  # where _motion puts (displacement, velocity) of every obstacle
+    where = evaluate_work(shape, timed)
+    motion, scratch = where["motion"], where["scratch"]
+    fields = _TIMED_FIELDS if timed else _FIELDS
     ind = "    "
     if timed:
         out = ["", "", JIT,
@@ -38,12 +78,15 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
     out += [ind + "# body centres, eq (2)"] + [ind + line for line in blocks["poses"].lines]
     for i in range(nb):
         out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
+    for i in range(nb):  # the same calls as in the poses: computed once
+        out += [f"{ind}work[{where['cos'] + i}] = cos(s_theta{i})", f"{ind}work[{where['sin'] + i}] = sin(s_theta{i})"]
+    copy_at = len(out)  # the obstacles' rows (``copies``) go here
     out += ["    P = 0.0"] + (["    Pt = 0.0"] if timed else []) + [
         f"    for i in range({nb}):",
         "        X = work[i]",
         f"        Y = work[{nb} + i]",
-        f"        c = cos(work[{2 * nb} + i])",
-        f"        s = sin(work[{2 * nb} + i])",
+        f"        c = work[{where['cos']} + i]",
+        f"        s = work[{where['sin']} + i]",
         f"        A = p[{offs['half_length']} + i]",
         f"        B = p[{offs['half_width']} + i]",
         "        gX = 0.0",
@@ -52,15 +95,13 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         f"        base = {2 + n} + i * {bpb}",
     ]
 
-    def accumulate(k: int, idx: str, weight: str, pad: str, moves: bool = False) -> list[str]:
+    def accumulate(k: int, idx: str, pad: str, moves: bool = False) -> list[str]:
         return [f"{pad}bi = {idx}",
                 f"{pad}if v{k} < minb or v{k} != v{k}:",
                 f"{pad}    minb = v{k}",
                 f"{pad}    argmin = bi",
                 f"{pad}if store:",
                 f"{pad}    bar_out[bi] = v{k}",
-                f"{pad}wgt = {weight}",
-                f"{pad}inv = 1.0 / v{k}",
                 f"{pad}P += wgt * inv",
                 f"{pad}kk = wgt * inv * inv",
                 f"{pad}gX -= kk * dx{k}",
@@ -71,39 +112,86 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" + (f", dw{k}" if moves else "") for k in range(count))
         return [f"{pad}({names}) = {kernel}({call_args})"]
 
+    def copies(var: str, count: int, field: str, names: tuple[str, ...], first_obstacle: int) -> list[str]:
+        """The obstacles' coordinates (moving: plus the displacement at t) and velocities into their rows."""
+        if not count:
+            return []
+        row0 = where[field]
+        lines = [f"    for {var} in range({padded(count)}):", f"        r = {var} if {var} < {count} else {count - 1}"]
+        shifts = ("", "", "", "")
+        if timed:
+            mot = f"{motion} + 4 * ({first_obstacle} + r)" if first_obstacle else f"{motion} + 4 * r"
+            shifts = (" + ox", " + oy", "", "") if field == "ellipses" else (" + ox", " + oy", " + ox", " + oy")
+            lines += [f"        ox = work[{mot}]", f"        oy = work[{mot} + 1]"]
+        for c in range(len(names)):
+            lines.append(f"        work[{row0 + c * padded(count)} + {var}] = p[{offs[field]} + 4 * r"
+                         f"{f' + {c}' if c else ''}]{shifts[c]}")
+        if timed:
+            lines += [f"        work[{row0 + (4 + c) * padded(count)} + {var}] = work[{mot} + {2 + c}]"
+                      for c in range(2)]
+        return lines
+
     def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
-                      weights: tuple[str, str], first_obstacle: int) -> list[str]:
-        """Loop over one obstacle kind: its 4 barriers (sides j = 1, 2 short, then long) per row."""
+                      weights: tuple[str, str]) -> list[str]:
+        """Both passes over one obstacle kind: its 4 barriers (sides j = 1, 2 short, then long) per obstacle."""
         if not count:
             return []
         pad = " " * 12
-        lines = [f"        for {var} in range({count}):"]
-        if timed:
-            mot = f"{motion} + 4 * ({first_obstacle} + {var})" if first_obstacle else f"{motion} + 4 * {var}"
-            lines += [f"{pad}ox = work[{mot}]", f"{pad}oy = work[{mot} + 1]",
-                      f"{pad}u1 = work[{mot} + 2]", f"{pad}u2 = work[{mot} + 3]"]
-            shifts = ("ox", "oy", "", "") if field == "ellipses" else ("ox", "oy", "ox", "oy")
-            lines += [f"{pad}{nm} = p[{offs[field]} + 4 * {var}{f' + {c}' if c else ''}]{f' + {sh}' if sh else ''}"
-                      for c, (nm, sh) in enumerate(zip(names, shifts))]
-            lines += unpack(kernel + "_t", 4, f"X, Y, c, s, A, B, {', '.join(names)}, u1, u2", pad, True)
-        else:
-            lines += [f"{pad}{nm} = p[{offs[field]} + 4 * {var}{f' + {c}' if c else ''}]" for c, nm in enumerate(names)]
-            lines += unpack(kernel, 4, f"X, Y, c, s, A, B, {', '.join(names)}", pad)
+        crossing = bool(kernels[kernel].post)
+        trip = padded(count)
+
+        def row(k: int, f: str) -> str:
+            return f"work[{scratch + (k * len(fields) + fields.index(f)) * trip} + {var}]"
+
+        flag = f"work[{scratch + 4 * len(fields) * trip} + {var}]"
+        coords = (*names, "u1", "u2") if timed else names
+        load = [f"{nm} = work[{where[field] + c * trip} + {var}]" for c, nm in enumerate(coords)]
+        args = f"X, Y, c, s, A, B, {', '.join(coords)}"
+        wts = [(weights[0], k) if k < 2 else (weights[1], k - 2) for k in range(4)]
+        weight = [f"p[{offs[w]} + (i * 2 + {j}) * {count} + {var}]" for w, j in wts]
+        lines = [f"        for {var} in range({trip}):  # branch-free, work only: vectorised over the obstacles"]
+        lines += [pad + line for line in load]
+        lines += written_in(kernels[kernel], args, pad)
+        if crossing:  # may a side meet the segment (the bounding boxes of _may_meet)? decided exactly below
+            lines += [f"{pad}mm_ex = A * abs(c) + B * abs(s)", f"{pad}mm_ey = A * abs(s) + B * abs(c)",
+                      f"{pad}mm_pad = 1e-15 * (abs(X) + abs(Y) + A + B) + 1e-300",
+                      f"{pad}mm_miss = ((min({names[0]}, {names[2]}) > X + mm_ex + mm_pad)"
+                      f" | (max({names[0]}, {names[2]}) < X - mm_ex - mm_pad)"
+                      f" | (min({names[1]}, {names[3]}) > Y + mm_ey + mm_pad)"
+                      f" | (max({names[1]}, {names[3]}) < Y - mm_ey - mm_pad))",
+                      f"{pad}{flag} = 0.0 if mm_miss else 1.0"]
         for k in range(4):
-            wname, j = (weights[0], k) if k < 2 else (weights[1], k - 2)
+            lines += [f"{pad}inv{k} = 1.0 / v{k}"] + [f"{pad}{row(k, f)} = {f}{k}" for f in fields]
+        lines += [f"        for {var} in range({count}):  # in order: smallest barrier, bar_out, sums"]
+        lines += [f"{pad}v{k} = {row(k, 'v')}" for k in range(4)]
+        if crossing:
+            lines += [f"{pad}if {flag} > 0.0:"] + [pad + "    " + line for line in load[:4]]
+            for k in range(4):
+                lines += [f"{pad}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, {', '.join(names)}):",
+                          f"{pad}        v{k} = 0.0"]
+        for k in range(4):
             offset = f"{first} + " if first else ""
-            lines += accumulate(k, f"base + {offset}4 * {var} + {k}",
-                                f"p[{offs[wname]} + (i * 2 + {j}) * {count} + {var}]", pad, timed)
+            inv = row(k, "inv")
+            if crossing:
+                inv = f"1.0 / v{k} if v{k} == 0.0 else {inv}"
+            lines += [f"{pad}{f}{k} = {row(k, f)}" for f in fields if f not in ("v", "inv")]
+            lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {inv}"]
+            lines += accumulate(k, f"base + {offset}4 * {var} + {k}", pad, timed)
         return lines
 
-    out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse", 0, ("xi", "xi_star"), 0)
-    out += obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line", 4 * q, ("varsigma", "varsigma_star"), q)
+    out[copy_at:copy_at] = (copies("l", q, "ellipses", ("o1", "o2", "ea", "eb"), 0)
+                            + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q))
+    out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse_t" if timed else "_ellipse", 0,
+                         ("xi", "xi_star"))
+    out += obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line_t" if timed else "_line", 4 * q,
+                         ("varsigma", "varsigma_star"))
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
     out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
     for k in range(8):
         corner, star = divmod(k, 2)
         wname = "chi_star" if star else "chi"
-        out += accumulate(k, f"base + {4 * q + 4 * m + k}", f"p[{offs[wname]} + i * 4 + {corner}]", "        ")
+        out += [f"        wgt = p[{offs[wname]} + i * 4 + {corner}]", f"        inv = 1.0 / v{k}"]
+        out += accumulate(k, f"base + {4 * q + 4 * m + k}", "        ")
     out += [f"        work[{3 * nb} + i] = gX",
             f"        work[{4 * nb} + i] = gY",
             f"        work[{5 * nb} + i] = gT",
