@@ -95,14 +95,20 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         f"        base = {2 + n} + i * {bpb}",
     ]
 
-    def accumulate(k: int, idx: str, pad: str, moves: bool = False) -> list[str]:
-        return [f"{pad}bi = {idx}",
-                f"{pad}if v{k} < minb or v{k} != v{k}:",
-                f"{pad}    minb = v{k}",
-                f"{pad}    argmin = bi",
-                f"{pad}if store:",
-                f"{pad}    bar_out[bi] = v{k}",
-                f"{pad}P += wgt * inv",
+    def smallest(indices: list[str], pad: str) -> list[str]:
+        """The smallest barrier (NaN first) and bar_out over barriers v0, v1, ... with these indices, as
+        one barrier at a time would take them; the test is a branch rarely taken, so the loop carries
+        no chain through minb."""
+        ks = range(len(indices))
+        lines = [f"{pad}if {' | '.join(f'(v{k} < minb) | (v{k} != v{k})' for k in ks)}:"]
+        for k, idx in zip(ks, indices):
+            lines += [f"{pad}    if v{k} < minb or v{k} != v{k}:", f"{pad}        minb = v{k}",
+                      f"{pad}        argmin = {idx}"]
+        lines += [f"{pad}if store:"] + [f"{pad}    bar_out[{idx}] = v{k}" for k, idx in zip(ks, indices)]
+        return lines
+
+    def accumulate(k: int, pad: str, moves: bool = False) -> list[str]:
+        return [f"{pad}P += wgt * inv",
                 f"{pad}kk = wgt * inv * inv",
                 f"{pad}gX -= kk * dx{k}",
                 f"{pad}gY -= kk * dy{k}",
@@ -169,14 +175,15 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             for k in range(4):
                 lines += [f"{pad}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, {', '.join(names)}):",
                           f"{pad}        v{k} = 0.0"]
+        offset = f"{first} + " if first else ""
+        lines += smallest([f"base + {offset}4 * {var} + {k}" for k in range(4)], pad)
         for k in range(4):
-            offset = f"{first} + " if first else ""
             inv = row(k, "inv")
             if crossing:
                 inv = f"1.0 / v{k} if v{k} == 0.0 else {inv}"
             lines += [f"{pad}{f}{k} = {row(k, f)}" for f in fields if f not in ("v", "inv")]
             lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {inv}"]
-            lines += accumulate(k, f"base + {offset}4 * {var} + {k}", pad, timed)
+            lines += accumulate(k, pad, timed)
         return lines
 
     out[copy_at:copy_at] = (copies("l", q, "ellipses", ("o1", "o2", "ea", "eb"), 0)
@@ -187,11 +194,12 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
                          ("varsigma", "varsigma_star"))
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
     out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
+    out += smallest([f"base + {4 * q + 4 * m + k}" for k in range(8)], "        ")
     for k in range(8):
         corner, star = divmod(k, 2)
         wname = "chi_star" if star else "chi"
         out += [f"        wgt = p[{offs[wname]} + i * 4 + {corner}]", f"        inv = 1.0 / v{k}"]
-        out += accumulate(k, f"base + {4 * q + 4 * m + k}", "        ")
+        out += accumulate(k, "        ")
     out += [f"        work[{3 * nb} + i] = gX",
             f"        work[{4 * nb} + i] = gY",
             f"        work[{5 * nb} + i] = gT",
