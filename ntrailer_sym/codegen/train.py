@@ -4,6 +4,8 @@ calls (``_evaluate_t{a}``, ``_chain_t{a}``, ``_kin_t{a}``)."""
 
 from __future__ import annotations
 
+import re
+
 from .. import layout
 from ..layout import Shape
 from .barriers import TermKernel, written_in
@@ -14,6 +16,7 @@ from .state import state_names, state_unpack
 # the value, its reciprocal, d/dX, d/dY, d/dTH (and dB/dt where obstacles move).
 _FIELDS = ("v", "inv", "dx", "dy", "dt")
 _TIMED_FIELDS = (*_FIELDS, "dw")
+SPEEDS = 8  # room for what the accurate coordinates' "speeds" block assigns (v, omega, dv/du, ...)
 LANES = 4  # the obstacle loops run over a multiple of this many (AVX2: 4 doubles), no scalar remainder
 
 
@@ -26,7 +29,8 @@ def padded(count: int) -> int:
 def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     """Where ``_evaluate`` keeps what in ``work``: rows 0..6nb-1 poses and pose gradients, then (moving
     obstacles) every obstacle's displacement and velocity, the cos and sin of every body's angle,
-    the obstacles' coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
+    the values of the "speeds" block (accurate coordinates; _rhs reads them), the obstacles'
+    coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
     of the last obstacle, then the scratch of the obstacle passes (one body's barrier rows, 4 per
     obstacle, and the segments' may-meet flags); ``size`` in all."""
     nb, q, m = shape.bodies, shape.q, shape.m
@@ -34,11 +38,12 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     coords = 6 if timed else 4
     motion = 6 * nb
     trig = motion + (4 * (q + m) if timed else 0)
-    ellipses = trig + 2 * nb
+    speeds = trig + 2 * nb
+    ellipses = speeds + SPEEDS
     lines = ellipses + coords * qp
     scratch = lines + coords * mp
     rows = 4 * len(_TIMED_FIELDS if timed else _FIELDS)
-    return {"motion": motion, "cos": trig, "sin": trig + nb, "ellipses": ellipses, "lines": lines,
+    return {"motion": motion, "cos": trig, "sin": trig + nb, "speeds": speeds, "ellipses": ellipses, "lines": lines,
             "scratch": scratch, "size": scratch + max(rows * qp, (rows + 1) * mp)}
 
 
@@ -75,6 +80,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
                "    minb = np.inf",
                "    argmin = -1"]
     out += [ind + line for line in state_unpack(shape, coord_blocks)]
+    out += [f"{ind}work[{where['speeds'] + j}] = {name}" for j, name in enumerate(speed_names(coord_blocks))]
     out += [ind + "# body centres, eq (2)"] + [ind + line for line in blocks["poses"].lines]
     for i in range(nb):
         out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
@@ -232,6 +238,10 @@ def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | 
     with the dL/dt compensation, returning dL/dt last and L-dot = grad L . x' + dL/dt."""
     accurate = "speeds" in blocks
     names = state_names(shape.n, "accurate" if accurate else "direct")
+    where = evaluate_work(shape, comp is not None)
+    speeds = speed_names(blocks)
+    unpack = [_stored(line, where, speeds) for line in state_unpack(shape, blocks)]
+    kinematics = [_stored(line, where, speeds) for line in blocks["kinematics"].lines]
     nx = len(names)
     if comp is not None:
         out = ["", "", JIT,
@@ -241,8 +251,7 @@ def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | 
                "    Returns L, L-dot = grad L . x' + dL/dt, sigma1, sigma2, smallest barrier, its index, dL/dt.",
                '    """',
                "    L, F, S0, S1, minb, argmin, Lt = _evaluate(x, t, p, mo, grad, work, bar_out)"]
-        out += ["    " + line for line in state_unpack(shape, blocks)]
-        out += ["    " + line for line in blocks["kinematics"].lines]
+        out += ["    " + line for line in unpack + kinematics]
         out += ["    " + line for line in compensation_lines(comp, offs, "mo[0]", "mo[1]")]
         out += [f"    dx[{nx - 2}] = sigma1c", f"    dx[{nx - 1}] = sigma2c",
                 "    ldot = Lt",
@@ -257,8 +266,7 @@ def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | 
            "    Returns L, L-dot, sigma1, sigma2 (v' and omega'), smallest barrier, its index.",
            '    """',
            f"    L, F, S0, S1, minb, argmin = _evaluate{suffix}(x, p, grad, work, bar_out)"]
-    out += ["    " + line for line in state_unpack(shape, blocks)]
-    out += ["    " + line for line in blocks["kinematics"].lines]
+    out += ["    " + line for line in unpack + kinematics]
     if accurate:
         out += [f"    dx[{nx - 2}] = sigma1 / dv_du", f"    dx[{nx - 1}] = sigma2 / dw_dr"]
     else:
@@ -268,6 +276,23 @@ def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | 
             "        ldot += grad[k] * dx[k]",
             "    return L, ldot, sigma1, sigma2, minb, argmin"]
     return out
+
+
+def speed_names(coord_blocks: dict[str, Block]) -> list[str]:
+    """The names the accurate coordinates' "speeds" block assigns (none in direct coordinates)."""
+    names = [line.split(" = ", 1)[0] for line in coord_blocks["speeds"].lines] if "speeds" in coord_blocks else []
+    assert len(names) <= SPEEDS, names
+    return names
+
+
+def _stored(line: str, where: dict[str, int], speeds: list[str]) -> str:
+    """A line of _rhs with what _evaluate left in work read from there: the cos and sin of the body
+    angles and the speeds (the same doubles, so the same results, without the calls)."""
+    line = re.sub(r"\b(cos|sin)\(s_theta(\d+)\)", lambda m: f"work[{where[m.group(1)] + int(m.group(2))}]", line)
+    name, sep, _ = line.partition(" = ")
+    if sep and name in speeds:
+        return f"{name} = work[{where['speeds'] + speeds.index(name)}]"
+    return line
 
 
 def emit_chain(a: int, shape: Shape, blocks: dict[str, Block]) -> list[str]:
