@@ -31,7 +31,7 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     obstacles) every obstacle's displacement and velocity, the cos and sin of every body's angle,
     the values of the "speeds" block (accurate coordinates; _rhs reads them), the obstacles'
     coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
-    of the last obstacle, then the scratch of the obstacle passes (one body's barrier rows, 4 per
+    of the last obstacle, then the scratch of the obstacle passes (per body, its barrier rows, 4 per
     obstacle, and the segments' may-meet flags); ``size`` in all."""
     nb, q, m = shape.bodies, shape.q, shape.m
     qp, mp = padded(q), padded(m)
@@ -43,8 +43,9 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     lines = ellipses + coords * qp
     scratch = lines + coords * mp
     rows = 4 * len(_TIMED_FIELDS if timed else _FIELDS)
+    per_body = rows * qp + (rows + 1) * mp
     return {"motion": motion, "cos": trig, "sin": trig + nb, "speeds": speeds, "ellipses": ellipses, "lines": lines,
-            "scratch": scratch, "size": scratch + max(rows * qp, (rows + 1) * mp)}
+            "scratch": scratch, "line_rows": rows * qp, "per_body": per_body, "size": scratch + nb * per_body}
 
 
 def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
@@ -86,15 +87,15 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         out.append(f"{ind}work[{2 * nb + i}] = s_theta{i}")
     for i in range(nb):  # the same calls as in the poses: computed once
         out += [f"{ind}work[{where['cos'] + i}] = cos(s_theta{i})", f"{ind}work[{where['sin'] + i}] = sin(s_theta{i})"]
-    copy_at = len(out)  # the obstacles' rows (``copies``) go here
-    out += ["    P = 0.0"] + (["    Pt = 0.0"] if timed else []) + [
-        f"    for i in range({nb}):",
-        "        X = work[i]",
-        f"        Y = work[{nb} + i]",
-        f"        c = work[{where['cos']} + i]",
-        f"        s = work[{where['sin']} + i]",
-        f"        A = p[{offs['half_length']} + i]",
-        f"        B = p[{offs['half_width']} + i]",
+    copy_at = len(out)  # the obstacles' rows (``copies``) and every body's branch-free passes go here
+    pose = [f"    for i in range({nb}):",
+            "        X = work[i]",
+            f"        Y = work[{nb} + i]",
+            f"        c = work[{where['cos']} + i]",
+            f"        s = work[{where['sin']} + i]",
+            f"        A = p[{offs['half_length']} + i]",
+            f"        B = p[{offs['half_width']} + i]"]
+    out += ["    P = 0.0"] + (["    Pt = 0.0"] if timed else []) + pose + [
         "        gX = 0.0",
         "        gY = 0.0",
         "        gT = 0.0",
@@ -144,18 +145,20 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         return lines
 
     def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
-                      weights: tuple[str, str]) -> list[str]:
-        """Both passes over one obstacle kind: its 4 barriers (sides j = 1, 2 short, then long) per obstacle."""
+                      weights: tuple[str, str]) -> tuple[list[str], list[str]]:
+        """Both passes over one obstacle kind, its 4 barriers (sides j = 1, 2 short, then long) per obstacle:
+        the branch-free one and the ordered one, each inside a loop over the bodies."""
         if not count:
-            return []
+            return [], []
         pad = " " * 12
         crossing = bool(kernels[kernel].post)
         trip = padded(count)
+        at = scratch + (where["line_rows"] if crossing else 0)
 
         def row(k: int, f: str) -> str:
-            return f"work[{scratch + (k * len(fields) + fields.index(f)) * trip} + {var}]"
+            return f"work[{at + (k * len(fields) + fields.index(f)) * trip} + i * {where['per_body']} + {var}]"
 
-        flag = f"work[{scratch + 4 * len(fields) * trip} + {var}]"
+        flag = f"work[{at + 4 * len(fields) * trip} + i * {where['per_body']} + {var}]"
         coords = (*names, "u1", "u2") if timed else names
         load = [f"{nm} = work[{where[field] + c * trip} + {var}]" for c, nm in enumerate(coords)]
         args = f"X, Y, c, s, A, B, {', '.join(coords)}"
@@ -174,7 +177,8 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
                       f"{pad}{flag} = 0.0 if mm_miss else 1.0"]
         for k in range(4):
             lines += [f"{pad}inv{k} = 1.0 / v{k}"] + [f"{pad}{row(k, f)} = {f}{k}" for f in fields]
-        lines += [f"        for {var} in range({count}):  # in order: smallest barrier, bar_out, sums"]
+        vector = lines
+        lines = [f"        for {var} in range({count}):  # in order: smallest barrier, bar_out, sums"]
         lines += [f"{pad}v{k} = {row(k, 'v')}" for k in range(4)]
         if crossing:
             lines += [f"{pad}if {flag} > 0.0:"] + [pad + "    " + line for line in load[:4]]
@@ -190,14 +194,18 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             lines += [f"{pad}{f}{k} = {row(k, f)}" for f in fields if f not in ("v", "inv")]
             lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {inv}"]
             lines += accumulate(k, pad, timed)
-        return lines
+        return vector, lines
 
+    ellipses = obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse_t" if timed else "_ellipse", 0,
+                             ("xi", "xi_star"))
+    lines = obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line_t" if timed else "_line", 4 * q,
+                          ("varsigma", "varsigma_star"))
+    # every body's branch-free passes first (independent of each other: the CPU overlaps them), then
+    # the ordered passes body by body
+    vector = ellipses[0] + lines[0]
     out[copy_at:copy_at] = (copies("l", q, "ellipses", ("o1", "o2", "ea", "eb"), 0)
-                            + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q))
-    out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse_t" if timed else "_ellipse", 0,
-                         ("xi", "xi_star"))
-    out += obstacle_loop("k", m, "lines", ("a1", "b1", "a2", "b2"), "_line_t" if timed else "_line", 4 * q,
-                         ("varsigma", "varsigma_star"))
+                            + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q) + (pose + vector if vector else []))
+    out += ellipses[1] + lines[1]
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
     out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
     out += smallest([f"base + {4 * q + 4 * m + k}" for k in range(8)], "        ")
