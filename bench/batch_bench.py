@@ -2,9 +2,10 @@
 
 1. **The single step**: one guarded RK4 step of the Scenario 1 shape (n=4, q=8, m=4), the
    project's ``integrate`` over 120 s of Scenario 1 (12,000 steps), with the module of a
-   reference commit (default: main's committed module, imported from a temporary folder) and
-   with the current one, interleaved; and the same run as one lane of a lockstep batch of
-   BATCH_LANES copies (cost per run and step).
+   reference commit (default STEP_BASELINE_REV: the module before the obstacle loops were split
+   into a vectorised and an ordered pass, imported from a temporary folder) and with the current
+   one, interleaved rounds (medians); the end states must be equal bit for bit; and the same run
+   as one lane of a lockstep batch of BATCH_LANES copies (cost per run and step).
 2. **A 64-run gains sweep** (Scenario 1, delta1 x delta2 = 8 x 8 grid over 15..60 x 2..20, as
    scenarios/sweeps/scenario1_gains.toml without its xi axis), run in this process (serial
    executor, one core) one run at a time and with batches, interleaved; throughput per core
@@ -13,7 +14,7 @@
 
 Writes its section of BENCHMARKS.md in place (``common.merge_sections``), keeping the others.
 
-Usage: python3 bench/batch_bench.py [--repeats N] [--reference REV] [--no-write]
+Usage: python3 bench/batch_bench.py [--repeats N] [--step-rounds N] [--reference REV] [--no-write]
 """
 
 from __future__ import annotations
@@ -40,6 +41,9 @@ from common import merge_sections  # noqa: E402  (bench/ is this script's folder
 MARK = "## 8. Lockstep batches and the single guarded step (n=4, q=8, m=4)"
 MODULE = "generated/lbcs_n4_q8_m4_exact.py"
 GUARDED_T = 120.0
+# the commit before the obstacle loops were split into a branch-free (vectorised) pass and an
+# ordered pass (codegen.train): its module is the single step's "before" row
+STEP_BASELINE_REV = "7fe4991"
 
 
 def log(msg: str) -> None:
@@ -62,6 +66,8 @@ def reference_module(rev: str, tmp: Path):  # noqa: ANN201
 
 
 def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
+    """Per-step CPU time of the reference and the current module and of one batch lane, ``repeats``
+    interleaved rounds; the reference and current runs must end in the same state bit for bit."""
     from ntrailer_sym import batch, kernels, scenario
     from ntrailer_sym.integrate import IntegrationOptions, integrate
     from ntrailer_sym.variant import Variant
@@ -84,6 +90,7 @@ def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
     ref_traj, cur_traj, lock = one(reference), one(current), lockstep()
     steps = cur_traj.steps_accepted + cur_traj.steps_rejected
     assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
+    same = bool((ref_traj.x == cur_traj.x).all())
     assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
     times: dict[str, list[float]] = {"reference": [], "current": [], "lane": []}
     for _ in range(repeats):  # interleaved, CPU time of this process
@@ -92,7 +99,7 @@ def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
             start = time.process_time()
             fn()
             times[key].append((time.process_time() - start) / per)
-    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes,
+    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "same": same,
             **{k: statistics.median(v) for k, v in times.items()}}
 
 
@@ -182,21 +189,24 @@ def bench_integration(repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in cpu.items()}
 
 
-def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict) -> str:
+def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict, step_load: tuple) -> str:
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     ratio = sw["cpu_one"] / sw["cpu_lock"]
     step_ok = "met" if st["current"] <= 5e-6 else "**missed**"
     counts = ", ".join(f"{k} {v}" for k, v in sorted(sw["outcomes"].items()))
     return "\n".join([
         MARK, "",
-        f"Written by `python3 bench/batch_bench.py --repeats {repeats} --reference {rev}` on {stamp}; "
+        f"Written by `python3 bench/batch_bench.py --repeats {repeats} --step-rounds {st['rounds']} --reference "
+        f"{rev}` on {stamp}; "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; load average before / after "
         f"{load[0]:.2f} / {os.getloadavg()[0]:.2f}. All times are CPU time of the process "
         "(`time.process_time`), medians of the interleaved repeats.", "",
         f"**One guarded RK4 step** (`integrate`, Scenario 1 from its start, {st['steps']:,} steps, outcome "
-        f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, and the same "
-        f"run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, every lane the same run; "
-        "cost per run and step):", "",
+        f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, "
+        f"{st['rounds']} interleaved rounds (load average {step_load[0]:.2f} before, {step_load[1]:.2f} after "
+        f"this part), and the same run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, "
+        "every lane the same run; cost per run and step). End states of the reference and the current run "
+        f"equal bit for bit: {'yes' if st['same'] else '**no**'}.", "",
         "| code | per step | vs reference | target <= 5 us |", "| --- | ---: | ---: | --- |",
         f"| reference (`{rev}`) | {st['reference'] * 1e6:.2f} us | 1.00x | |",
         f"| current, one run | {st['current'] * 1e6:.2f} us | {st['reference'] / st['current']:.2f}x | {step_ok} |",
@@ -227,19 +237,23 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats of each measurement")
-    parser.add_argument("--reference", default="main", help="git revision whose committed module is the old code")
+    parser.add_argument("--step-rounds", type=int, default=9, help="interleaved rounds of the single-step part")
+    parser.add_argument("--reference", default=STEP_BASELINE_REV,
+                        help="git revision whose committed module is the old code (default: before the split passes)")
     parser.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
     args = parser.parse_args()
     load = os.getloadavg()
     tmp = Path(tempfile.mkdtemp(prefix="ntrailer_batch_bench_"))
     try:
-        st = bench_step(reference_module(args.reference, tmp), args.repeats)
+        step_before = os.getloadavg()[0]
+        st = bench_step(reference_module(args.reference, tmp), args.step_rounds)
+        step_load = (step_before, os.getloadavg()[0])
         sw = bench_sweep(tmp, args.repeats)
         log("integration alone: 64 direct runs, one at a time and batched")
         integ = bench_integration(args.repeats)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    text = section(st, sw, args.reference, args.repeats, load, integ)
+    text = section(st, sw, args.reference, args.repeats, load, integ, step_load)
     print(text)
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
