@@ -24,6 +24,7 @@ import csv
 import importlib.util
 import os
 import platform
+import re
 import shutil
 import statistics
 import subprocess
@@ -55,19 +56,36 @@ def reference_module(rev: str, tmp: Path):  # noqa: ANN201
     (numba compiles it there: its own cache, apart from the current module's)."""
     text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"], capture_output=True, text=True,
                           check=True).stdout
-    path = tmp / "reference" / "lbcs_n4_q8_m4_exact_reference.py"
+    return module_from_text(text, tmp, "reference")
+
+
+def without_passes(text: str, which: tuple[str, ...]) -> str:
+    """The current module with the obstacle loops of the run path's ``_evaluate_accurate`` marked
+    ``which`` ("in order", "branch-free") cut to no iteration: what is left of a step without them."""
+    head, sep, rest = text.partition("\ndef _evaluate_accurate(")
+    body, nxt, tail = rest.partition("\n@njit")
+    for mark in which:
+        body, count = re.subn(rf"in range\(\d+\):  # {mark}", f"in range(0):  # {mark}", body)
+        assert count, mark
+    return head + sep + body + nxt + tail
+
+
+def module_from_text(text: str, tmp: Path, name: str):  # noqa: ANN201
+    path = tmp / name / f"lbcs_n4_q8_m4_exact_{name}.py"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("ntrailer_reference.lbcs_n4_q8_m4_exact", path)
+    spec = importlib.util.spec_from_file_location(f"ntrailer_{name}.lbcs_n4_q8_m4_exact", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
 
 
-def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
+def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
     """Per-step CPU time of the reference and the current module and of one batch lane, ``repeats``
-    interleaved rounds; the reference and current runs must end in the same state bit for bit."""
+    interleaved rounds; the reference and current runs must end in the same state bit for bit.
+    Where the current step's time goes: the current module without its ordered obstacle passes and
+    without any obstacle pass (those runs take other paths, of the same 12,000 steps)."""
     from ntrailer_sym import batch, kernels, scenario
     from ntrailer_sym.integrate import IntegrationOptions, integrate
     from ntrailer_sym.variant import Variant
@@ -86,20 +104,27 @@ def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
     def lockstep():  # noqa: ANN202
         return batch.integrate_batch(current, runs, opts)
 
-    log("step: compile / load the reference, current and batched kernels")
+    log("step: compile / load the reference, current, cut-down and batched kernels")
+    text = (ROOT / MODULE).read_text()
+    cut = {"no_ordered": module_from_text(without_passes(text, ("in order",)), tmp, "no_ordered"),
+           "no_obstacles": module_from_text(without_passes(text, ("in order", "branch-free")), tmp, "no_obstacles")}
     ref_traj, cur_traj, lock = one(reference), one(current), lockstep()
+    cut_steps = {k: (lambda t: t.steps_accepted + t.steps_rejected)(one(m)) for k, m in cut.items()}
     steps = cur_traj.steps_accepted + cur_traj.steps_rejected
     assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
     same = bool((ref_traj.x == cur_traj.x).all())
     assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
-    times: dict[str, list[float]] = {"reference": [], "current": [], "lane": []}
+    times: dict[str, list[float]] = {"reference": [], "current": [], "lane": [], **{k: [] for k in cut}}
+    plan = [("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
+            ("lane", lockstep, steps * lanes)]
+    plan += [(k, lambda m=m: one(m), cut_steps[k]) for k, m in cut.items()]
     for _ in range(repeats):  # interleaved, CPU time of this process
-        for key, fn, per in (("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
-                             ("lane", lockstep, steps * lanes)):
+        for key, fn, per in plan:
             start = time.process_time()
             fn()
             times[key].append((time.process_time() - start) / per)
     return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "same": same,
+            "cut_steps": cut_steps,
             **{k: statistics.median(v) for k, v in times.items()}}
 
 
@@ -212,6 +237,19 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
         f"| current, one run | {st['current'] * 1e6:.2f} us | {st['reference'] / st['current']:.2f}x | {step_ok} |",
         f"| current, one lane of a batch of {st['lanes']} | {st['lane'] * 1e6:.2f} us | "
         f"{st['reference'] / st['lane']:.2f}x | |", "",
+        "Where the current step's time goes (the same rounds; the run path's `_evaluate_accurate` runs, per "
+        "body, a branch-free loop over the ellipses and one over the segments that LLVM vectorises on ymm "
+        "registers (kernel values, derivatives, 1/B into work), then per body the ordered loops (smallest "
+        "barrier, bar_out, the sums of P and the pose gradient in the old order, the exact segment-crossing "
+        "test where the bounding boxes may meet), then the walls; the parts are differences of the current "
+        "module and copies with loops cut to no iteration, whose runs take other paths of "
+        f"{', '.join(f'{v:,}' for v in st['cut_steps'].values())} steps):", "",
+        "| part | per step | share |", "| --- | ---: | ---: |",
+        *(f"| {label} | {value * 1e6:.2f} us | {value / st['current']:.0%} |" for label, value in (
+            ("ordered obstacle passes (minimum, bar_out, sums, exact crossing test)",
+             st["current"] - st["no_ordered"]),
+            ("branch-free obstacle passes (vectorised kernels)", st["no_ordered"] - st["no_obstacles"]),
+            ("the rest (walls, state, trigonometry, RK loop)", st["no_obstacles"]))), "",
         f"**A {sw['runs']}-run Scenario 1 gains sweep** (delta1 15..60 x delta2 2..20, 8 x 8; record_every 10; "
         f"{sw['steps']:,} RK4 steps; {counts}), serial executor (one core), one run at a time against lockstep "
         "batches (the default):", "",
@@ -246,7 +284,7 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="ntrailer_batch_bench_"))
     try:
         step_before = os.getloadavg()[0]
-        st = bench_step(reference_module(args.reference, tmp), args.step_rounds)
+        st = bench_step(reference_module(args.reference, tmp), args.step_rounds, tmp)
         step_load = (step_before, os.getloadavg()[0])
         sw = bench_sweep(tmp, args.repeats)
         log("integration alone: 64 direct runs, one at a time and batched")
