@@ -114,12 +114,14 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         lines += [f"{pad}if store:"] + [f"{pad}    bar_out[{idx}] = v{k}" for k, idx in zip(ks, indices)]
         return lines
 
-    def accumulate(k: int, pad: str, moves: bool = False) -> list[str]:
+    def accumulate(k: int, pad: str, moves: bool = False, src=None) -> list[str]:  # noqa: ANN001
+        """P and the pose gradient (and dP/dt) after barrier k; ``src(f)``: where its d/dX etc. are read."""
+        d = src or (lambda f: f"{f}{k}")
         return [f"{pad}P += wgt * inv",
                 f"{pad}kk = wgt * inv * inv",
-                f"{pad}gX -= kk * dx{k}",
-                f"{pad}gY -= kk * dy{k}",
-                f"{pad}gT -= kk * dt{k}"] + ([f"{pad}Pt -= kk * dw{k}"] if moves else [])
+                f"{pad}gX -= kk * {d('dx')}",
+                f"{pad}gY -= kk * {d('dy')}",
+                f"{pad}gT -= kk * {d('dt')}"] + ([f"{pad}Pt -= kk * {d('dw')}"] if moves else [])
 
     def unpack(kernel: str, count: int, call_args: str, pad: str, moves: bool = False) -> list[str]:
         names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" + (f", dw{k}" if moves else "") for k in range(count))
@@ -176,7 +178,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
                       f" | (max({names[1]}, {names[3]}) < Y - mm_ey - mm_pad))",
                       f"{pad}{flag} = 0.0 if mm_miss else 1.0"]
         for k in range(4):
-            lines += [f"{pad}inv{k} = 1.0 / v{k}"] + [f"{pad}{row(k, f)} = {f}{k}" for f in fields]
+            lines += [f"{pad}{row(k, f)} = {'1.0 / v' if f == 'inv' else f}{k}" for f in fields]
         vector = lines
         lines = [f"        for {var} in range({count}):  # in order: smallest barrier, bar_out, sums"]
         lines += [f"{pad}v{k} = {row(k, 'v')}" for k in range(4)]
@@ -184,16 +186,12 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             lines += [f"{pad}if {flag} > 0.0:"] + [pad + "    " + line for line in load[:4]]
             for k in range(4):
                 lines += [f"{pad}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, {', '.join(names)}):",
-                          f"{pad}        v{k} = 0.0"]
+                          f"{pad}        v{k} = 0.0", f"{pad}        {row(k, 'inv')} = 1.0 / v{k}"]
         offset = f"{first} + " if first else ""
         lines += smallest([f"base + {offset}4 * {var} + {k}" for k in range(4)], pad)
         for k in range(4):
-            inv = row(k, "inv")
-            if crossing:
-                inv = f"1.0 / v{k} if v{k} == 0.0 else {inv}"
-            lines += [f"{pad}{f}{k} = {row(k, f)}" for f in fields if f not in ("v", "inv")]
-            lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {inv}"]
-            lines += accumulate(k, pad, timed)
+            lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {row(k, 'inv')}"]
+            lines += accumulate(k, pad, timed, lambda f, k=k: row(k, f))
         return vector, lines
 
     ellipses = obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse_t" if timed else "_ellipse", 0,
