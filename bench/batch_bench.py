@@ -2,9 +2,10 @@
 
 1. **The single step**: one guarded RK4 step of the Scenario 1 shape (n=4, q=8, m=4), the
    project's ``integrate`` over 120 s of Scenario 1 (12,000 steps), with the module of a
-   reference commit (default: main's committed module, imported from a temporary folder) and
-   with the current one, interleaved; and the same run as one lane of a lockstep batch of
-   BATCH_LANES copies (cost per run and step).
+   reference commit (default STEP_BASELINE_REV: the module before the obstacle loops were split
+   into a vectorised and an ordered pass, imported from a temporary folder) and with the current
+   one, interleaved rounds (medians); the end states must be equal bit for bit; and the same run
+   as one lane of a lockstep batch of BATCH_LANES copies (cost per run and step).
 2. **A 64-run gains sweep** (Scenario 1, delta1 x delta2 = 8 x 8 grid over 15..60 x 2..20, as
    scenarios/sweeps/scenario1_gains.toml without its xi axis), run in this process (serial
    executor, one core) one run at a time and with batches, interleaved; throughput per core
@@ -13,7 +14,7 @@
 
 Writes its section of BENCHMARKS.md in place (``common.merge_sections``), keeping the others.
 
-Usage: python3 bench/batch_bench.py [--repeats N] [--reference REV] [--no-write]
+Usage: python3 bench/batch_bench.py [--repeats N] [--step-rounds N] [--reference REV] [--no-write]
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import csv
 import importlib.util
 import os
 import platform
+import re
 import shutil
 import statistics
 import subprocess
@@ -40,6 +42,9 @@ from common import merge_sections  # noqa: E402  (bench/ is this script's folder
 MARK = "## 8. Lockstep batches and the single guarded step (n=4, q=8, m=4)"
 MODULE = "generated/lbcs_n4_q8_m4_exact.py"
 GUARDED_T = 120.0
+# the commit before the obstacle loops were split into a branch-free (vectorised) pass and an
+# ordered pass (codegen.train): its module is the single step's "before" row
+STEP_BASELINE_REV = "7fe4991"
 
 
 def log(msg: str) -> None:
@@ -51,17 +56,36 @@ def reference_module(rev: str, tmp: Path):  # noqa: ANN201
     (numba compiles it there: its own cache, apart from the current module's)."""
     text = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{MODULE}"], capture_output=True, text=True,
                           check=True).stdout
-    path = tmp / "reference" / "lbcs_n4_q8_m4_exact_reference.py"
+    return module_from_text(text, tmp, "reference")
+
+
+def without_passes(text: str, which: tuple[str, ...]) -> str:
+    """The current module with the obstacle loops of the run path's ``_evaluate_accurate`` marked
+    ``which`` ("in order", "branch-free") cut to no iteration: what is left of a step without them."""
+    head, sep, rest = text.partition("\ndef _evaluate_accurate(")
+    body, nxt, tail = rest.partition("\n@njit")
+    for mark in which:
+        body, count = re.subn(rf"in range\(\d+\):  # {mark}", f"in range(0):  # {mark}", body)
+        assert count, mark
+    return head + sep + body + nxt + tail
+
+
+def module_from_text(text: str, tmp: Path, name: str):  # noqa: ANN201
+    path = tmp / name / f"lbcs_n4_q8_m4_exact_{name}.py"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("ntrailer_reference.lbcs_n4_q8_m4_exact", path)
+    spec = importlib.util.spec_from_file_location(f"ntrailer_{name}.lbcs_n4_q8_m4_exact", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     return module
 
 
-def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
+def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
+    """Per-step CPU time of the reference and the current module and of one batch lane, ``repeats``
+    interleaved rounds; the reference and current runs must end in the same state bit for bit.
+    Where the current step's time goes: the current module without its ordered obstacle passes and
+    without any obstacle pass (those runs take other paths, of the same 12,000 steps)."""
     from ntrailer_sym import batch, kernels, scenario
     from ntrailer_sym.integrate import IntegrationOptions, integrate
     from ntrailer_sym.variant import Variant
@@ -80,19 +104,27 @@ def bench_step(reference, repeats: int) -> dict:  # noqa: ANN001
     def lockstep():  # noqa: ANN202
         return batch.integrate_batch(current, runs, opts)
 
-    log("step: compile / load the reference, current and batched kernels")
+    log("step: compile / load the reference, current, cut-down and batched kernels")
+    text = (ROOT / MODULE).read_text()
+    cut = {"no_ordered": module_from_text(without_passes(text, ("in order",)), tmp, "no_ordered"),
+           "no_obstacles": module_from_text(without_passes(text, ("in order", "branch-free")), tmp, "no_obstacles")}
     ref_traj, cur_traj, lock = one(reference), one(current), lockstep()
+    cut_steps = {k: (lambda t: t.steps_accepted + t.steps_rejected)(one(m)) for k, m in cut.items()}
     steps = cur_traj.steps_accepted + cur_traj.steps_rejected
     assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
+    same = bool((ref_traj.x == cur_traj.x).all())
     assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
-    times: dict[str, list[float]] = {"reference": [], "current": [], "lane": []}
+    times: dict[str, list[float]] = {"reference": [], "current": [], "lane": [], **{k: [] for k in cut}}
+    plan = [("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
+            ("lane", lockstep, steps * lanes)]
+    plan += [(k, lambda m=m: one(m), cut_steps[k]) for k, m in cut.items()]
     for _ in range(repeats):  # interleaved, CPU time of this process
-        for key, fn, per in (("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
-                             ("lane", lockstep, steps * lanes)):
+        for key, fn, per in plan:
             start = time.process_time()
             fn()
             times[key].append((time.process_time() - start) / per)
-    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes,
+    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "same": same,
+            "cut_steps": cut_steps,
             **{k: statistics.median(v) for k, v in times.items()}}
 
 
@@ -182,26 +214,42 @@ def bench_integration(repeats: int) -> dict:
     return {k: statistics.median(v) for k, v in cpu.items()}
 
 
-def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict) -> str:
+def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict, step_load: tuple) -> str:
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     ratio = sw["cpu_one"] / sw["cpu_lock"]
     step_ok = "met" if st["current"] <= 5e-6 else "**missed**"
     counts = ", ".join(f"{k} {v}" for k, v in sorted(sw["outcomes"].items()))
     return "\n".join([
         MARK, "",
-        f"Written by `python3 bench/batch_bench.py --repeats {repeats} --reference {rev}` on {stamp}; "
+        f"Written by `python3 bench/batch_bench.py --repeats {repeats} --step-rounds {st['rounds']} --reference "
+        f"{rev}` on {stamp}; "
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores; load average before / after "
         f"{load[0]:.2f} / {os.getloadavg()[0]:.2f}. All times are CPU time of the process "
         "(`time.process_time`), medians of the interleaved repeats.", "",
         f"**One guarded RK4 step** (`integrate`, Scenario 1 from its start, {st['steps']:,} steps, outcome "
-        f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, and the same "
-        f"run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, every lane the same run; "
-        "cost per run and step):", "",
+        f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, "
+        f"{st['rounds']} interleaved rounds (load average {step_load[0]:.2f} before, {step_load[1]:.2f} after "
+        f"this part), and the same run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, "
+        "every lane the same run; cost per run and step). End states of the reference and the current run "
+        f"equal bit for bit: {'yes' if st['same'] else '**no**'}.", "",
         "| code | per step | vs reference | target <= 5 us |", "| --- | ---: | ---: | --- |",
         f"| reference (`{rev}`) | {st['reference'] * 1e6:.2f} us | 1.00x | |",
         f"| current, one run | {st['current'] * 1e6:.2f} us | {st['reference'] / st['current']:.2f}x | {step_ok} |",
         f"| current, one lane of a batch of {st['lanes']} | {st['lane'] * 1e6:.2f} us | "
         f"{st['reference'] / st['lane']:.2f}x | |", "",
+        "Where the current step's time goes (the same rounds; the run path's `_evaluate_accurate` runs, per "
+        "body, a branch-free loop over the ellipses and one over the segments that LLVM vectorises on ymm "
+        "registers (kernel values, derivatives, 1/B into work), then per body the ordered loops (smallest "
+        "barrier, bar_out, the sums of P and the pose gradient in the old order, the exact segment-crossing "
+        "test where the bounding boxes may meet), then the walls; the parts are differences of the current "
+        "module and copies with loops cut to no iteration, whose runs take other paths of "
+        f"{', '.join(f'{v:,}' for v in st['cut_steps'].values())} steps):", "",
+        "| part | per step | share |", "| --- | ---: | ---: |",
+        *(f"| {label} | {value * 1e6:.2f} us | {value / st['current']:.0%} |" for label, value in (
+            ("ordered obstacle passes (minimum, bar_out, sums, exact crossing test)",
+             st["current"] - st["no_ordered"]),
+            ("branch-free obstacle passes (vectorised kernels)", st["no_ordered"] - st["no_obstacles"]),
+            ("the rest (walls, state, trigonometry, RK loop)", st["no_obstacles"]))), "",
         f"**A {sw['runs']}-run Scenario 1 gains sweep** (delta1 15..60 x delta2 2..20, 8 x 8; record_every 10; "
         f"{sw['steps']:,} RK4 steps; {counts}), serial executor (one core), one run at a time against lockstep "
         "batches (the default):", "",
@@ -227,19 +275,23 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="interleaved repeats of each measurement")
-    parser.add_argument("--reference", default="main", help="git revision whose committed module is the old code")
+    parser.add_argument("--step-rounds", type=int, default=9, help="interleaved rounds of the single-step part")
+    parser.add_argument("--reference", default=STEP_BASELINE_REV,
+                        help="git revision whose committed module is the old code (default: before the split passes)")
     parser.add_argument("--no-write", action="store_true", help="print the section, do not touch BENCHMARKS.md")
     args = parser.parse_args()
     load = os.getloadavg()
     tmp = Path(tempfile.mkdtemp(prefix="ntrailer_batch_bench_"))
     try:
-        st = bench_step(reference_module(args.reference, tmp), args.repeats)
+        step_before = os.getloadavg()[0]
+        st = bench_step(reference_module(args.reference, tmp), args.step_rounds, tmp)
+        step_load = (step_before, os.getloadavg()[0])
         sw = bench_sweep(tmp, args.repeats)
         log("integration alone: 64 direct runs, one at a time and batched")
         integ = bench_integration(args.repeats)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    text = section(st, sw, args.reference, args.repeats, load, integ)
+    text = section(st, sw, args.reference, args.repeats, load, integ, step_load)
     print(text)
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
