@@ -116,9 +116,10 @@ def test_ctrl_c_during_run_leaves_out_as_it_was(cli_kernel_dir, tmp_path):
     assert {"summary.json", "trajectory.npz", "trajectory.png", "lyapunov.png"} <= set(before)
     rng = random.Random(0)
     interrupted = 0
-    # random moments while it integrates or writes, then the moment it reports its outputs
+    # as soon as the staging folder exists (it still has to integrate and draw: interrupted),
+    # a random moment while it integrates or writes, then the moment it reports its outputs
     # (the signal lands while it prints, returns or shuts the interpreter down)
-    for round_, when in enumerate([rng.uniform(0.0, 3.0), rng.uniform(0.0, 3.0), "outputs"]):
+    for round_, when in enumerate([0.0, rng.uniform(0.0, 1.0), "outputs"]):
         proc = subprocess.Popen(base + ["--t-final", "40"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env)
         staged = tmp_path / f".out.incomplete-{proc.pid}"
