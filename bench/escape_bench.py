@@ -183,7 +183,7 @@ def section(summaries: dict[str, list[dict]], layouts: dict[str, list[dict]], pl
         layouts_table(layouts), "",
         failures(layouts), "",
         f"*Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numba {m['numba']}. Command: "
-        f"`python bench/escape_bench.py` ({plan.workers} workers; {meta['minutes']:.0f} min). Revision "
+        f"`python bench/escape_bench.py --workers {plan.workers}` ({meta['minutes']:.0f} min). Revision "
         f"{m['revision']}. Date: {meta['date']}; load average (1/5/15 min) at the start {meta['load_start']}, "
         f"at the end {meta['load_end']}.*", ""])
 
