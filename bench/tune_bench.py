@@ -1,8 +1,8 @@
 """Tune benchmarks, two storages side by side: overhead per trial beyond the runs, and 2
 workers against 1.
 
-Appends (or replaces) a section of BENCHMARKS.md (`make bench` runs it after the others);
-a hand-written "### Notes on this section" at its end is kept.  Each measurement is made on
+Writes its section of BENCHMARKS.md in place (``common.merge_sections``), keeping the others.
+Each measurement is made on
 both storages of one machine, with Optuna's own ask/suggest/tell: SQLite (the default) and
 Optuna's JournalStorage on a file.
 
@@ -43,6 +43,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+import common  # noqa: E402
 
 from ntrailer_sym.tune import run_tune  # noqa: E402
 
@@ -463,7 +466,6 @@ def section(over: list[dict], sp: dict, parts: dict[str, dict[str, float]], part
     return "\n".join(lines)
 
 
-NOTES = "\n### Notes on this section"  # hand-written, after the generated part: kept when it is written again
 
 
 def main() -> int:
@@ -492,17 +494,7 @@ def main() -> int:
     (ROOT / "bench" / "tune_last_run.json").write_text(json.dumps(record, indent=2, default=str) + "\n")
     if not args.no_write:
         path = ROOT / "BENCHMARKS.md"
-        old = path.read_text()
-        notes = ""
-        if MARK in old:
-            start = old.index(MARK)
-            rest = old[start + len(MARK):]
-            nxt = rest.find("\n## ")
-            body = rest[:nxt] if nxt >= 0 else rest
-            if NOTES in body:
-                notes = body[body.index(NOTES):].strip("\n")
-            old = old[:start].rstrip() + "\n" + (rest[nxt:] if nxt >= 0 else "")
-        path.write_text(old.rstrip() + "\n\n" + text + ("\n" + notes + "\n" if notes else ""))
+        path.write_text(common.merge_sections(path.read_text(), text, lambda h: h == MARK, own_preamble=False))
     return 0
 
 
