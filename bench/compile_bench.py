@@ -49,7 +49,8 @@ LEVERS = {
     # name: (what it changes, which module text, transform, environment)
     "before": (f"the module as generated at {BASELINE_REV} (before the compile levers)", "before", lambda t: t, {}),
     "current": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
-                "overload per callee (no integer-literal arguments), no slice assignments in the loop", "current",
+                "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
+                "obstacle loops split into a branch-free (vectorised) pass and an ordered one", "current",
                 lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
     "opt0": ("current, LLVM -O0 (NUMBA_OPT=0)", "current", lambda t: t, {"NUMBA_OPT": "0"}),
@@ -203,7 +204,7 @@ def section(out: dict, command: str) -> str:
     if target and cur:
         met = "met" if cur["compile_cpu_s"] <= target else "**not met**"
         lines += ["", f"Target: cold compile of this shape's run path <= {target:g} s: {met} (current: "
-                  f"{cur['compile_cpu_s']:.1f} s CPU, {cur['compile_wall_s']:.1f} s wall on the loaded machine "
+                  f"{cur['compile_cpu_s']:.1f} s CPU, {cur['compile_wall_s']:.1f} s wall on the machine "
                   "below)."]
     loads = "; ".join(f"{k}: {v['load']}" for k, v in rows.items())
     lines += ["", f"*Machine: {m.get('cpu', '')}, {m.get('cores', '')} cores, Python {m.get('python', '')}, "
