@@ -18,7 +18,7 @@ from .scenario import Scenario
 
 CURVATURE_SPACING = 0.1  # curvature is measured over path pieces of this many tractor lengths l0
 CUSP_DEADBAND = 1e-3  # |v| below this share of v_max has no sign (a stop is not a cusp)
-MEAN_CLEARANCE_SAMPLES = 1000  # the mean clearance is taken at this many instants evenly spaced in time
+MEAN_CLEARANCE_SAMPLES = 250  # the mean clearance is taken at this many instants evenly spaced in time
 
 METRIC_KEYS = ("success", "time_to_target", "path_length", "curvature_max", "curvature_mean", "clearance_min",
                "clearance_mean", "cusps", "hitch_angle_max_deg", "planning_time", "simulation_time")
@@ -52,14 +52,18 @@ def cusps(v: np.ndarray, v_max: float) -> int:
 
 
 def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotGeometry) -> float:
-    """Time average of the per-instant clearance, at MEAN_CLEARANCE_SAMPLES evenly spaced
-    instants (the record at or after each), so its cost is bounded whatever the run's length."""
+    """Time average of the per-instant clearance by the trapezoidal rule over
+    MEAN_CLEARANCE_SAMPLES evenly spaced instants (the record at or after each), so its cost is
+    bounded whatever the run's length."""
     t = traj.t
     if len(t) == 1 or t[-1] <= t[0]:
-        idx = np.zeros(1, dtype=int)
+        idx, share = np.zeros(1, dtype=int), np.ones(1)
     else:
         idx = np.minimum(np.searchsorted(t, np.linspace(t[0], t[-1], MEAN_CLEARANCE_SAMPLES)), len(t) - 1)
-    rows, weight = np.unique(idx, return_counts=True)  # a short run's records are sampled many times
+        share = np.ones(len(idx))
+        share[[0, -1]] = 0.5
+    rows, where = np.unique(idx, return_inverse=True)  # a short run's records are sampled many times
+    weight = np.bincount(where, weights=share)
     per = clearance.trajectory_clearance(traj.x[rows], robot, scenario.ellipse_array(), scenario.line_array(),
                                          *scenario.workspace).per_record
     return float(np.dot(per, weight) / weight.sum())

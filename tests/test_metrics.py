@@ -114,8 +114,9 @@ def test_summary_json_carries_every_metric():
 
 
 def test_mean_clearance_of_a_short_run_weighs_each_record_by_its_instants():
-    """Three records unevenly spaced in time: the time average takes, at each of the evenly
-    spaced instants, the record at or after it (clearance 60 - 2.8 - |x| by hand)."""
+    """Three records unevenly spaced in time: the time average (trapezoidal rule over the evenly
+    spaced instants) takes at each instant the record at or after it (clearance 60 - 2.8 - |x|
+    by hand)."""
     t = np.array([0.0, 1.0, 10.0])
     xs = np.array([-10.0, -9.0, 0.0])
     sc = _scenario(0)
@@ -123,4 +124,4 @@ def test_mean_clearance_of_a_short_run_weighs_each_record_by_its_instants():
                             planning_time=0.0, simulation_time=0.0)
     instants = np.linspace(0.0, 10.0, metrics.MEAN_CLEARANCE_SAMPLES)
     by_hand = [60.0 - 2.8 - abs(xs[next(k for k in range(3) if t[k] >= s)]) for s in instants]
-    assert m["clearance_mean"] == pytest.approx(float(np.mean(by_hand)), abs=1e-9)
+    assert m["clearance_mean"] == pytest.approx(float(np.trapezoid(by_hand, instants) / 10.0), abs=1e-9)
