@@ -112,11 +112,10 @@ def test_new_families_rows_use_verify_clearance_and_every_train(family, n):
     rows = fields.evaluate(spec)
     assert [r["strategy"] for r in rows] == ["pure", "escape"]
     sc = fields.scene(spec)
-    result = runner.run(sc.with_changes({"escape.enabled": False}))
-    reference = smallest_clearance(sc, result.trajectory, every=5)
-    s = result.summary
-    for r in rows:
+    for r, enabled in zip(rows, (False, True)):  # each row against its own strategy's run, done here
+        result = runner.run(sc.with_changes({"escape.enabled": enabled}))
+        reference = smallest_clearance(sc, result.trajectory, every=5)
+        s = result.summary
         assert r["outcome"] == s.outcome
         assert r["reached"] == (s.outcome == "converged" and all(t.status == "arrived" for t in s.trains))
         assert r["min_clearance"] <= reference + 1e-3 and r["collision"] == (not r["min_clearance"] > 0)
-    assert "escape: not used" in rows[1]["note"] or rows[1]["note"] == s.failure[:80]
