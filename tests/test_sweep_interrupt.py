@@ -111,7 +111,9 @@ def _check_table(out: Path, columns: tuple[str, ...], valid: set[str]) -> list[s
     return ids
 
 
-def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: int) -> dict:
+def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: int, window: int = 0) -> dict:
+    """``window``: the row counts the rounds wait for are drawn from it (default: ``runs``)."""
+    window = window or runs
     spec = _spec(tmp_path, runs)
     out = tmp_path / "out"
     parsed = sweep.load_spec(spec)
@@ -133,7 +135,7 @@ def _interrupt_rounds(tmp_path: Path, env: dict, rounds: int, runs: int, seed: i
         # when to interrupt, measured in progress rather than seconds, so that the rounds really
         # interrupt mid-sweep however fast this machine runs them: at once (preparation, pool
         # start), or once a random number of rows is in the table, plus a random short delay
-        rows_wanted = rng.choice([0, 0, rng.randrange(1, runs // 16), rng.randrange(runs // 16, runs // 8)])
+        rows_wanted = rng.choice([0, 0, rng.randrange(1, window // 16), rng.randrange(window // 16, window // 8)])
         while _rows(out) < rows_before + rows_wanted and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.002)
         delay = rng.choice([0.0, rng.uniform(0, 0.05), rng.uniform(0, 0.2)])
@@ -183,7 +185,8 @@ def test_ctrl_c_at_random_moments_leaves_a_resumable_table(tmp_path, env):
 
 @pytest.mark.slow
 def test_ctrl_c_stress_long(tmp_path, env):
-    seen = _interrupt_rounds(tmp_path, env, rounds=40, runs=600, seed=2)
+    # rounds that wait for rows of a 600-run window, in a sweep their 40 rounds cannot finish
+    seen = _interrupt_rounds(tmp_path, env, rounds=40, runs=2400, seed=2, window=600)
     assert seen.get("interrupted", 0) >= 25, seen
 
 
