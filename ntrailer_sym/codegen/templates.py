@@ -144,9 +144,9 @@ def _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):
     ex = A * abs(c) + B * abs(s)
     ey = A * abs(s) + B * abs(c)
     pad = 1e-15 * (abs(X) + abs(Y) + A + B) + 1e-300
-    if min(a1, a2) > X + ex + pad or max(a1, a2) < X - ex - pad:
-        return False
-    return not (min(b1, b2) > Y + ey + pad or max(b1, b2) < Y - ey - pad)
+    # one expression, no branch: the obstacle passes call it inside their vectorised loops
+    return not ((min(a1, a2) > X + ex + pad) | (max(a1, a2) < X - ex - pad)
+                | (min(b1, b2) > Y + ey + pad) | (max(b1, b2) < Y - ey - pad))
 
 
 @njit(cache=True, nogil=True, error_model='numpy')

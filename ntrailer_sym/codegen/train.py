@@ -169,14 +169,8 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         lines = [f"        for {var} in range({trip}):  # branch-free, work only: vectorised over the obstacles"]
         lines += [pad + line for line in load]
         lines += written_in(kernels[kernel], args, pad)
-        if crossing:  # may a side meet the segment (the bounding boxes of _may_meet)? decided exactly below
-            lines += [f"{pad}mm_ex = A * abs(c) + B * abs(s)", f"{pad}mm_ey = A * abs(s) + B * abs(c)",
-                      f"{pad}mm_pad = 1e-15 * (abs(X) + abs(Y) + A + B) + 1e-300",
-                      f"{pad}mm_miss = ((min({names[0]}, {names[2]}) > X + mm_ex + mm_pad)"
-                      f" | (max({names[0]}, {names[2]}) < X - mm_ex - mm_pad)"
-                      f" | (min({names[1]}, {names[3]}) > Y + mm_ey + mm_pad)"
-                      f" | (max({names[1]}, {names[3]}) < Y - mm_ey - mm_pad))",
-                      f"{pad}{flag} = 0.0 if mm_miss else 1.0"]
+        if crossing:  # may a side meet the segment? decided exactly in the ordered pass
+            lines.append(f"{pad}{flag} = 1.0 if _may_meet(X, Y, c, s, A, B, {', '.join(names)}) else 0.0")
         for k in range(4):
             lines += [f"{pad}{row(k, f)} = {'1.0 / v' if f == 'inv' else f}{k}" for f in fields]
         vector = lines
