@@ -22,6 +22,7 @@ of the barriers (``clearance`` for the fields, ``verify.verify`` for the layouts
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import tempfile
 import time
@@ -62,12 +63,18 @@ class Plan:
 QUICK = Plan(seeds=1, s1_seeds=2, crossing_seeds=1, passing_seeds=1, layout_limit=2)
 
 
+@functools.cache
+def _layouts(family: str) -> list:
+    """The family's layouts, built once per process (each is re-parsed through the loader)."""
+    return LAYOUTS[family]()
+
+
 def _layout_row(item: tuple[str, int]) -> dict:
     """One layout of ``escape_scenes_bench`` both ways (a worker rebuilds it from its index)."""
     from ntrailer_sym import runner
 
     family, index = item
-    name, sc = LAYOUTS[family]()[index]
+    name, sc = _layouts(family)[index]
     module = runner.kernels_for(sc, quiet=True)
     row = {"family": family, "layout": name}
     for label, enabled in (("pure", False), ("escape", True)):
@@ -83,8 +90,8 @@ def run_layouts(plan: Plan) -> dict[str, list[dict]]:
     from ntrailer_sym import fields, runner
 
     out: dict[str, list[dict]] = {}
-    for family, make in LAYOUTS.items():
-        layouts = make()
+    for family in LAYOUTS:
+        layouts = _layouts(family)
         count = min(len(layouts), plan.layout_limit or len(layouts))
         runner.kernels_for(layouts[0][1], quiet=False)  # compiled once here; numba's cache serves the workers
         items = [(family, i) for i in range(count)]
