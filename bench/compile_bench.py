@@ -45,26 +45,34 @@ def _no_ir_inlining(text: str) -> str:
 # the commit this work started from: its modules' compile is the "before" row, measured in the same run
 BASELINE_REV = "74ce7ab"
 
+OFF = {"NTRAILER_BENCH_TYPECACHE": "0"}  # this bench's child compiles without ntrailer_sym.typecache
+
 LEVERS = {
     # name: (what it changes, which module text, transform, environment)
-    "before": (f"the module as generated at {BASELINE_REV} (before the compile levers)", "before", lambda t: t, {}),
-    "current": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
-                "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
-                "obstacle loops split into a branch-free (vectorised) pass and an ordered one", "current",
-                lambda t: t, {}),
+    "before": (f"the module as generated at {BASELINE_REV} (before the compile levers), numba's typing as it is",
+               "before", lambda t: t, OFF),
+    "notypecache": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
+                    "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
+                    "obstacle loops split into a branch-free (vectorised) pass and an ordered one; numba's typing "
+                    "as it is", "current", lambda t: t, OFF),
+    "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
+                "compiles (ntrailer_sym.typecache)", "current", lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
     "opt0": ("current, LLVM -O0 (NUMBA_OPT=0)", "current", lambda t: t, {"NUMBA_OPT": "0"}),
     "noinline": ("before, with _ellipse/_line/_walls called, not inlined at numba-IR level (LLVM still may)",
-                 "before", _no_ir_inlining, {}),
+                 "before", _no_ir_inlining, OFF),
 }
 
+
 _CHILD = r"""
-import json, os, sys, time
+import contextlib, json, os, sys, time
 from pathlib import Path
 import numpy as np
 import numba
 from numba.core import event
-from ntrailer_sym import integrate, kernels, scenario
+from ntrailer_sym import integrate, kernels, scenario, typecache
+if os.environ.get("NTRAILER_BENCH_TYPECACHE") == "0":
+    typecache.memoised = contextlib.nullcontext
 sc = scenario.load(Path(SCENARIO))
 mod = kernels.import_module_file(Path(MODULE))
 x0, p = sc.initial_state(), sc.params()
@@ -125,7 +133,8 @@ def measure(shape: tuple[int, int, int], levers: list[str], rounds: int = 5) -> 
             print(f"[compile {time.strftime('%H:%M:%S')}] {name}: cpu {res['compile_cpu_s']:.2f} s, "
                   f"wall {res['compile_wall_s']:.2f} s, step {res['step_cpu_s'] * 1e6:.2f} us",
                   file=sys.stderr, flush=True)
-        side = [n for n in levers if not LEVERS[n][3]]  # same numba settings: step times side by side
+        # same numba settings: step times side by side (the typing memo does not change the machine code)
+        side = [n for n in levers if not any(k.startswith("NUMBA_") for k in LEVERS[n][3])]
         if len(side) > 1:
             code = (_SIDE_BY_SIDE.replace("SCENARIO", repr(str(common.scenario_file(SHAPES[shape]))))
                     .replace("MODULES", repr({n: rows[n]["module"] for n in side})).replace("ROUNDS", str(3 * rounds)))
@@ -182,8 +191,11 @@ def section(out: dict, command: str) -> str:
              "results go through memory: writing the kernel bodies in place of the calls (codegen.inline) keeps "
              "the step and drops the copies; a callee called with integer literals is compiled once per literal "
              "(the side number of the exact segment test: 4 compiles); every slice assignment in the RK loop "
-             "compiled a shape-mismatch error helper of its own. What remains is mostly type inference and "
-             "lowering of the one large `_evaluate`.", "",
+             "compiled a shape-mismatch error helper of its own; numba's type inference resolves every operator "
+             "call site anew in each round of its fixed point (about 7,000 resolutions of a few dozen distinct "
+             "signatures here), which the typing memo (ntrailer_sym.typecache) answers from the first resolution. "
+             "What remains is mostly lowering and type inference of the one large `_evaluate`, the SSA "
+             "reconstruction of its reassigned names, and numba's fixed cost per compiled function.", "",
              "| lever | what it changes | compile CPU | vs before | compile wall | LLVM (wall) | overloads compiled "
              "| guarded step (CPU) | vs before | run (vs before) |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]

@@ -30,7 +30,7 @@ from types import ModuleType
 
 import numpy as np
 
-from . import layout
+from . import layout, typecache
 from .trajectory import Event, Trajectory
 from .variant import Variant
 
@@ -362,7 +362,8 @@ def first_call(module: ModuleType, entry_name: str, variant: Variant, call: Call
     if _cached_on_disk(getattr(module, entry_name)) is False:
         print(_compile_notice(variant, entry_name), file=sys.stderr, flush=True)
     start = time.perf_counter()
-    call()
+    with typecache.memoised():
+        call()
     seconds = time.perf_counter() - start
     _WARM.add(key)
     _UNREPORTED[module.__name__] = _UNREPORTED.get(module.__name__, 0.0) + seconds
