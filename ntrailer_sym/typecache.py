@@ -5,7 +5,7 @@ its fixed-point iteration: a generated evaluation holds thousands of float opera
 (``a * b``, ``work[k]``, ``cos(t)``) that all resolve to the same few dozen signatures, and
 resolving them is about a fifth of a cold compile (bench/compile_bench.py, the ``typecache``
 row). Inside ``memoised()``, the signature numba found for a built-in operator, ``math``
-function, builtin or NumPy ufunc on plain (non-literal) scalar and array argument types is
+function, builtin or NumPy ufunc on scalar (literal integers included) and array argument types is
 kept and handed back for the same argument types; everything else goes through numba
 unchanged. The machine code is the same: only numba's search for a signature it has already
 found is skipped (tests/test_typecache.py compares the signatures and a compiled run).
@@ -23,7 +23,7 @@ from collections.abc import Iterator
 import numpy as np
 from numba.core import types
 
-_SIMPLE = (types.Float, types.Integer, types.Boolean, types.Array)
+_SIMPLE = (types.Float, types.Integer, types.Boolean, types.Array)  # integer and boolean literals included
 # the functions whose signatures are memoised (with NumPy's ufuncs): hashable builtins all
 _KEYS = frozenset(f for m in (operator, math) for f in vars(m).values() if callable(f)) | {
     builtins.min, builtins.max, builtins.abs, builtins.float, builtins.int, builtins.bool}
@@ -34,7 +34,7 @@ _memo: dict[tuple, object] = {}
 
 
 def _memoisable(function: types.Function, args: tuple, kws: dict) -> bool:
-    if kws or not all(isinstance(a, _SIMPLE) and not isinstance(a, types.Literal) for a in args):
+    if kws or not all(isinstance(a, _SIMPLE) for a in args):
         return False
     key = function.typing_key
     try:

@@ -16,7 +16,9 @@ F8, I8, A1 = types.float64, types.int64, types.Array(types.float64, 1, "C")
 CALLS = [(operator.add, (F8, F8)), (operator.mul, (F8, I8)), (operator.truediv, (I8, I8)),
          (operator.lt, (F8, F8)), (operator.neg, (F8,)), (operator.getitem, (A1, I8)),
          (operator.setitem, (A1, I8, F8)), (math.cos, (F8,)), (math.sqrt, (I8,)), (max, (F8, F8)),
-         (abs, (F8,)), (np.isfinite, (F8,)), (operator.add, (A1, A1))]
+         (abs, (F8,)), (np.isfinite, (F8,)), (operator.add, (A1, A1)),
+         (operator.mul, (I8, types.IntegerLiteral(244))), (operator.mul, (I8, types.IntegerLiteral(4))),
+         (operator.getitem, (A1, types.IntegerLiteral(3))), (operator.not_, (types.BooleanLiteral(True),))]
 
 
 def _resolve(function, args):  # noqa: ANN001, ANN202
@@ -50,7 +52,7 @@ def _kernel(x, w):  # noqa: ANN001, ANN202
     """Float arithmetic, array reads and writes, math and a branch: what generated modules hold."""
     acc = 0.0
     for i in range(x.shape[0]):
-        j = i * 2 + 1  # the same operators on integers as on floats
+        j = i * 2 + 1  # the same operators on integers (and literals) as on floats
         t = x[i] * 1.5 - w[j % 3] / (1.0 + abs(x[i]))
         w[i % 3] = t if t > 0.0 else math.cos(t) + math.sqrt(i)
         acc += max(t, -1.0) * w[i % 3]
