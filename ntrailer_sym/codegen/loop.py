@@ -214,7 +214,7 @@ stall_time, max_steps,
     cap = rec_t.shape[0]
     accepted = 0
     rejected = 0
-    nrec = 0
+    nrec = np.int64(0)  # not a literal 0: _record compiles once
     status = 3
     fail_index = -1
     fail_kind = -1
