@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from . import metrics
 from .integrate import (
     METHODS,
     AccurateFrame,
@@ -172,6 +173,17 @@ class PreparedRun:
     run: BatchRun
     options: IntegrationOptions
     trajectory: Trajectory
+    clearance_mean: float | None = None  # the summary's planner metric of ``trajectory``, taken with the batch's
+
+    def mean_clearance_of(self, traj: Trajectory, params: np.ndarray) -> float | None:
+        """``clearance_mean`` when ``traj`` holds exactly this run's records among the same obstacles
+        and robot (``params``), else None (the caller computes it)."""
+        ours = self.trajectory
+        if self.clearance_mean is None or traj.x.shape != ours.x.shape or traj.t.shape != ours.t.shape:
+            return None
+        same = (np.array_equal(traj.t, ours.t) and np.array_equal(traj.x, ours.x)
+                and np.array_equal(np.asarray(params, dtype=np.float64), self.run.params))
+        return self.clearance_mean if same else None
 
     def matches(self, x0: np.ndarray, params: np.ndarray, target: object, target_radius: object,
                 options: IntegrationOptions, arrive_without_stopping: bool = False) -> bool:
@@ -215,7 +227,9 @@ def prepare_runs(scenarios: Sequence[Any], module_for: Callable[[Any], ModuleTyp
             trajectories = integrate_batch(module, runs, options)
         except Exception:  # noqa: BLE001 - the one-run path runs them and reports what fails
             continue
-        out.update({k: PreparedRun(run, options, traj) for k, run, traj in zip(members, runs, trajectories)})
+        means = metrics.mean_clearances([(scenarios[k], traj) for k, traj in zip(members, trajectories)])
+        out.update({k: PreparedRun(run, options, traj, mean) for k, run, traj, mean
+                    in zip(members, runs, trajectories, means)})
     return out
 
 

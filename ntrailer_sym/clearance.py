@@ -50,10 +50,13 @@ def _box_gap(lo: np.ndarray, hi: np.ndarray, boxes: np.ndarray) -> np.ndarray:
 
 
 def trajectory_clearance(X: np.ndarray, robot: geometry.RobotGeometry, ellipses: np.ndarray, lines: np.ndarray,
-                         eta1: float, eta2: float, chunk: int = 64) -> geometry.TrajectoryClearance:
+                         eta1: float, eta2: float, chunk: int = 64, narrow: bool = True
+                         ) -> geometry.TrajectoryClearance:
     """``geometry.trajectory_clearance``, pruned (see the module docstring). Records are taken
     ``chunk`` at a time: consecutive records lie close together, so the obstacles that can be
-    nearest to any of them are first narrowed down for the chunk's joint bounding box."""
+    nearest to any of them are first narrowed down for the chunk's joint bounding box (one exact
+    evaluation per record and body against the chunk's nearest obstacle).  ``narrow=False`` skips
+    that step, for chunks so large (the records of many runs) that every obstacle stays near."""
     X = np.atleast_2d(np.asarray(X, dtype=float))
     ell = np.asarray(ellipses, dtype=float).reshape(-1, 4)
     seg = np.asarray(lines, dtype=float).reshape(-1, 4)
@@ -74,12 +77,15 @@ def trajectory_clearance(X: np.ndarray, robot: geometry.RobotGeometry, ellipses:
         best = geometry.rectangle_workspace_clearance_many(flat, eta1, eta2)
         # the chunk's nearest obstacle bounds every record's clearance; only obstacles whose
         # box is nearer the chunk's box than the largest such bound can matter
-        chunk_gap = _box_gap(lo.min(axis=0)[..., None, :], hi.max(axis=0)[..., None, :], boxes)
-        first = int(np.argmin(chunk_gap))
-        bound = np.minimum(best, _exact(flat, np.full(t * nb, first), ell, seg))
-        worst_bound = float(bound.max())
-        near = np.flatnonzero(chunk_gap < worst_bound if worst_bound > 0.0 else chunk_gap <= 0.0)
-        near = np.union1d(near, [first])
+        if narrow:
+            chunk_gap = _box_gap(lo.min(axis=0)[..., None, :], hi.max(axis=0)[..., None, :], boxes)
+            first = int(np.argmin(chunk_gap))
+            bound = np.minimum(best, _exact(flat, np.full(t * nb, first), ell, seg))
+            worst_bound = float(bound.max())
+            near = np.flatnonzero(chunk_gap < worst_bound if worst_bound > 0.0 else chunk_gap <= 0.0)
+            near = np.union1d(near, [first])
+        else:
+            near = np.arange(boxes.shape[0])
         gap = _box_gap(lo[..., None, :], hi[..., None, :], boxes[near])  # (t*nb, k)
         seg_cols = np.flatnonzero(near >= q)
         if seg_cols.size:  # tighter for slanted segments: centre-to-segment distance less the circumradius

@@ -200,17 +200,30 @@ def point_ellipse_distance_many(p: ArrayLike, centre: ArrayLike, semi_axes: Arra
     e = np.asarray(semi_axes, dtype=float)
     y = np.abs(p - centre)
     e2 = e * e
+    # every point on its own: its own ellipse's bounds, and its root frozen once converged, so a
+    # point's distance does not depend on which other points share the call (sweeps evaluate the
+    # records of many runs at once and must get each run's own numbers)
+    e_min, e2_max = np.min(e, axis=-1), np.max(e2, axis=-1)
     # start at a lower bound of the root (F(t) >= (e_min |y| / (t + e_max^2))^2 - 1), which
     # keeps Newton monotone and saves most iterations for far points
-    t = np.maximum(e.min() * np.linalg.norm(y, axis=-1) - e2.max(), 0.0)
+    t = np.maximum(e_min * np.linalg.norm(y, axis=-1) - e2_max, 0.0)
+    shape = np.broadcast_shapes(y.shape, e.shape)
+    ys, es = np.broadcast_to(y, shape).reshape(-1, 2), np.broadcast_to(e, shape).reshape(-1, 2)
+    ts = np.broadcast_to(t, shape[:-1]).ravel().copy()
+    e2s, tops = es * es, np.broadcast_to(e2_max, shape[:-1]).ravel()
+    todo = np.arange(ts.size)  # the points not converged yet (the others keep their root)
     for _ in range(_NEWTON_STEPS):
-        r = e * y / (t[..., None] + e2)
+        ya, ea, e2a, ta = ys[todo], es[todo], e2s[todo], ts[todo]
+        r = ea * ya / (ta[:, None] + e2a)
         f = np.sum(r * r, axis=-1) - 1.0
-        df = -2.0 * np.sum(r * r / (t[..., None] + e2), axis=-1)
+        df = -2.0 * np.sum(r * r / (ta[:, None] + e2a), axis=-1)
         step = np.where(f > 0.0, -f / np.where(df < 0.0, df, -1.0), 0.0)
-        t = t + step
-        if np.all(step <= 1e-16 * (t + e2.max())):
+        ta = ta + step
+        ts[todo] = ta
+        todo = todo[~(step <= 1e-16 * (ta + tops[todo]))]
+        if todo.size == 0:
             break
+    t = ts.reshape(shape[:-1])
     xb = e2 * y / (t[..., None] + e2)
     outside = np.sum((y / e) ** 2, axis=-1) > 1.0
     return np.where(outside, np.linalg.norm(y - xb, axis=-1), 0.0)

@@ -9,6 +9,7 @@ functions; ``clearance`` prunes the pairs that cannot be nearest); the rest from
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -51,10 +52,9 @@ def cusps(v: np.ndarray, v_max: float) -> int:
     return int(np.count_nonzero(signs[1:] != signs[:-1]))
 
 
-def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotGeometry) -> float:
-    """Time average of the per-instant clearance by the trapezoidal rule over
-    MEAN_CLEARANCE_SAMPLES evenly spaced instants (the record at or after each), so its cost is
-    bounded whatever the run's length."""
+def _samples(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(distinct record rows, their trapezoidal weights) of the mean clearance: MEAN_CLEARANCE_SAMPLES
+    evenly spaced instants (the record at or after each), so its cost is bounded whatever the run's length."""
     t = traj.t
     if len(t) == 1 or t[-1] <= t[0]:
         idx, share = np.zeros(1, dtype=int), np.ones(1)
@@ -63,15 +63,59 @@ def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotG
         share = np.ones(len(idx))
         share[[0, -1]] = 0.5
     rows, where = np.unique(idx, return_inverse=True)  # a short run's records are sampled many times
-    weight = np.bincount(where, weights=share)
+    return rows, np.bincount(where, weights=share)
+
+
+def _robot(scenario: Scenario) -> geometry.RobotGeometry:
+    rb = scenario.robot
+    return geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+
+
+def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotGeometry) -> float:
+    """Time average of the per-instant clearance by the trapezoidal rule over the ``_samples``."""
+    rows, weight = _samples(traj)
     per = clearance.trajectory_clearance(traj.x[rows], robot, scenario.ellipse_array(), scenario.line_array(),
                                          *scenario.workspace).per_record
     return float(np.dot(per, weight) / weight.sum())
 
 
-def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, simulation_time: float) -> dict:
+BATCH_PAIRS = 1_000_000  # (record, body, obstacle) pairs per chunk of ``mean_clearances``' one evaluation
+
+
+def mean_clearances(runs: Sequence[tuple[Scenario, Trajectory]]) -> list[float | None]:
+    """The ``clearance_mean`` of many runs (None for moving obstacles or several trains), those of
+    one geometry (robot, obstacles, walls) in one pruned evaluation of all their samples: each
+    value equals its run's own (the per-record clearance does not depend on which records share
+    the evaluation), for a fraction of the calls.  Lockstep batches use it for their runs."""
+    out: list[float | None] = [None] * len(runs)
+    groups: dict[tuple, list[int]] = {}
+    for k, (sc, traj) in enumerate(runs):
+        if sc.is_moving or len(sc.trains) != 1 or not np.all(np.isfinite(traj.x)):
+            continue
+        rb = sc.robot
+        key = tuple(np.asarray(v, dtype=float).tobytes() for v in
+                    (rb.lengths, rb.half_lengths, rb.half_width, sc.ellipse_array(), sc.line_array(), sc.workspace))
+        groups.setdefault(key, []).append(k)
+    for members in groups.values():
+        sc = runs[members[0]][0]
+        samples = [_samples(runs[k][1]) for k in members]
+        X = np.concatenate([runs[k][1].x[rows] for k, (rows, _) in zip(members, samples)])
+        robot = _robot(sc)
+        ell, seg = sc.ellipse_array(), sc.line_array()
+        pairs = robot.lengths.shape[0] * max(1, ell.reshape(-1, 4).shape[0] + seg.reshape(-1, 4).shape[0])
+        per = clearance.trajectory_clearance(X, robot, ell, seg, *sc.workspace,
+                                             chunk=max(64, BATCH_PAIRS // pairs), narrow=False).per_record
+        ends = np.cumsum([0] + [len(rows) for rows, _ in samples])
+        for k, (_, weight), a, b in zip(members, samples, ends[:-1], ends[1:]):
+            out[k] = float(np.dot(per[a:b], weight) / weight.sum())
+    return out
+
+
+def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, simulation_time: float,
+                clearance_mean: float | None = None) -> dict:
     """METRIC_KEYS of one run (lengths in scenario units, curvature in 1/unit, times in s).
-    Clearances are None for moving obstacles (their positions are not in the static arrays)."""
+    Clearances are None for moving obstacles (their positions are not in the static arrays).
+    ``clearance_mean``: this run's, computed already (``mean_clearances``)."""
     x = traj.x
     n = scenario.robot.trailers
     success = traj.outcome == "converged"
@@ -81,11 +125,10 @@ def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, s
     if scenario.is_moving:
         cmin = cmean = None
     else:
-        rb = scenario.robot
-        robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+        robot = _robot(scenario)
         cmin = float(clearance.min_trajectory_clearance(x, robot, scenario.ellipse_array(), scenario.line_array(),
                                                        *scenario.workspace))
-        cmean = _mean_clearance(scenario, traj, robot)
+        cmean = _mean_clearance(scenario, traj, robot) if clearance_mean is None else clearance_mean
     thetas = x[:, 2: 3 + n]
     hitch = float(np.degrees(np.max(np.abs(np.diff(thetas, axis=1))))) if n > 0 else None
     return {"success": success, "time_to_target": float(traj.t_end) if success else None, "path_length": length,

@@ -153,7 +153,11 @@ def _simulate(sc: scenario.Scenario, clearance: bool = True,
     traj = result.trajectory
     if not np.all(np.isfinite(traj.x)):
         raise _NonFinite("non-finite state in the recorded trajectory")
-    return result.summary, (true_clearance(sc, traj.t, traj.x) if clearance else None)
+    if not clearance:
+        return result.summary, None
+    # one train among static obstacles: the summary's clearance_min is smallest_clearance of these records
+    known = result.summary.extra.get("clearance_min") if len(sc.trains) == 1 and not sc.is_moving else None
+    return result.summary, (known if known is not None else true_clearance(sc, traj.t, traj.x))
 
 
 def _message(s: Any) -> str:
