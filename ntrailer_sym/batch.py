@@ -173,17 +173,17 @@ class PreparedRun:
     run: BatchRun
     options: IntegrationOptions
     trajectory: Trajectory
-    clearance_mean: float | None = None  # the summary's planner metric of ``trajectory``, taken with the batch's
+    clearances: tuple[float, float] | None = None  # its (clearance_min, clearance_mean), with the batch's
 
-    def mean_clearance_of(self, traj: Trajectory, params: np.ndarray) -> float | None:
-        """``clearance_mean`` when ``traj`` holds exactly this run's records among the same obstacles
-        and robot (``params``), else None (the caller computes it)."""
+    def known_clearances(self, traj: Trajectory, params: np.ndarray) -> tuple[float, float] | None:
+        """``clearances`` when ``traj`` holds exactly this run's records among the same obstacles
+        and robot (``params``), else None (the caller computes them)."""
         ours = self.trajectory
-        if self.clearance_mean is None or traj.x.shape != ours.x.shape or traj.t.shape != ours.t.shape:
+        if self.clearances is None or traj.x.shape != ours.x.shape or traj.t.shape != ours.t.shape:
             return None
         same = (np.array_equal(traj.t, ours.t) and np.array_equal(traj.x, ours.x)
                 and np.array_equal(np.asarray(params, dtype=np.float64), self.run.params))
-        return self.clearance_mean if same else None
+        return self.clearances if same else None
 
     def matches(self, x0: np.ndarray, params: np.ndarray, target: object, target_radius: object,
                 options: IntegrationOptions, arrive_without_stopping: bool = False) -> bool:
@@ -227,9 +227,9 @@ def prepare_runs(scenarios: Sequence[Any], module_for: Callable[[Any], ModuleTyp
             trajectories = integrate_batch(module, runs, options)
         except Exception:  # noqa: BLE001 - the one-run path runs them and reports what fails
             continue
-        means = metrics.mean_clearances([(scenarios[k], traj) for k, traj in zip(members, trajectories)])
-        out.update({k: PreparedRun(run, options, traj, mean) for k, run, traj, mean
-                    in zip(members, runs, trajectories, means)})
+        found = metrics.batch_clearances([(scenarios[k], traj) for k, traj in zip(members, trajectories)])
+        out.update({k: PreparedRun(run, options, traj, known) for k, run, traj, known
+                    in zip(members, runs, trajectories, found)})
     return out
 
 

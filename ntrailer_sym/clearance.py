@@ -276,3 +276,109 @@ def min_trajectory_clearance(X: ArrayLike, robot: geometry.RobotGeometry, ellips
         if rest.size:
             visit(rest)
     return best
+
+
+def min_trajectory_clearances(Xs: list[np.ndarray], robot: geometry.RobotGeometry, ellipses: ArrayLike,
+                              lines: ArrayLike, eta1: float, eta2: float, *, block: int = 8, batch: int = 16,
+                              first: int = 16) -> list[float]:
+    """``min_trajectory_clearance`` of each of the state arrays ``Xs`` (runs among one set of
+    obstacles), the runs pruned together: the same bounds and exact distances, each run with its
+    own best value, in a few calls over all records instead of a few dozen per run.  A run's
+    value is the least exact distance of its records (walls included), as there: the same number.
+    Runs with non-finite states (and scenes outside the pruning's assumptions) go one at a time."""
+    ell = np.asarray(ellipses, dtype=float).reshape(-1, 4)
+    seg = np.asarray(lines, dtype=float).reshape(-1, 4)
+    Xs = [np.atleast_2d(np.asarray(X, dtype=float)) for X in Xs]
+    out: list[float | None] = [None] * len(Xs)
+    ok = [k for k, X in enumerate(Xs) if X.shape[0] > 0 and np.all(np.isfinite(X))]
+    if len(ok) < 2 or ell.shape[0] + seg.shape[0] == 0 or not np.all(robot.half_width == robot.half_width[0]):
+        ok = []
+    for k in set(range(len(Xs))) - set(ok):
+        out[k] = min_trajectory_clearance(Xs[k], robot, ell, seg, eta1, eta2, block=block, batch=batch, first=first)
+    if not ok:
+        return [float(v) for v in out]  # type: ignore[arg-type]
+    lengths, A_all = robot.lengths, robot.half_length
+    nb, B = lengths.shape[0], float(robot.half_width[0])
+    T = np.array([Xs[k].shape[0] for k in ok])
+    nblk = -(-T // block)
+    start = np.concatenate([[0], np.cumsum(nblk * block)[:-1]])             # first record of each run
+    # each run padded to whole blocks with its last record, as min_trajectory_clearance pads
+    X = np.concatenate([np.concatenate([Xs[k], np.repeat(Xs[k][-1:], n * block - len(Xs[k]), axis=0)])
+                        for k, n in zip(ok, nblk)])
+    cxs, cys, ths = geometry.body_centres(X, lengths)
+    coss, sins = np.cos(ths), np.sin(ths)
+    ac, as_ = np.abs(coss), np.abs(sins)
+    ex, ey = A_all * ac + B * as_, A_all * as_ + B * ac
+    wall = np.minimum(eta1 - (np.abs(cxs) + ex), eta2 - (np.abs(cys) + ey))
+    worst = np.array([start[r] * nb + int(np.argmin(wall[start[r]: start[r] + T[r]])) for r in range(len(ok))])
+    tw, bw = np.divmod(worst, nb)
+    corners_w = geometry.body_rectangles(X[tw], lengths, A_all, np.full(nb, B))[np.arange(len(ok)), bw]
+    best = np.asarray(geometry.rectangle_workspace_clearance_many(corners_w, eta1, eta2), dtype=float).reshape(-1)
+    boxes = np.concatenate([
+        np.column_stack([ell[:, 0] - ell[:, 2], ell[:, 0] + ell[:, 2], ell[:, 1] - ell[:, 3], ell[:, 1] + ell[:, 3]]),
+        np.column_stack([np.minimum(seg[:, 0], seg[:, 2]), np.maximum(seg[:, 0], seg[:, 2]),
+                         np.minimum(seg[:, 1], seg[:, 3]), np.maximum(seg[:, 1], seg[:, 3])]),
+    ]).reshape(-1, 4)
+    nblocks = int(nblk.sum())
+    blo = np.stack([(cxs - ex).reshape(nblocks, block, nb).min(axis=1),
+                    (cys - ey).reshape(nblocks, block, nb).min(axis=1)], axis=-1)
+    bhi = np.stack([(cxs + ex).reshape(nblocks, block, nb).max(axis=1),
+                    (cys + ey).reshape(nblocks, block, nb).max(axis=1)], axis=-1)
+    flat_lb = _box_gap(blo[:, :, None, :], bhi[:, :, None, :], boxes[None, None]).ravel()
+    shape = (nblocks, nb, boxes.shape[0])
+    block_run = np.repeat(np.arange(len(ok)), nblk)
+    item_run = np.repeat(block_run, nb * boxes.shape[0])
+    steps = np.arange(block)
+
+    def keep(lb: np.ndarray, run: np.ndarray) -> np.ndarray:
+        b = best[run]
+        return np.where(b > 0, lb < b, lb <= 0.0)
+
+    def leading(values: np.ndarray, run: np.ndarray, count: int) -> np.ndarray:
+        """Positions of each run's ``count`` smallest values (ordered by run, then value)."""
+        order = np.lexsort((values, run))
+        ranked = run[order]
+        rank = np.arange(order.size) - np.searchsorted(ranked, ranked, side="left")
+        return order[rank < count]
+
+    def exact(t: np.ndarray, body: np.ndarray, k: np.ndarray, run: np.ndarray) -> None:
+        rows, inv = np.unique(t, return_inverse=True)
+        corners = geometry.body_rectangles(X[rows], lengths, A_all, np.full(nb, B))
+        np.minimum.at(best, run, _exact(corners[inv.ravel(), body], k, ell, seg))
+
+    def visit(items: np.ndarray) -> None:
+        bi, body, k = np.unravel_index(items, shape)
+        run = block_run[bi]
+        t = bi[:, None] * block + steps[None, :]
+        valid = t - start[run][:, None] < T[run][:, None]
+        t = t[valid]
+        body_b = np.broadcast_to(body[:, None], valid.shape)[valid]
+        k_b = np.broadcast_to(k[:, None], valid.shape)[valid]
+        run_b = np.broadcast_to(run[:, None], valid.shape)[valid]
+        lb = _separating_lower_bound(cxs[t, body_b], cys[t, body_b], coss[t, body_b], sins[t, body_b],
+                                     A_all[body_b], B, k_b, ell, seg)
+        sel = np.nonzero(keep(lb, run_b))[0]
+        if sel.size == 0:
+            return
+        head = sel[leading(lb[sel], run_b[sel], first)]
+        exact(t[head], body_b[head], k_b[head], run_b[head])
+        tail = np.setdiff1d(sel, head)
+        tail = tail[keep(lb[tail], run_b[tail])]
+        if tail.size:
+            exact(t[tail], body_b[tail], k_b[tail], run_b[tail])
+
+    # each run's items are contiguous (its blocks are): its `batch` smallest by a partition of its own
+    bounds = np.concatenate([[0], np.cumsum(nblk)]) * nb * boxes.shape[0]
+    head_items = np.concatenate([a + (np.argpartition(flat_lb[a:b], batch - 1)[:batch] if b - a > batch
+                                      else np.arange(b - a)) for a, b in zip(bounds[:-1], bounds[1:])])
+    head_items = head_items[keep(flat_lb[head_items], item_run[head_items])]
+    if head_items.size:
+        visit(head_items)  # each run's closest blocks first: a good bound to prune the rest with
+        mask = keep(flat_lb, item_run)
+        mask[head_items] = False
+        rest = np.nonzero(mask)[0]
+        if rest.size:
+            visit(rest)
+    for r, k in enumerate(ok):
+        out[k] = float(best[r])
+    return [float(v) for v in out]  # type: ignore[arg-type]

@@ -82,12 +82,14 @@ def _mean_clearance(scenario: Scenario, traj: Trajectory, robot: geometry.RobotG
 BATCH_PAIRS = 1_000_000  # (record, body, obstacle) pairs per chunk of ``mean_clearances``' one evaluation
 
 
-def mean_clearances(runs: Sequence[tuple[Scenario, Trajectory]]) -> list[float | None]:
-    """The ``clearance_mean`` of many runs (None for moving obstacles or several trains), those of
-    one geometry (robot, obstacles, walls) in one pruned evaluation of all their samples: each
-    value equals its run's own (the per-record clearance does not depend on which records share
-    the evaluation), for a fraction of the calls.  Lockstep batches use it for their runs."""
-    out: list[float | None] = [None] * len(runs)
+def batch_clearances(runs: Sequence[tuple[Scenario, Trajectory]]) -> list[tuple[float, float] | None]:
+    """(``clearance_min``, ``clearance_mean``) of many runs (None for moving obstacles or several
+    trains), those of one geometry (robot, obstacles, walls) evaluated together: the smallest
+    clearances pruned together (``clearance.min_trajectory_clearances``), the mean clearances' samples
+    in one pruned evaluation.  Each value equals its run's own (the per-record clearance does not
+    depend on which records share the evaluation), for a fraction of the calls.  Lockstep batches
+    use it for their runs."""
+    out: list[tuple[float, float] | None] = [None] * len(runs)
     groups: dict[tuple, list[int]] = {}
     for k, (sc, traj) in enumerate(runs):
         if sc.is_moving or len(sc.trains) != 1 or not np.all(np.isfinite(traj.x)):
@@ -98,24 +100,26 @@ def mean_clearances(runs: Sequence[tuple[Scenario, Trajectory]]) -> list[float |
         groups.setdefault(key, []).append(k)
     for members in groups.values():
         sc = runs[members[0]][0]
-        samples = [_samples(runs[k][1]) for k in members]
-        X = np.concatenate([runs[k][1].x[rows] for k, (rows, _) in zip(members, samples)])
         robot = _robot(sc)
         ell, seg = sc.ellipse_array(), sc.line_array()
+        smallest = clearance.min_trajectory_clearances([runs[k][1].x for k in members], robot, ell, seg,
+                                                       *sc.workspace)
+        samples = [_samples(runs[k][1]) for k in members]
+        X = np.concatenate([runs[k][1].x[rows] for k, (rows, _) in zip(members, samples)])
         pairs = robot.lengths.shape[0] * max(1, ell.reshape(-1, 4).shape[0] + seg.reshape(-1, 4).shape[0])
         per = clearance.trajectory_clearance(X, robot, ell, seg, *sc.workspace,
                                              chunk=max(64, BATCH_PAIRS // pairs), narrow=False).per_record
         ends = np.cumsum([0] + [len(rows) for rows, _ in samples])
-        for k, (_, weight), a, b in zip(members, samples, ends[:-1], ends[1:]):
-            out[k] = float(np.dot(per[a:b], weight) / weight.sum())
+        for k, low, (_, weight), a, b in zip(members, smallest, samples, ends[:-1], ends[1:]):
+            out[k] = (float(low), float(np.dot(per[a:b], weight) / weight.sum()))
     return out
 
 
 def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, simulation_time: float,
-                clearance_mean: float | None = None) -> dict:
+                clearances: tuple[float, float] | None = None) -> dict:
     """METRIC_KEYS of one run (lengths in scenario units, curvature in 1/unit, times in s).
     Clearances are None for moving obstacles (their positions are not in the static arrays).
-    ``clearance_mean``: this run's, computed already (``mean_clearances``)."""
+    ``clearances``: this run's (smallest, mean), computed already (``batch_clearances``)."""
     x = traj.x
     n = scenario.robot.trailers
     success = traj.outcome == "converged"
@@ -124,11 +128,13 @@ def run_metrics(scenario: Scenario, traj: Trajectory, *, planning_time: float, s
     kmax, kmean = path_curvature(xy, CURVATURE_SPACING * scenario.robot.tractor_length)
     if scenario.is_moving:
         cmin = cmean = None
+    elif clearances is not None:
+        cmin, cmean = clearances
     else:
         robot = _robot(scenario)
         cmin = float(clearance.min_trajectory_clearance(x, robot, scenario.ellipse_array(), scenario.line_array(),
                                                        *scenario.workspace))
-        cmean = _mean_clearance(scenario, traj, robot) if clearance_mean is None else clearance_mean
+        cmean = _mean_clearance(scenario, traj, robot)
     thetas = x[:, 2: 3 + n]
     hitch = float(np.degrees(np.max(np.abs(np.diff(thetas, axis=1))))) if n > 0 else None
     return {"success": success, "time_to_target": float(traj.t_end) if success else None, "path_length": length,

@@ -168,10 +168,10 @@ def run(scenario: Any, *, options: IntegrationOptions | None = None,
                              motion=scenario.motion_vector() if scenario.variant.timed else None,
                              train_names=train_names(scenario))
     compile_time = compile_seconds_unreported(module)
-    known = prepared.mean_clearance_of(traj, scenario.params()) if prepared is not None else None
+    known = prepared.known_clearances(traj, scenario.params()) if prepared is not None else None
     return RunResult(scenario, traj, summarize(scenario, traj, report, compile_time=compile_time,
                                                total_time=time.perf_counter() - started, module=module,
-                                               clearance_mean=known))
+                                               clearances=known))
 
 
 def leg_rises(traj: Trajectory) -> np.ndarray:
@@ -203,8 +203,8 @@ def train_outcomes(scenario: Any, traj: Trajectory) -> tuple[TrainOutcome, ...]:
 
 def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, compile_time: float | None = None,
               total_time: float | None = None, module: ModuleType | None = None,
-              clearance_mean: float | None = None) -> Summary:
-    """The run's Summary; ``clearance_mean``: its planner metric, computed already (a lockstep batch's)."""
+              clearances: tuple[float, float] | None = None) -> Summary:
+    """The run's Summary; ``clearances``: its (smallest, mean) clearance, computed already (a lockstep batch's)."""
     motion = None
     if traj.variant.timed:
         mc = scenario.motion_control
@@ -213,7 +213,7 @@ def summarize(scenario: Any, traj: Trajectory, escape: dict | None = None, *, co
     extra = {}
     if not traj.variant.several:  # the numbers planners are compared on (docs/maps.md)
         extra = metrics.run_metrics(scenario, traj, planning_time=(escape or {}).get("planning_time", 0.0),
-                                    simulation_time=traj.wall_time, clearance_mean=clearance_mean)
+                                    simulation_time=traj.wall_time, clearances=clearances)
     return Summary(
         scenario=scenario.name, source=scenario.source, variant=traj.variant, outcome=traj.outcome,
         failure=traj.failure, time=traj.t_end, trains=train_outcomes(scenario, traj),

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ntrailer_sym import batch, kernels, scenario, sweep
+from ntrailer_sym import batch, geometry, kernels, metrics, scenario, sweep
 from ntrailer_sym.escape.drive import with_target
 from ntrailer_sym.integrate import IntegrationOptions, integrate
 from ntrailer_sym.variant import Variant
@@ -79,6 +79,25 @@ def test_batched_runs_equal_one_at_a_time_runs(coordinates, monkeypatch):
     assert singles[-1].outcome == "left-domain" and singles[-1].t_end == 0.0
     for one, lock in zip(singles, lockstep):
         assert_same(one, lock)
+
+
+def test_batch_clearances_are_each_run_s_own():
+    """A batch's planner clearances (smallest, mean), its runs of one geometry evaluated together
+    and the trap scene (another ellipse) apart, equal each run's own summary metrics bit for bit,
+    and the smallest equals geometry's full table (independent of the pruning)."""
+    module = kernels.load(Variant.single(4, 8, 4))
+    scenes = mixed_scenes()
+    options = replace(scenes[0].integration, t_final=40.0, record_every=7)
+    runs = [batch.BatchRun(sc.initial_state(), sc.params(), tuple(sc.target), sc.target_radius) for sc in scenes]
+    trajectories = batch.integrate_batch(module, runs, options)
+    together = metrics.batch_clearances(list(zip(scenes, trajectories)))
+    for sc, traj, found in zip(scenes, trajectories, together):
+        alone = metrics.run_metrics(sc, traj, planning_time=0.0, simulation_time=0.0)
+        assert found == (alone["clearance_min"], alone["clearance_mean"])
+        rb = sc.robot
+        robot = geometry.RobotGeometry.of(rb.lengths, rb.half_lengths, rb.half_width)
+        full = geometry.trajectory_clearance(traj.x, robot, sc.ellipse_array(), sc.line_array(), *sc.workspace)
+        assert found[0] == pytest.approx(full.minimum, abs=1e-9)
 
 
 def test_arrive_without_stopping_and_step_limit_per_lane():

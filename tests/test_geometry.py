@@ -576,3 +576,27 @@ def test_corner_barriers_use_the_four_vertices(mods, robot) -> None:
         assert np.unique(np.round(rects[i], 9), axis=0).shape[0] == 4  # 4 distinct vertices
         # and each U_ij is 0.5 (eta1^2 - cx^2) for a vertex: min over the four equals the workspace clearance form
         assert U.min() == pytest.approx(0.5 * (eta1**2 - (rects[i][:, 0] ** 2).max()), rel=1e-12, abs=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 40))
+def test_point_ellipse_distance_of_a_point_does_not_depend_on_the_others(seed, count) -> None:
+    """Each point's root is solved on its own (its ellipse's bounds, frozen once converged): the
+    same distance bit for bit alone or among other points and ellipses, as the clearance of a
+    batch's runs evaluated together needs; and a true distance (no boundary point nearer)."""
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-40, 40, (count, 2))
+    centre = rng.uniform(-10, 10, (count, 2))
+    axes = rng.uniform(0.2, 8, (count, 2))
+    together = geometry.point_ellipse_distance_many(p, centre, axes)
+    alone = np.array([geometry.point_ellipse_distance_many(p[k], centre[k], axes[k]) for k in range(count)])
+    np.testing.assert_array_equal(together, alone)
+    phi = np.linspace(0.0, 2 * np.pi, 2000)
+    for k in range(count):
+        boundary = centre[k] + axes[k] * np.column_stack([np.cos(phi), np.sin(phi)])
+        sampled = np.min(np.hypot(*(boundary - p[k]).T))
+        outside = np.sum(((p[k] - centre[k]) / axes[k]) ** 2) > 1.0
+        if outside:
+            assert together[k] <= sampled + 1e-9 and together[k] >= sampled - 0.05 * axes[k].max()
+        else:
+            assert together[k] == 0.0
