@@ -265,10 +265,11 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
         f"{sw['runs'] / integ['lock']:.2f} | | {integ['one'] / integ['lock']:.2f}x | |", "",
         f"Rows identical in outcome, steps, time to converge, final distance and smallest barrier: "
         f"{'yes' if sw['identical'] else '**no**'}. CPU time includes everything a sweep row costs (parsing, "
-        "start check, route planning and the escape strategy's bookkeeping, the summary's planner metrics "
-        "(the mean clearance over its samples), the true-clearance post-check, the CSV), not only the "
-        "integration; only the integration is batched, so that rest bounds the sweep's ratio (the last two "
-        "rows: the same 64 direct runs alone).", "",
+        "start check, route planning and the escape strategy's bookkeeping, the summary's planner metrics, "
+        "the true clearance, the CSV), not only the integration. Batched: the integration and the planner "
+        "clearances (the smallest and the mean of each run, a batch's runs evaluated together; the row's "
+        "true clearance is that smallest one, on both paths); the rest goes row by row on both paths. "
+        "The last two rows: the same 64 direct runs alone.", "",
     ])
 
 
