@@ -278,6 +278,9 @@ def min_trajectory_clearance(X: ArrayLike, robot: geometry.RobotGeometry, ellips
     return best
 
 
+BATCH_ITEMS = 4_000_000  # (block, body, obstacle) bounds held at once by min_trajectory_clearances
+
+
 def min_trajectory_clearances(Xs: list[np.ndarray], robot: geometry.RobotGeometry, ellipses: ArrayLike,
                               lines: ArrayLike, eta1: float, eta2: float, *, block: int = 8, batch: int = 16,
                               first: int = 16) -> list[float]:
@@ -289,14 +292,36 @@ def min_trajectory_clearances(Xs: list[np.ndarray], robot: geometry.RobotGeometr
     ell = np.asarray(ellipses, dtype=float).reshape(-1, 4)
     seg = np.asarray(lines, dtype=float).reshape(-1, 4)
     Xs = [np.atleast_2d(np.asarray(X, dtype=float)) for X in Xs]
-    out: list[float | None] = [None] * len(Xs)
+    out: list[float] = [0.0] * len(Xs)
     ok = [k for k, X in enumerate(Xs) if X.shape[0] > 0 and np.all(np.isfinite(X))]
-    if len(ok) < 2 or ell.shape[0] + seg.shape[0] == 0 or not np.all(robot.half_width == robot.half_width[0]):
+    if ell.shape[0] + seg.shape[0] == 0 or not np.all(robot.half_width == robot.half_width[0]):
         ok = []
-    for k in set(range(len(Xs))) - set(ok):
+    # groups of runs whose block bounds (blocks x bodies x obstacles) stay within BATCH_ITEMS
+    per_run = robot.lengths.shape[0] * (ell.shape[0] + seg.shape[0])
+    groups: list[list[int]] = []
+    size = BATCH_ITEMS
+    for k in ok:
+        items = -(-Xs[k].shape[0] // block) * per_run
+        if size + items > BATCH_ITEMS:
+            groups.append([])
+            size = 0
+        groups[-1].append(k)
+        size += items
+    alone = [k for k in range(len(Xs)) if k not in set(ok)] + [g[0] for g in groups if len(g) == 1]
+    for k in alone:
         out[k] = min_trajectory_clearance(Xs[k], robot, ell, seg, eta1, eta2, block=block, batch=batch, first=first)
-    if not ok:
-        return [float(v) for v in out]  # type: ignore[arg-type]
+    for group in groups:
+        if len(group) > 1:
+            for k, value in zip(group, _pruned_together([Xs[k] for k in group], robot, ell, seg, eta1, eta2,
+                                                        block, batch, first)):
+                out[k] = value
+    return out
+
+
+def _pruned_together(Xs: list[np.ndarray], robot: geometry.RobotGeometry, ell: np.ndarray, seg: np.ndarray,
+                     eta1: float, eta2: float, block: int, batch: int, first: int) -> list[float]:
+    """``min_trajectory_clearances`` of finite, non-empty runs among at least one obstacle."""
+    ok = list(range(len(Xs)))
     lengths, A_all = robot.lengths, robot.half_length
     nb, B = lengths.shape[0], float(robot.half_width[0])
     T = np.array([Xs[k].shape[0] for k in ok])
@@ -379,6 +404,4 @@ def min_trajectory_clearances(Xs: list[np.ndarray], robot: geometry.RobotGeometr
         rest = np.nonzero(mask)[0]
         if rest.size:
             visit(rest)
-    for r, k in enumerate(ok):
-        out[k] = float(best[r])
-    return [float(v) for v in out]  # type: ignore[arg-type]
+    return [float(v) for v in best]

@@ -90,3 +90,15 @@ def test_per_record_clearance_does_not_depend_on_the_records_evaluated_with_it(n
                             for part in (X[:40], X[40:])])
     together = clearance.trajectory_clearance(X, robot, ell, seg, 40.0, 40.0, chunk=chunk, narrow=chunk % 2 == 0)
     np.testing.assert_array_equal(together.per_record, alone)
+
+
+def test_runs_beyond_the_batch_bound_are_pruned_in_groups(monkeypatch):
+    """A bound on the bounds held at once splits the runs into groups (a run alone past it): the
+    same numbers as each run alone, whatever the grouping."""
+    rng = np.random.default_rng(7)
+    robot, ell, seg = _scene(rng, 2, 4, 6)
+    Xs = [_path(rng, 2, T) for T in (80, 3, 200, 41, 17, 120)]
+    alone = [clearance.min_trajectory_clearance(X, robot, ell, seg, 40.0, 40.0) for X in Xs]
+    for bound in (1, 10 * 3 * 10, 10**9):
+        monkeypatch.setattr(clearance, "BATCH_ITEMS", bound)
+        assert clearance.min_trajectory_clearances(Xs, robot, ell, seg, 40.0, 40.0) == alone
