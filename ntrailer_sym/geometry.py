@@ -217,7 +217,8 @@ def point_ellipse_distance_many(p: ArrayLike, centre: ArrayLike, semi_axes: Arra
         r = ea * ya / (ta[:, None] + e2a)
         f = np.sum(r * r, axis=-1) - 1.0
         df = -2.0 * np.sum(r * r / (ta[:, None] + e2a), axis=-1)
-        step = np.where(f > 0.0, -f / np.where(df < 0.0, df, -1.0), 0.0)
+        with np.errstate(over="ignore"):  # overflows only where f <= 0 (y ~ 0): np.where drops those
+            step = np.where(f > 0.0, -f / np.where(df < 0.0, df, -1.0), 0.0)
         ta = ta + step
         ts[todo] = ta
         todo = todo[~(step <= 1e-16 * (ta + tops[todo]))]
