@@ -23,6 +23,7 @@ from ..layout import Shape
 from .barriers import TermKernel, written_in
 from .printer import JIT, Block
 from .state import state_unpack
+from .train import angle_differences
 
 BATCH_LANES = 8  # runs per batch: a multiple of the vector width times LLVM's interleave (4 x 2)
 _ROW = re.compile(r"(?<![\w.])(x|p|work|grad|dx)\[(\d+)\]")
@@ -96,18 +97,22 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
     acc_out = [f"{_row(rows, name)} = {name}" for name in ("P", "minb", "argmin", "gX", "gY", "gT")]
 
     def accumulate(k: int, idx: str, weight: str) -> list[str]:
-        # the one-run "if v < minb or v != v" as selects (no branch in the lane loop)
+        # the one-run "if v < minb or v != v" as selects (no branch in the lane loop), barrier k's
+        # terms; ``shares`` adds them up per 4 barriers as the one-run passes do
+        j = k % 4
         return [f"bi = float({idx})",
                 f"hit = (v{k} < minb) | (v{k} != v{k})",
                 f"minb = v{k} if hit else minb",
                 "argmin = bi if hit else argmin",
-                f"wgt = {weight}",
-                f"inv = 1.0 / v{k}",
-                "P += wgt * inv",
-                "kk = wgt * inv * inv",
-                f"gX -= kk * dx{k}",
-                f"gY -= kk * dy{k}",
-                f"gT -= kk * dt{k}"]
+                f"inv{j} = 1.0 / v{k}",
+                f"cw{j} = {weight} * inv{j}",
+                f"kk{j} = cw{j} * inv{j}"]
+
+    def shares(a: int) -> list[str]:
+        """P and the pose gradient after barriers a..a+3 (``train.emit_evaluate``'s order)."""
+        return ["P += (cw0 + cw1) + (cw2 + cw3)"] + [
+            f"{g} -= (kk0 * {f}{a} + kk1 * {f}{a + 1}) + (kk2 * {f}{a + 2} + kk3 * {f}{a + 3})"
+            for g, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"))]
 
     def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
                       weights: tuple[str, str], crossing: bool) -> list[str]:
@@ -133,7 +138,7 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
             offset = f"{first} + " if first else ""
             weight = f"pb[({offs[wname]} + (i * 2 + {j}) * {count} + {var}) * {L} + b]"
             lines += [inner + line for line in accumulate(k, f"base + {offset}4 * {var} + {k}", weight)]
-        lines += [inner + line for line in acc_out]
+        lines += [inner + line for line in shares(0) + acc_out]
         return lines
 
     out += obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse", 0, ("xi", "xi_star"), False)
@@ -149,6 +154,8 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
         wname = "chi_star" if star else "chi"
         out += [inner + line for line in accumulate(k, f"base + {4 * q + 4 * m + k}",
                                                     f"pb[({offs[wname]} + i * 4 + {corner}) * {L} + b]")]
+        if k % 4 == 3:
+            out += [inner + line for line in shares(k - 3)]
     out += [inner + line for line in acc_out]
     out += [f"            wb[({3 * nb} + i) * {L} + b] = {_row(rows, 'gX')}",
             f"            wb[({4 * nb} + i) * {L} + b] = {_row(rows, 'gY')}",
@@ -165,7 +172,8 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
             if line != "if store:" and not (k and s_lines[k - 1] == "if store:")]
     out += [pad + lanes(line) for line in kept]
     out += [pad + lanes(line) for line in coord_blocks["assemble"].lines]
-    out += [pad + lanes(line) for line in coord_blocks["kinematics"].lines]
+    trig = lambda f, i: f"wb[{(rows[f] + i) * BATCH_LANES} + b]"  # noqa: E731
+    out += [pad + lanes(angle_differences(line, trig)) for line in coord_blocks["kinematics"].lines]
     if accurate:
         out += [f"{pad}db[{(nx - 2) * L} + b] = sigma1 / dv_du", f"{pad}db[{(nx - 1) * L} + b] = sigma2 / dw_dr"]
     else:

@@ -5,6 +5,7 @@ calls (``_evaluate_t{a}``, ``_chain_t{a}``, ``_kin_t{a}``)."""
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 from .. import layout
 from ..layout import Shape
@@ -12,12 +13,24 @@ from .barriers import TermKernel, written_in
 from .printer import JIT, Block
 from .state import state_names, state_unpack
 
-# Per barrier of an obstacle pass, the rows its branch-free loop writes for the ordered pass:
-# the value, its reciprocal, d/dX, d/dY, d/dTH (and dB/dt where obstacles move).
-_FIELDS = ("v", "inv", "dx", "dy", "dt")
-_TIMED_FIELDS = (*_FIELDS, "dw")
+# Per obstacle of an obstacle pass, the rows its branch-free loop writes for the ordered pass: each
+# barrier's value, the smallest of the four (NaN first), the obstacle's share of P and of the pose
+# gradient (and of dP/dt where obstacles move); the segments also keep each barrier's derivatives and
+# the may-meet flag, for the exact crossing test, which overrides a value and then recomputes that
+# obstacle's shares from these rows.
+_SUMS = ("m", "P", "gX", "gY", "gT")
 SPEEDS = 8  # room for what the accurate coordinates' "speeds" block assigns (v, omega, dv/du, ...)
 LANES = 4  # the obstacle loops run over a multiple of this many (AVX2: 4 doubles), no scalar remainder
+
+
+def pass_rows(crossing: bool, timed: bool) -> tuple[str, ...]:
+    """The names of the rows one obstacle kind's branch-free loop writes per body (see above)."""
+    derivs = ("dx", "dy", "dt", "dw") if timed else ("dx", "dy", "dt")
+    rows = [f"v{k}" for k in range(4)]
+    if crossing:
+        rows += [f"{f}{k}" for k in range(4) for f in derivs] + ["flag"]
+    rows += [*_SUMS, *(("Pt",) if timed else ())]
+    return tuple(rows)
 
 
 def padded(count: int) -> int:
@@ -31,8 +44,9 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     obstacles) every obstacle's displacement and velocity, the cos and sin of every body's angle,
     the values of the "speeds" block (accurate coordinates; _rhs reads them), the obstacles'
     coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
-    of the last obstacle, then the scratch of the obstacle passes (per body, its barrier rows, 4 per
-    obstacle, and the segments' may-meet flags); ``size`` in all."""
+    of the last obstacle, the barriers' weights as p holds them (xi, xi*, varsigma, varsigma*),
+    each (body, side) row padded with zeros, then the scratch of the obstacle passes (per body and
+    obstacle kind, the rows ``pass_rows`` names, each ``padded`` long); ``size`` in all."""
     nb, q, m = shape.bodies, shape.q, shape.m
     qp, mp = padded(q), padded(m)
     coords = 6 if timed else 4
@@ -41,11 +55,14 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     speeds = trig + 2 * nb
     ellipses = speeds + SPEEDS
     lines = ellipses + coords * qp
-    scratch = lines + coords * mp
-    rows = 4 * len(_TIMED_FIELDS if timed else _FIELDS)
-    per_body = rows * qp + (rows + 1) * mp
+    weights = lines + coords * mp
+    scratch = weights + 4 * nb * (qp + mp)
+    line_rows = len(pass_rows(False, timed)) * qp
+    per_body = line_rows + len(pass_rows(True, timed)) * mp
     return {"motion": motion, "cos": trig, "sin": trig + nb, "speeds": speeds, "ellipses": ellipses, "lines": lines,
-            "scratch": scratch, "line_rows": rows * qp, "per_body": per_body, "size": scratch + nb * per_body}
+            "xi": weights, "xi_star": weights + 2 * nb * qp, "varsigma": weights + 4 * nb * qp,
+            "varsigma_star": weights + 4 * nb * qp + 2 * nb * mp, "scratch": scratch, "line_rows": line_rows,
+            "per_body": per_body, "size": scratch + nb * per_body}
 
 
 def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
@@ -63,7 +80,6 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
     bpb = layout.barriers_per_body(shape)
     where = evaluate_work(shape, timed)
     motion, scratch = where["motion"], where["scratch"]
-    fields = _TIMED_FIELDS if timed else _FIELDS
     ind = "    "
     if timed:
         out = ["", "", JIT,
@@ -102,29 +118,34 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         f"        base = {2 + n} + i * {bpb}",
     ]
 
-    def smallest(indices: list[str], pad: str) -> list[str]:
-        """The smallest barrier (NaN first) and bar_out over barriers v0, v1, ... with these indices, as
-        one barrier at a time would take them; the test is a branch rarely taken, so the loop carries
-        no chain through minb."""
+    def smallest(indices: list[str], pad: str, bars: bool = True) -> list[str]:
+        """The smallest barrier (NaN first) and (``bars``) bar_out over barriers v0, v1, ... with these
+        indices, as one barrier at a time would take them; the test is a branch rarely taken, so the
+        loop carries no chain through minb."""
         ks = range(len(indices))
         lines = [f"{pad}if {' | '.join(f'(v{k} < minb) | (v{k} != v{k})' for k in ks)}:"]
         for k, idx in zip(ks, indices):
             lines += [f"{pad}    if v{k} < minb or v{k} != v{k}:", f"{pad}        minb = v{k}",
                       f"{pad}        argmin = {idx}"]
-        lines += [f"{pad}if store:"] + [f"{pad}    bar_out[{idx}] = v{k}" for k, idx in zip(ks, indices)]
+        if bars:
+            lines += [f"{pad}if store:"] + [f"{pad}    bar_out[{idx}] = v{k}" for k, idx in zip(ks, indices)]
         return lines
 
-    def accumulate(k: int, pad: str, moves: bool = False, src=None) -> list[str]:  # noqa: ANN001
-        """P and the pose gradient (and dP/dt) after barrier k; ``src(f)``: where its d/dX etc. are read."""
-        d = src or (lambda f: f"{f}{k}")
-        return [f"{pad}P += wgt * inv",
-                f"{pad}kk = wgt * inv * inv",
-                f"{pad}gX -= kk * {d('dx')}",
-                f"{pad}gY -= kk * {d('dy')}",
-                f"{pad}gT -= kk * {d('dt')}"] + ([f"{pad}Pt -= kk * {d('dw')}"] if moves else [])
+    def accumulate(group: range, weight, pad: str) -> list[str]:  # noqa: ANN001
+        """P and the body's pose gradient after the 4 wall barriers k in ``group`` (weights ``weight(k)``):
+        their shares summed pairwise apart, then one addition to each running sum."""
+        a, b, c, e = group
+        lines = []
+        for k in group:
+            j = k % 4
+            lines += [f"{pad}inv{j} = 1.0 / v{k}", f"{pad}cw{j} = {weight(k)} * inv{j}", f"{pad}kk{j} = cw{j} * inv{j}"]
+        lines.append(f"{pad}P += (cw0 + cw1) + (cw2 + cw3)")
+        for total, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt")):
+            lines.append(f"{pad}{total} -= (kk0 * {f}{a} + kk1 * {f}{b}) + (kk2 * {f}{c} + kk3 * {f}{e})")
+        return lines
 
-    def unpack(kernel: str, count: int, call_args: str, pad: str, moves: bool = False) -> list[str]:
-        names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" + (f", dw{k}" if moves else "") for k in range(count))
+    def unpack(kernel: str, count: int, call_args: str, pad: str) -> list[str]:
+        names = ", ".join(f"v{k}, dx{k}, dy{k}, dt{k}" for k in range(count))
         return [f"{pad}({names}) = {kernel}({call_args})"]
 
     def copies(var: str, count: int, field: str, names: tuple[str, ...], first_obstacle: int) -> list[str]:
@@ -146,46 +167,100 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
                       for c in range(2)]
         return lines
 
+    def nanmin(a: str, b: str) -> str:
+        """The smaller of a and b, NaN if either is (one select, no branch)."""
+        return f"{a} if ({a} < {b}) | ({a} != {a}) else {b}"
+
+    def shares(pad: str, wt, d, live: str | None) -> list[str]:  # noqa: ANN001
+        """One obstacle's shares of P, of the pose gradient (and of dP/dt) and its smallest barrier (NaN
+        first) from its values v0..v3, weights ``wt(k)`` and derivatives ``d(f, k)``, into the rows
+        ``d(f)``; ``live``: the lane is an obstacle (padded lanes: shares 0, smallest barrier inf)."""
+        lines = []
+        for k in range(4):
+            lines += [f"{pad}inv{k} = 1.0 / v{k}", f"{pad}cw{k} = {wt(k)} * inv{k}", f"{pad}kk{k} = cw{k} * inv{k}"]
+        lines += [f"{pad}mn01 = {nanmin('v0', 'v1')}", f"{pad}mn23 = {nanmin('v2', 'v3')}"]
+        sums = {"m": nanmin("mn01", "mn23"), "P": "(cw0 + cw1) + (cw2 + cw3)"}
+        for name, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"), *((("Pt", "dw"),) if timed else ())):
+            sums[name] = f"(kk0 * {d(f, 0)} + kk1 * {d(f, 1)}) + (kk2 * {d(f, 2)} + kk3 * {d(f, 3)})"
+        for name, value in sums.items():
+            empty = "np.inf" if name == "m" else "0.0"
+            lines.append(f"{pad}{d(name)} = {value}" if live is None else
+                         f"{pad}{d(name)} = ({value}) if {live} else {empty}")
+        return lines
+
+    def weight_copies(count: int, names: tuple[str, str]) -> list[str]:
+        """The weights of one obstacle kind from p into work (each (body, side) row padded with 0): the
+        branch-free loops then read work only, and LLVM vectorises them without a runtime alias check."""
+        if not count:
+            return []
+        trip, lines = padded(count), []
+        for name in names:
+            if trip == count:
+                lines += [f"    for j in range({2 * nb * count}):",
+                          f"        work[{where[name]} + j] = p[{offs[name]} + j]"]
+                continue
+            lines += [f"    for j in range({2 * nb}):", f"        for l in range({count}):",
+                      f"            work[{where[name]} + j * {trip} + l] = p[{offs[name]} + j * {count} + l]",
+                      f"        for l in range({count}, {trip}):",
+                      f"            work[{where[name]} + j * {trip} + l] = 0.0"]
+        return lines
+
     def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
                       weights: tuple[str, str]) -> tuple[list[str], list[str]]:
-        """Both passes over one obstacle kind, its 4 barriers (sides j = 1, 2 short, then long) per obstacle:
-        the branch-free one and the ordered one, each inside a loop over the bodies."""
+        """Both passes over one obstacle kind, its 4 barriers (sides j = 1, 2 short, then long) per obstacle,
+        each inside a loop over the bodies: the branch-free one (kernel, each obstacle's shares of the
+        sums and smallest barrier into ``pass_rows``) and the ordered one: the exact crossing test where
+        the bounding boxes may meet, then per obstacle in order the smallest barrier (its four values
+        looked at only where it beats the smallest so far) and the shares added to the body's sums."""
         if not count:
             return [], []
         pad = " " * 12
         crossing = bool(kernels[kernel].post)
         trip = padded(count)
         at = scratch + (where["line_rows"] if crossing else 0)
+        fields = pass_rows(crossing, timed)
 
-        def row(k: int, f: str) -> str:
-            return f"work[{at + (k * len(fields) + fields.index(f)) * trip} + i * {where['per_body']} + {var}]"
+        def row(f: str) -> str:
+            return f"work[{at + fields.index(f) * trip} + i * {where['per_body']} + {var}]"
 
-        flag = f"work[{at + 4 * len(fields) * trip} + i * {where['per_body']} + {var}]"
+        def wt(k: int) -> str:
+            name, j = (weights[0], k) if k < 2 else (weights[1], k - 2)
+            return f"work[{where[name]} + (i * 2 + {j}) * {trip} + {var}]"
+
         coords = (*names, "u1", "u2") if timed else names
         load = [f"{nm} = work[{where[field] + c * trip} + {var}]" for c, nm in enumerate(coords)]
         args = f"X, Y, c, s, A, B, {', '.join(coords)}"
-        wts = [(weights[0], k) if k < 2 else (weights[1], k - 2) for k in range(4)]
-        weight = [f"p[{offs[w]} + (i * 2 + {j}) * {count} + {var}]" for w, j in wts]
-        lines = [f"        for {var} in range({trip}):  # branch-free, work only: vectorised over the obstacles"]
-        lines += [pad + line for line in load]
-        lines += written_in(kernels[kernel], args, pad)
+        vector = [f"        for {var} in range({trip}):  # branch-free, work only: vectorised over the obstacles"]
+        vector += [pad + line for line in load]
+        vector += written_in(kernels[kernel], args, pad)
+        derivs = ("dx", "dy", "dt", "dw") if timed else ("dx", "dy", "dt")
         if crossing:  # may a side meet the segment? decided exactly in the ordered pass
-            lines.append(f"{pad}{flag} = 1.0 if _may_meet(X, Y, c, s, A, B, {', '.join(names)}) else 0.0")
-        for k in range(4):
-            lines += [f"{pad}{row(k, f)} = {'1.0 / v' if f == 'inv' else f}{k}" for f in fields]
-        vector = lines
-        lines = [f"        for {var} in range({count}):  # in order: smallest barrier, bar_out, sums"]
-        lines += [f"{pad}v{k} = {row(k, 'v')}" for k in range(4)]
+            vector.append(f"{pad}{row('flag')} = 1.0 if _may_meet(X, Y, c, s, A, B, {', '.join(names)}) else 0.0")
+            vector += [f"{pad}{row(f'{f}{k}')} = {f}{k}" for k in range(4) for f in derivs]
+        vector += [f"{pad}{row(f'v{k}')} = v{k}" for k in range(4)]
+        live = f"{var} < {count}" if trip != count else None
+        vector += shares(pad, wt, lambda f, k=None: f"{f}{k}" if k is not None else row(f), live)
+        lines = []
         if crossing:
-            lines += [f"{pad}if {flag} > 0.0:"] + [pad + "    " + line for line in load[:4]]
+            lines += [f"        for {var} in range({count}):  # the exact crossing test, where the boxes may meet",
+                      f"{pad}if {row('flag')} > 0.0:"] + [pad + "    " + line for line in load[:4]]
+            lines.append(f"{pad}    hit = False")
             for k in range(4):
                 lines += [f"{pad}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, {', '.join(names)}):",
-                          f"{pad}        v{k} = 0.0", f"{pad}        {row(k, 'inv')} = 1.0 / v{k}"]
+                          f"{pad}        {row(f'v{k}')} = 0.0", f"{pad}        hit = True"]
+            lines.append(f"{pad}    if hit:  # this obstacle's shares again, with the value 0")
+            lines += [f"{pad}        v{k} = {row(f'v{k}')}" for k in range(4)]
+            lines += shares(pad + "        ", wt, lambda f, k=None: row(f"{f}{k}") if k is not None else row(f), None)
         offset = f"{first} + " if first else ""
-        lines += smallest([f"base + {offset}4 * {var} + {k}" for k in range(4)], pad)
-        for k in range(4):
-            lines += [f"{pad}wgt = {weight[k]}", f"{pad}inv = {row(k, 'inv')}"]
-            lines += accumulate(k, pad, timed, lambda f, k=k: row(k, f))
+        lines += [f"        for {var} in range({count}):  # in order: smallest barrier, sums",
+                  f"{pad}mv = {row('m')}",
+                  f"{pad}if (mv < minb) | (mv != mv):  # one of its barriers is the smallest so far (or NaN)"]
+        lines += [f"{pad}    v{k} = {row(f'v{k}')}" for k in range(4)]
+        lines += smallest([f"base + {offset}4 * {var} + {k}" for k in range(4)], pad + "    ", bars=False)
+        lines += [f"{pad}P += {row('P')}", f"{pad}gX -= {row('gX')}", f"{pad}gY -= {row('gY')}",
+                  f"{pad}gT -= {row('gT')}"] + ([f"{pad}Pt -= {row('Pt')}"] if timed else [])
+        lines += ["        if store:", f"            for {var} in range({count}):"]
+        lines += [f"{pad}    bar_out[base + {offset}4 * {var} + {k}] = {row(f'v{k}')}" for k in range(4)]
         return vector, lines
 
     ellipses = obstacle_loop("l", q, "ellipses", ("o1", "o2", "ea", "eb"), "_ellipse_t" if timed else "_ellipse", 0,
@@ -196,16 +271,20 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
     # the ordered passes body by body
     vector = ellipses[0] + lines[0]
     out[copy_at:copy_at] = (copies("l", q, "ellipses", ("o1", "o2", "ea", "eb"), 0)
-                            + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q) + (pose + vector if vector else []))
+                            + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q)
+                            + weight_copies(q, ("xi", "xi_star")) + weight_copies(m, ("varsigma", "varsigma_star"))
+                            + (pose + vector if vector else []))
     out += ellipses[1] + lines[1]
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
     out += unpack("_walls", 8, f"X, Y, c, s, A, B, {eta1}, {eta2}", "        ")
     out += smallest([f"base + {4 * q + 4 * m + k}" for k in range(8)], "        ")
-    for k in range(8):
+
+    def wall_weight(k: int) -> str:
         corner, star = divmod(k, 2)
-        wname = "chi_star" if star else "chi"
-        out += [f"        wgt = p[{offs[wname]} + i * 4 + {corner}]", f"        inv = 1.0 / v{k}"]
-        out += accumulate(k, "        ")
+        return f"p[{offs['chi_star' if star else 'chi']} + i * 4 + {corner}]"
+
+    for group in (range(4), range(4, 8)):
+        out += accumulate(group, wall_weight, "        ")
     out += [f"        work[{3 * nb} + i] = gX",
             f"        work[{4 * nb} + i] = gY",
             f"        work[{5 * nb} + i] = gT",
@@ -285,9 +364,23 @@ def speed_names(coord_blocks: dict[str, Block]) -> list[str]:
     return names
 
 
+def angle_differences(line: str, trig: Callable[[str, int], str]) -> str:
+    """``line`` with cos and sin of every angle difference s_theta{a} - s_theta{b} written by the
+    difference identities from ``trig("cos" | "sin", i)`` (the text of cos / sin of s_theta{i}): no
+    calls, a rounding or two from the direct call. The one-run and the batched closed loops both
+    use it, so their results stay equal bit for bit."""
+    def difference(m: re.Match) -> str:
+        ca, sa, cb, sb = (trig(f, int(m.group(g))) for g in (2, 3) for f in ("cos", "sin"))
+        return f"({ca}*{cb} + {sa}*{sb})" if m.group(1) == "cos" else f"({sa}*{cb} - {ca}*{sb})"
+
+    return re.sub(r"\b(cos|sin)\(s_theta(\d+) - s_theta(\d+)\)", difference, line)
+
+
 def _stored(line: str, where: dict[str, int], speeds: list[str]) -> str:
     """A line of _rhs with what _evaluate left in work read from there: the cos and sin of the body
-    angles and the speeds (the same doubles, so the same results, without the calls)."""
+    angles (the same doubles, without the calls) and of the angle differences (``angle_differences``
+    from them), and the speeds."""
+    line = angle_differences(line, lambda f, i: f"work[{where[f] + i}]")
     line = re.sub(r"\b(cos|sin)\(s_theta(\d+)\)", lambda m: f"work[{where[m.group(1)] + int(m.group(2))}]", line)
     name, sep, _ = line.partition(" = ")
     if sep and name in speeds:
