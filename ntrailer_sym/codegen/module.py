@@ -114,8 +114,8 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         src += emit_term_kernel(kernel)
     for coords in coordinates:
         suffix = COORDINATE_SUFFIX[coords]
-        src += emit_evaluate(shape, blocks, per_coords[coords], offs, f"_evaluate{suffix}", by_name)
-        src += emit_rhs(shape, per_coords[coords], suffix)
+        evaluation = emit_evaluate(shape, blocks, per_coords[coords], offs, f"_evaluate{suffix}", by_name)
+        src += evaluation + emit_rhs(shape, per_coords[coords], suffix, evaluation=evaluation)
         src += public_api(variant, ", ".join(state_names(n, coords)), len(names), suffix, coords).splitlines()
     for coords in coordinates:
         src += rk_loop(variant, coords).splitlines()

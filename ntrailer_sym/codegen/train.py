@@ -15,9 +15,9 @@ from .state import state_names, state_unpack
 
 # Per obstacle of an obstacle pass, the rows its branch-free loop writes for the ordered pass: each
 # barrier's value, the smallest of the four (NaN first), the obstacle's share of P and of the pose
-# gradient (and of dP/dt where obstacles move); the segments also keep each barrier's derivatives and
-# the may-meet flag, for the exact crossing test, which overrides a value and then recomputes that
-# obstacle's shares from these rows.
+# gradient (and of dP/dt where obstacles move); the segments also keep the may-meet flag for the
+# exact crossing test, which sets a value to 0 and then that obstacle's shares again: P's from the
+# values (+inf), the gradient's NaN (L is +inf there; a state with a zero barrier is never accepted).
 _SUMS = ("m", "P", "gX", "gY", "gT")
 SPEEDS = 8  # room for what the accurate coordinates' "speeds" block assigns (v, omega, dv/du, ...)
 LANES = 4  # the obstacle loops run over a multiple of this many (AVX2: 4 doubles), no scalar remainder
@@ -25,10 +25,9 @@ LANES = 4  # the obstacle loops run over a multiple of this many (AVX2: 4 double
 
 def pass_rows(crossing: bool, timed: bool) -> tuple[str, ...]:
     """The names of the rows one obstacle kind's branch-free loop writes per body (see above)."""
-    derivs = ("dx", "dy", "dt", "dw") if timed else ("dx", "dy", "dt")
     rows = [f"v{k}" for k in range(4)]
     if crossing:
-        rows += [f"{f}{k}" for k in range(4) for f in derivs] + ["flag"]
+        rows.append("flag")
     rows += [*_SUMS, *(("Pt",) if timed else ())]
     return tuple(rows)
 
@@ -44,9 +43,10 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     obstacles) every obstacle's displacement and velocity, the cos and sin of every body's angle,
     the values of the "speeds" block (accurate coordinates; _rhs reads them), the obstacles'
     coordinates (and velocities) one row per coordinate, padded (``padded``) with copies
-    of the last obstacle, the barriers' weights as p holds them (xi, xi*, varsigma, varsigma*),
-    each (body, side) row padded with zeros, then the scratch of the obstacle passes (per body and
-    obstacle kind, the rows ``pass_rows`` names, each ``padded`` long); ``size`` in all."""
+    of the last obstacle, the obstacle barriers' weights as p holds them (xi, xi*, varsigma,
+    varsigma*, one block) and LANES zeros (a padded loop's last lanes read them), then the scratch
+    of the obstacle passes (per body and obstacle kind, the rows ``pass_rows`` names, each
+    ``padded`` long); ``size`` in all."""
     nb, q, m = shape.bodies, shape.q, shape.m
     qp, mp = padded(q), padded(m)
     coords = 6 if timed else 4
@@ -56,12 +56,12 @@ def evaluate_work(shape: Shape, timed: bool = False) -> dict[str, int]:
     ellipses = speeds + SPEEDS
     lines = ellipses + coords * qp
     weights = lines + coords * mp
-    scratch = weights + 4 * nb * (qp + mp)
+    scratch = weights + 4 * nb * (q + m) + LANES
     line_rows = len(pass_rows(False, timed)) * qp
     per_body = line_rows + len(pass_rows(True, timed)) * mp
     return {"motion": motion, "cos": trig, "sin": trig + nb, "speeds": speeds, "ellipses": ellipses, "lines": lines,
-            "xi": weights, "xi_star": weights + 2 * nb * qp, "varsigma": weights + 4 * nb * qp,
-            "varsigma_star": weights + 4 * nb * qp + 2 * nb * mp, "scratch": scratch, "line_rows": line_rows,
+            "xi": weights, "xi_star": weights + 2 * nb * q, "varsigma": weights + 4 * nb * q,
+            "varsigma_star": weights + 4 * nb * q + 2 * nb * m, "scratch": scratch, "line_rows": line_rows,
             "per_body": per_body, "size": scratch + nb * per_body}
 
 
@@ -171,39 +171,32 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         """The smaller of a and b, NaN if either is (one select, no branch)."""
         return f"{a} if ({a} < {b}) | ({a} != {a}) else {b}"
 
-    def shares(pad: str, wt, d, live: str | None) -> list[str]:  # noqa: ANN001
+    def shares(pad: str, wt, d) -> list[str]:  # noqa: ANN001
         """One obstacle's shares of P, of the pose gradient (and of dP/dt) and its smallest barrier (NaN
-        first) from its values v0..v3, weights ``wt(k)`` and derivatives ``d(f, k)``, into the rows
-        ``d(f)``; ``live``: the lane is an obstacle (padded lanes: shares 0, smallest barrier inf)."""
+        first) from its values v0..v3, weights ``wt(k)`` and derivatives ``d(f, k)`` (None: the
+        gradient's shares are NaN), into the rows ``d(f)`` (a padded loop's last lanes write rows
+        the ordered loop never reads)."""
         lines = []
         for k in range(4):
-            lines += [f"{pad}inv{k} = 1.0 / v{k}", f"{pad}cw{k} = {wt(k)} * inv{k}", f"{pad}kk{k} = cw{k} * inv{k}"]
+            lines += [f"{pad}inv{k} = 1.0 / v{k}", f"{pad}cw{k} = {wt(k)} * inv{k}"]
+            lines += [f"{pad}kk{k} = cw{k} * inv{k}"] if d("dx", 0) is not None else []
         lines += [f"{pad}mn01 = {nanmin('v0', 'v1')}", f"{pad}mn23 = {nanmin('v2', 'v3')}"]
         sums = {"m": nanmin("mn01", "mn23"), "P": "(cw0 + cw1) + (cw2 + cw3)"}
         for name, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"), *((("Pt", "dw"),) if timed else ())):
-            sums[name] = f"(kk0 * {d(f, 0)} + kk1 * {d(f, 1)}) + (kk2 * {d(f, 2)} + kk3 * {d(f, 3)})"
-        for name, value in sums.items():
-            empty = "np.inf" if name == "m" else "0.0"
-            lines.append(f"{pad}{d(name)} = {value}" if live is None else
-                         f"{pad}{d(name)} = ({value}) if {live} else {empty}")
-        return lines
+            sums[name] = (f"(kk0 * {d(f, 0)} + kk1 * {d(f, 1)}) + (kk2 * {d(f, 2)} + kk3 * {d(f, 3)})"
+                          if d(f, 0) is not None else "np.nan")
+        return lines + [f"{pad}{d(name)} = {value}" for name, value in sums.items()]
 
-    def weight_copies(count: int, names: tuple[str, str]) -> list[str]:
-        """The weights of one obstacle kind from p into work (each (body, side) row padded with 0): the
-        branch-free loops then read work only, and LLVM vectorises them without a runtime alias check."""
-        if not count:
-            return []
-        trip, lines = padded(count), []
-        for name in names:
-            if trip == count:
-                lines += [f"    for j in range({2 * nb * count}):",
-                          f"        work[{where[name]} + j] = p[{offs[name]} + j]"]
-                continue
-            lines += [f"    for j in range({2 * nb}):", f"        for l in range({count}):",
-                      f"            work[{where[name]} + j * {trip} + l] = p[{offs[name]} + j * {count} + l]",
-                      f"        for l in range({count}, {trip}):",
-                      f"            work[{where[name]} + j * {trip} + l] = 0.0"]
-        return lines
+    def weight_copies() -> list[str]:
+        """The obstacle barriers' weights from p into work, one contiguous block (then LANES zeros): the
+        branch-free loops read work only, so LLVM vectorises them without a runtime alias check (and
+        one copy loop costs a quarter of four)."""
+        names = ("xi", "xi_star", "varsigma", "varsigma_star")
+        size = 4 * nb * (q + m)
+        assert all(offs[nm] - offs["xi"] == where[nm] - where["xi"] for nm in names), "weights not one block"
+        copy = [f"    for j in range({size}):", f"        work[{where['xi']} + j] = p[{offs['xi']} + j]"]
+        zeros = [f"    for j in range({LANES}):", f"        work[{where['xi'] + size} + j] = 0.0"]
+        return (copy if size else []) + zeros
 
     def obstacle_loop(var: str, count: int, field: str, names: tuple[str, ...], kernel: str, first: int,
                       weights: tuple[str, str]) -> tuple[list[str], list[str]]:
@@ -225,7 +218,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
 
         def wt(k: int) -> str:
             name, j = (weights[0], k) if k < 2 else (weights[1], k - 2)
-            return f"work[{where[name]} + (i * 2 + {j}) * {trip} + {var}]"
+            return f"work[{where[name]} + (i * 2 + {j}) * {count} + {var}]"
 
         coords = (*names, "u1", "u2") if timed else names
         load = [f"{nm} = work[{where[field] + c * trip} + {var}]" for c, nm in enumerate(coords)]
@@ -233,13 +226,10 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         vector = [f"        for {var} in range({trip}):  # branch-free, work only: vectorised over the obstacles"]
         vector += [pad + line for line in load]
         vector += written_in(kernels[kernel], args, pad)
-        derivs = ("dx", "dy", "dt", "dw") if timed else ("dx", "dy", "dt")
         if crossing:  # may a side meet the segment? decided exactly in the ordered pass
             vector.append(f"{pad}{row('flag')} = 1.0 if _may_meet(X, Y, c, s, A, B, {', '.join(names)}) else 0.0")
-            vector += [f"{pad}{row(f'{f}{k}')} = {f}{k}" for k in range(4) for f in derivs]
         vector += [f"{pad}{row(f'v{k}')} = v{k}" for k in range(4)]
-        live = f"{var} < {count}" if trip != count else None
-        vector += shares(pad, wt, lambda f, k=None: f"{f}{k}" if k is not None else row(f), live)
+        vector += shares(pad, wt, lambda f, k=None: f"{f}{k}" if k is not None else row(f))
         lines = []
         if crossing:
             lines += [f"        for {var} in range({count}):  # the exact crossing test, where the boxes may meet",
@@ -248,9 +238,9 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             for k in range(4):
                 lines += [f"{pad}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, {', '.join(names)}):",
                           f"{pad}        {row(f'v{k}')} = 0.0", f"{pad}        hit = True"]
-            lines.append(f"{pad}    if hit:  # this obstacle's shares again, with the value 0")
+            lines.append(f"{pad}    if hit:  # this obstacle's shares again: P +inf, the gradient NaN")
             lines += [f"{pad}        v{k} = {row(f'v{k}')}" for k in range(4)]
-            lines += shares(pad + "        ", wt, lambda f, k=None: row(f"{f}{k}") if k is not None else row(f), None)
+            lines += shares(pad + "        ", wt, lambda f, k=None: None if k is not None else row(f))
         offset = f"{first} + " if first else ""
         lines += [f"        for {var} in range({count}):  # in order: smallest barrier, sums",
                   f"{pad}mv = {row('m')}",
@@ -272,7 +262,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
     vector = ellipses[0] + lines[0]
     out[copy_at:copy_at] = (copies("l", q, "ellipses", ("o1", "o2", "ea", "eb"), 0)
                             + copies("k", m, "lines", ("a1", "b1", "a2", "b2"), q)
-                            + weight_copies(q, ("xi", "xi_star")) + weight_copies(m, ("varsigma", "varsigma_star"))
+                            + weight_copies()
                             + (pose + vector if vector else []))
     out += ellipses[1] + lines[1]
     eta1, eta2 = f"p[{offs['workspace']}]", f"p[{offs['workspace'] + 1}]"
@@ -312,9 +302,13 @@ def compensation_lines(comp: Block, offs: dict[str, int], kappa: str, eps: str) 
 
 
 def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | None = None,
-             offs: dict[str, int] | None = None) -> list[str]:
+             offs: dict[str, int] | None = None, evaluation: list[str] | None = None) -> list[str]:
     """``_rhs``: the closed loop of a single-train module; with ``comp`` (moving obstacles) at time t
-    with the dL/dt compensation, returning dL/dt last and L-dot = grad L . x' + dL/dt."""
+    with the dL/dt compensation, returning dL/dt last and L-dot = grad L . x' + dL/dt.
+
+    ``evaluation``: the static ``_evaluate``'s text (``emit_evaluate``), written in place of the call:
+    the run path's one function then takes its arrays once (numba's reference counting of a call's
+    arrays costs about 4% of a step) and ``_evaluate`` compiles only where the API calls it."""
     accurate = "speeds" in blocks
     names = state_names(shape.n, "accurate" if accurate else "direct")
     where = evaluate_work(shape, comp is not None)
@@ -345,6 +339,10 @@ def emit_rhs(shape: Shape, blocks: dict[str, Block], suffix: str, comp: Block | 
            "    Returns L, L-dot, sigma1, sigma2 (v' and omega'), smallest barrier, its index.",
            '    """',
            f"    L, F, S0, S1, minb, argmin = _evaluate{suffix}(x, p, grad, work, bar_out)"]
+    if evaluation is not None:  # its body in place of the call (a one-line docstring, then the body)
+        assert evaluation[3].startswith(f"def _evaluate{suffix}(x, p, grad, work, bar_out):"), evaluation[3]
+        assert evaluation[-1] == "    return L, F, S0, S1, minb, argmin", evaluation[-1]
+        out[-1:] = ["    # _evaluate's body (train.emit_evaluate)", *evaluation[5:-1], "    # the closed loop"]
     out += ["    " + line for line in unpack + kinematics]
     if accurate:
         out += [f"    dx[{nx - 2}] = sigma1 / dv_du", f"    dx[{nx - 1}] = sigma2 / dw_dr"]
