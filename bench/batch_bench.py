@@ -4,8 +4,9 @@
    project's ``integrate`` over 120 s of Scenario 1 (12,000 steps), with the module of a
    reference commit (default STEP_BASELINE_REV: the module before the obstacle loops were split
    into a vectorised and an ordered pass, imported from a temporary folder) and with the current
-   one, interleaved rounds (medians); the end states must be equal bit for bit; and the same run
-   as one lane of a lockstep batch of BATCH_LANES copies (cost per run and step).
+   one, interleaved rounds (medians); the same outcome and steps (the end states differ by
+   rounding: the sums run in another order), and the same run as one lane of a lockstep batch of
+   BATCH_LANES copies (cost per run and step; its end state equal to the one run's bit for bit).
 2. **A 64-run gains sweep** (Scenario 1, delta1 x delta2 = 8 x 8 grid over 15..60 x 2..20, as
    scenarios/sweeps/scenario1_gains.toml without its xi axis), run in this process (serial
    executor, one core) one run at a time and with batches, interleaved; throughput per core
@@ -60,9 +61,10 @@ def reference_module(rev: str, tmp: Path):  # noqa: ANN201
 
 
 def without_passes(text: str, which: tuple[str, ...]) -> str:
-    """The current module with the obstacle loops of the run path's ``_evaluate_accurate`` marked
-    ``which`` ("in order", "branch-free") cut to no iteration: what is left of a step without them."""
-    head, sep, rest = text.partition("\ndef _evaluate_accurate(")
+    """The current module with the obstacle loops of the run path's ``_rhs_accurate`` (which holds
+    the evaluation) marked ``which`` ("in order", "branch-free") cut to no iteration: what is left of
+    a step without them."""
+    head, sep, rest = text.partition("\ndef _rhs_accurate(")
     body, nxt, tail = rest.partition("\n@njit")
     for mark in which:
         body, count = re.subn(rf"in range\(\d+\):  # {mark}", f"in range(0):  # {mark}", body)
@@ -83,9 +85,11 @@ def module_from_text(text: str, tmp: Path, name: str):  # noqa: ANN201
 
 def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
     """Per-step CPU time of the reference and the current module and of one batch lane, ``repeats``
-    interleaved rounds; the reference and current runs must end in the same state bit for bit.
+    interleaved rounds; the reference and current runs must take the same steps to the same outcome.
     Where the current step's time goes: the current module without its ordered obstacle passes and
     without any obstacle pass (those runs take other paths, of the same 12,000 steps)."""
+    import numpy as np
+
     from ntrailer_sym import batch, kernels, scenario
     from ntrailer_sym.integrate import IntegrationOptions, integrate
     from ntrailer_sym.variant import Variant
@@ -112,7 +116,7 @@ def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
     cut_steps = {k: (lambda t: t.steps_accepted + t.steps_rejected)(one(m)) for k, m in cut.items()}
     steps = cur_traj.steps_accepted + cur_traj.steps_rejected
     assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
-    same = bool((ref_traj.x == cur_traj.x).all())
+    end_rel = float(np.max(np.abs(ref_traj.x - cur_traj.x) / np.maximum(np.abs(ref_traj.x), 1e-9)))
     assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
     times: dict[str, list[float]] = {"reference": [], "current": [], "lane": [], **{k: [] for k in cut}}
     plan = [("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
@@ -123,7 +127,7 @@ def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
             start = time.process_time()
             fn()
             times[key].append((time.process_time() - start) / per)
-    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "same": same,
+    return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "end_rel": end_rel,
             "cut_steps": cut_steps,
             **{k: statistics.median(v) for k, v in times.items()}}
 
@@ -230,23 +234,26 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
         f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, "
         f"{st['rounds']} interleaved rounds (load average {step_load[0]:.2f} before, {step_load[1]:.2f} after "
         f"this part), and the same run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, "
-        "every lane the same run; cost per run and step). End states of the reference and the current run "
-        f"equal bit for bit: {'yes' if st['same'] else '**no**'}.", "",
+        "every lane the same run; cost per run and step; every lane's end state equals the one run's bit for "
+        "bit). The reference and the current run take the same steps to the same outcome; their end states "
+        f"differ by at most {st['end_rel']:.1e} relative (the current code sums P and the pose gradient in "
+        "another fixed order).", "",
         "| code | per step | vs reference | target <= 5 us |", "| --- | ---: | ---: | --- |",
         f"| reference (`{rev}`) | {st['reference'] * 1e6:.2f} us | 1.00x | |",
         f"| current, one run | {st['current'] * 1e6:.2f} us | {st['reference'] / st['current']:.2f}x | {step_ok} |",
         f"| current, one lane of a batch of {st['lanes']} | {st['lane'] * 1e6:.2f} us | "
         f"{st['reference'] / st['lane']:.2f}x | |", "",
-        "Where the current step's time goes (the same rounds; the run path's `_evaluate_accurate` runs, per "
-        "body, a branch-free loop over the ellipses and one over the segments that LLVM vectorises on ymm "
-        "registers (kernel values, derivatives, 1/B into work), then per body the ordered loops (smallest "
-        "barrier, bar_out, the sums of P and the pose gradient in the old order, the exact segment-crossing "
-        "test where the bounding boxes may meet), then the walls; the parts are differences of the current "
-        "module and copies with loops cut to no iteration, whose runs take other paths of "
+        "Where the current step's time goes (the same rounds; the run path's `_rhs_accurate`, which holds the "
+        "evaluation, runs per body a branch-free loop over the ellipses and one over the segments that LLVM "
+        "vectorises on ymm registers (kernel values, each obstacle's smallest barrier and shares of P and the "
+        "pose gradient into work), then per body the ordered loops (the exact segment-crossing test where "
+        "the bounding boxes may meet, the smallest barrier and its index, one addition per obstacle to the "
+        "sums), then the walls; the parts are differences of the current module and copies with loops cut "
+        "to no iteration, whose runs take other paths of "
         f"{', '.join(f'{v:,}' for v in st['cut_steps'].values())} steps):", "",
         "| part | per step | share |", "| --- | ---: | ---: |",
         *(f"| {label} | {value * 1e6:.2f} us | {value / st['current']:.0%} |" for label, value in (
-            ("ordered obstacle passes (minimum, bar_out, sums, exact crossing test)",
+            ("ordered obstacle passes (exact crossing test, minimum, sums)",
              st["current"] - st["no_ordered"]),
             ("branch-free obstacle passes (vectorised kernels)", st["no_ordered"] - st["no_obstacles"]),
             ("the rest (walls, state, trigonometry, RK loop)", st["no_obstacles"]))), "",

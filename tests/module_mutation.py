@@ -15,8 +15,8 @@ tests start from a run made with the good module).  Mutations that each fail the
                       (a side's parameter clamped to [-1, 1]: barriers by name)
     trains            'dP_v -= kk * dS0_s_v' 'dP_v += kk * dS0_s_v'
                       (the speed barrier's gradient with the wrong sign: the L-dot identity)
-    one-train-moving  'Pt -= kk * work[' 'Pt += kk * work['
-                      (dL/dt of an ellipse term with the wrong sign: the L-dot identity)
+    one-train-moving  'Pt -= work[' 'Pt += work['
+                      (dL/dt of an obstacle's share with the wrong sign: the L-dot identity)
 
 Not a test (pytest does not collect it): the model-level mutations are ``make mutation-check``.
 """

@@ -262,8 +262,8 @@ def test_paper_mode_derivation_and_a_tampered_module_fails(tmp_path):
     assert check.run_check(Variant.single(1, 1, 1, "paper", timed=True), states=4, seed=1).passed()
     good = kernels.load(Variant.single(1, 1, 1, timed=True), quiet=True)
     source = Path(good.__file__).read_text()
-    assert "Pt -= kk * work[" in source  # dL/dt of each obstacle term, from the obstacle pass's rows
-    (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= kk * work[", "Pt += kk * work["))
+    assert "Pt -= work[" in source  # dL/dt: each obstacle's share, from the obstacle pass's rows
+    (tmp_path / Path(good.__file__).name).write_text(source.replace("Pt -= work[", "Pt += work["))
     report = check.run_check(Variant.single(1, 1, 1, timed=True), states=3, seed=1, directory=tmp_path)
     assert not report.passed() and report.value("dL/dt        generated vs SymPy") > 1e-6
 

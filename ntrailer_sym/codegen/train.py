@@ -72,10 +72,14 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
     work[6 nb:]) and dL/dt = F sum_k -w_k (dB_k/dt) / B_k^2 returned last.
 
     Each body's obstacles of one kind go through two loops: a branch-free one (no calls, no early
-    exit: LLVM vectorises it over the obstacles) that writes every barrier's value, derivatives,
-    w / B and w / B^2 into work, then an ordered one that takes the smallest barrier, stores
-    bar_out and sums P and the pose gradient in the order of one loop over obstacles and barriers;
-    the segments' exact crossing test runs there, only where the bounding boxes may meet."""
+    exit, reading work only: LLVM vectorises it over the obstacles) that writes each barrier's value
+    and each obstacle's smallest barrier and shares of P and of the pose gradient (w / B and
+    w / B^2 times the derivatives, 4 barriers summed pairwise) into work, then ordered ones: the
+    segments' exact crossing test, only where the bounding boxes may meet, then in obstacle order
+    the smallest barrier (an obstacle's four values are looked at only where its smallest beats
+    the smallest so far, so the index is the first of the smallest as one barrier at a time would
+    find it) and one addition of each share to the sums. The walls' 8 barriers follow per body.
+    The order of every sum is fixed by the shape (codegen.batch sums in the same order)."""
     n, q, m, nb = shape.n, shape.q, shape.m, shape.bodies
     bpb = layout.barriers_per_body(shape)
     where = evaluate_work(shape, timed)
@@ -232,7 +236,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         vector += shares(pad, wt, lambda f, k=None: f"{f}{k}" if k is not None else row(f))
         lines = []
         if crossing:
-            lines += [f"        for {var} in range({count}):  # the exact crossing test, where the boxes may meet",
+            lines += [f"        for {var} in range({count}):  # in order: the exact crossing test where boxes meet",
                       f"{pad}if {row('flag')} > 0.0:"] + [pad + "    " + line for line in load[:4]]
             lines.append(f"{pad}    hit = False")
             for k in range(4):
