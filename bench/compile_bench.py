@@ -53,8 +53,8 @@ LEVERS = {
                "before", lambda t: t, OFF),
     "notypecache": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
                     "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
-                    "obstacle loops split into a branch-free (vectorised) pass and an ordered one; numba's typing "
-                    "as it is", "current", lambda t: t, OFF),
+                    "obstacle loops split into a branch-free (vectorised) pass and an ordered one, _evaluate's body "
+                    "written into _rhs; numba's typing as it is", "current", lambda t: t, OFF),
     "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
                 "compiles (ntrailer_sym.typecache)", "current", lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
