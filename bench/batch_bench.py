@@ -6,7 +6,7 @@
    into a vectorised and an ordered pass, imported from a temporary folder) and with the current
    one, interleaved rounds (medians); the same outcome and steps (the end states differ by
    rounding: the sums run in another order), and the same run as one lane of a lockstep batch of
-   BATCH_LANES copies (cost per run and step; its end state equal to the one run's bit for bit).
+   BATCH_LANES copies (cost per run and step; its end state equal to the one run's to 1e-9 relative).
 2. **A 64-run gains sweep** (Scenario 1, delta1 x delta2 = 8 x 8 grid over 15..60 x 2..20, as
    scenarios/sweeps/scenario1_gains.toml without its xi axis), run in this process (serial
    executor, one core) one run at a time and with batches, interleaved; throughput per core
@@ -117,7 +117,9 @@ def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
     steps = cur_traj.steps_accepted + cur_traj.steps_rejected
     assert (ref_traj.steps_accepted, ref_traj.outcome) == (cur_traj.steps_accepted, cur_traj.outcome)
     end_rel = float(np.max(np.abs(ref_traj.x - cur_traj.x) / np.maximum(np.abs(ref_traj.x), 1e-9)))
-    assert all(t.steps_accepted == cur_traj.steps_accepted and (t.x == cur_traj.x).all() for t in lock)
+    assert all((t.steps_accepted, t.outcome) == (cur_traj.steps_accepted, cur_traj.outcome) for t in lock)
+    lane_rel = max(float(np.max(np.abs(t.x - cur_traj.x) / np.maximum(np.abs(cur_traj.x), 1e-9))) for t in lock)
+    assert lane_rel <= 1e-9, lane_rel  # issue 21: every run equals its one-at-a-time result to 1e-9 relative
     times: dict[str, list[float]] = {"reference": [], "current": [], "lane": [], **{k: [] for k in cut}}
     plan = [("reference", lambda: one(reference), steps), ("current", lambda: one(current), steps),
             ("lane", lockstep, steps * lanes)]
@@ -128,7 +130,7 @@ def bench_step(reference, repeats: int, tmp: Path) -> dict:  # noqa: ANN001
             fn()
             times[key].append((time.process_time() - start) / per)
     return {"steps": steps, "outcome": cur_traj.outcome, "lanes": lanes, "rounds": repeats, "end_rel": end_rel,
-            "cut_steps": cut_steps,
+            "lane_rel": lane_rel, "cut_steps": cut_steps,
             **{k: statistics.median(v) for k, v in times.items()}}
 
 
@@ -222,6 +224,7 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     ratio = sw["cpu_one"] / sw["cpu_lock"]
     step_ok = "met" if st["current"] <= 5e-6 else "**missed**"
+    lane_end = "equal bit for bit" if st["lane_rel"] == 0 else f"within {st['lane_rel']:.1e} relative"
     counts = ", ".join(f"{k} {v}" for k, v in sorted(sw["outcomes"].items()))
     return "\n".join([
         MARK, "",
@@ -234,8 +237,9 @@ def section(st: dict, sw: dict, rev: str, repeats: int, load: tuple, integ: dict
         f"{st['outcome']} at {GUARDED_T:g} s), the module committed at `{rev}` against the current one, "
         f"{st['rounds']} interleaved rounds (load average {step_load[0]:.2f} before, {step_load[1]:.2f} after "
         f"this part), and the same run as one of {st['lanes']} lanes of a lockstep batch (`batch.integrate_batch`, "
-        "every lane the same run; cost per run and step; every lane's end state equals the one run's bit for "
-        "bit). The reference and the current run take the same steps to the same outcome; their end states "
+        "every lane the same run; cost per run and step; every lane takes the one run's steps to its outcome, "
+        f"end states {lane_end}"
+        "). The reference and the current run take the same steps to the same outcome; their end states "
         f"differ by at most {st['end_rel']:.1e} relative (the current code sums P and the pose gradient in "
         "another fixed order).", "",
         "| code | per step | vs reference | target <= 5 us |", "| --- | ---: | ---: | --- |",

@@ -6,13 +6,18 @@ and the body-obstacle barriers, 95% of an evaluation's work, run in loops whose 
 is over the lanes, so LLVM puts one run in each SIMD lane (AVX2: 4 doubles).  numba has no
 vector sin/cos, so the trigonometry of the state angles and the O(n) unrolled parts run lane by
 lane in scalar loops before and after; each libm call of the state is made once per evaluation
-(the tail reads the head's cos/sin, tanh and cosh rows instead of calling again).  The segment
+(the tail reads the head's cos/sin, tanh and cosh rows instead of calling again).  Only the closed
+loop's kinematics write cos/sin of angle differences by the difference identities, as the one-run
+``_rhs`` does; the barrier terms call them, as ``_evaluate`` does.  The segment
 crossing test runs in two loops: the branch-free bounding-box test of every lane (vectorised),
 then the exact test (branches and calls) only in the lanes whose boxes may meet.
 
 Every lane computes exactly the expressions of the one-run ``_evaluate``/``_rhs`` in the same
 order (the same CSE'd text, rewritten to lane rows), so each run's results are the one-run
-results bit for bit: the lane loops read and write only constant rows (the current body's
+results: bit for bit when both are compiled in one process; loaded from numba's cache, the
+lanes of the Scenario 1 shape were seen to differ in the last bits (tests/test_batch.py holds
+them to 1e-9 relative, bench/batch_bench.py reports the difference).  The lane loops read and
+write only constant rows (the current body's
 inputs and accumulators are copied in and out around its obstacle loops), so the vectoriser
 needs no runtime alias checks beyond one between ``pb`` and the scratch ``wb``.
 """
@@ -202,9 +207,10 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
     s_lines = list(coord_blocks["s_terms"].lines)
     tail += [line for k, line in enumerate(s_lines)
              if line != "if store:" and not (k and s_lines[k - 1] == "if store:")]
-    tail += list(coord_blocks["assemble"].lines) + list(coord_blocks["kinematics"].lines)
+    tail += list(coord_blocks["assemble"].lines)
     trig = lambda f, i: f"wb[{(rows[f] + i) * BATCH_LANES} + b]"  # noqa: E731
-    out += [pad + trig_loads(lanes(angle_differences(line, trig)), rows) for line in tail]
+    out += [pad + trig_loads(lanes(line), rows) for line in tail]
+    out += [pad + trig_loads(lanes(angle_differences(line, trig)), rows) for line in coord_blocks["kinematics"].lines]
     if accurate:
         out += [f"{pad}db[{(nx - 2) * L} + b] = sigma1 / dv_du", f"{pad}db[{(nx - 1) * L} + b] = sigma2 / dw_dr"]
     else:
