@@ -625,6 +625,12 @@ def write_report(results: dict, path: Path) -> None:
                                 f"whole `make gen` as n^{e_wall:.2f} between n = {n1} and {n2} "
                                 f"({common.fmt_s(r2['wall'])} at n = {n2}); its n-dependent part as n^{e_state:.2f}",
                                 verdict))
+            else:  # no state-code time in the breakdown: the whole command's growth only
+                targets.append(("generation time grows close to linearly in n",
+                                f"whole `make gen` as n^{e_wall:.2f} between n = {n1} and {n2} "
+                                f"({common.fmt_s(r2['wall'])} at n = {n2}); its n-dependent part not timed apart",
+                                f"whole command: {'met' if e_wall < 1.3 else '**missed**'}; n-dependent part: "
+                                "not measured"))
             L += [msg, ""]
         prof = gen.get("profile") or {}
         if prof.get("rows"):
