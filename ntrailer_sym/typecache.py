@@ -21,9 +21,8 @@ import threading
 from collections.abc import Iterator
 
 import numpy as np
-from numba.core import types
 
-_SIMPLE = (types.Float, types.Integer, types.Boolean, types.Array)  # integer and boolean literals included
+_SIMPLE: tuple = ()  # numba's Float, Integer, Boolean, Array (literals included), set on first use
 # the functions whose signatures are memoised (with NumPy's ufuncs): hashable builtins all
 _KEYS = frozenset(f for m in (operator, math) for f in vars(m).values() if callable(f)) | {
     builtins.min, builtins.max, builtins.abs, builtins.float, builtins.int, builtins.bool}
@@ -33,7 +32,7 @@ _original = None
 _memo: dict[tuple, object] = {}
 
 
-def _memoisable(function: types.Function, args: tuple, kws: dict) -> bool:
+def _memoisable(function, args: tuple, kws: dict) -> bool:  # noqa: ANN001 (a numba Function type)
     if kws or not all(isinstance(a, _SIMPLE) for a in args):
         return False
     key = function.typing_key
@@ -59,7 +58,10 @@ def _get_call_type(self, context, args, kws):  # noqa: ANN001, ANN202  (numba's 
 @contextlib.contextmanager
 def memoised() -> Iterator[None]:
     """Within the block, numba types repeated built-in operator calls from the memo (nests)."""
-    global _depth, _original
+    global _depth, _original, _SIMPLE
+    from numba.core import types  # here, not at import: refusing a bad file must not load numba
+
+    _SIMPLE = (types.Float, types.Integer, types.Boolean, types.Array)
     if not hasattr(types.Function, "get_call_type"):  # another numba: compile as numba does
         yield
         return

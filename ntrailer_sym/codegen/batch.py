@@ -5,19 +5,11 @@ Structure of arrays: every per-run quantity is a row of BATCH_LANES lanes in a f
 and the body-obstacle barriers, 95% of an evaluation's work, run in loops whose innermost loop
 is over the lanes, so LLVM puts one run in each SIMD lane (AVX2: 4 doubles).  numba has no
 vector sin/cos, so the trigonometry of the state angles and the O(n) unrolled parts run lane by
-lane in scalar loops before and after; each libm call of the state is made once per evaluation
-(the tail reads the head's cos/sin, tanh and cosh rows instead of calling again).  Only the closed
-loop's kinematics write cos/sin of angle differences by the difference identities, as the one-run
-``_rhs`` does; the barrier terms call them, as ``_evaluate`` does.  The segment
-crossing test runs in two loops: the branch-free bounding-box test of every lane (vectorised),
-then the exact test (branches and calls) only in the lanes whose boxes may meet.
+lane in scalar loops before and after; the exact segment-crossing test (branches and calls) too.
 
 Every lane computes exactly the expressions of the one-run ``_evaluate``/``_rhs`` in the same
 order (the same CSE'd text, rewritten to lane rows), so each run's results are the one-run
-results: bit for bit when both are compiled in one process; loaded from numba's cache, the
-lanes of the Scenario 1 shape were seen to differ in the last bits (tests/test_batch.py holds
-them to 1e-9 relative, bench/batch_bench.py reports the difference).  The lane loops read and
-write only constant rows (the current body's
+results bit for bit: the lane loops read and write only constant rows (the current body's
 inputs and accumulators are copied in and out around its obstacle loops), so the vectoriser
 needs no runtime alias checks beyond one between ``pb`` and the scratch ``wb``.
 """
@@ -48,39 +40,12 @@ def scratch_rows(shape: Shape) -> dict[str, int]:
     cos and sin of every angle, then the current body's inputs, accumulators and crossing flags."""
     nb = shape.bodies
     cur = 8 * nb
-    names = ("X", "Y", "c", "s", "A", "B", "P", "minb", "argmin", "gX", "gY", "gT", "z0", "z1", "z2", "z3", "meet")
+    names = ("X", "Y", "c", "s", "A", "B", "P", "minb", "argmin", "gX", "gY", "gT", "z0", "z1", "z2", "z3")
     return {"cos": 6 * nb, "sin": 7 * nb, **{name: cur + k for k, name in enumerate(names)}, "size": cur + len(names)}
 
 
 def _row(rows: dict[str, int], name: str) -> str:
     return f"wb[{rows[name] * BATCH_LANES} + b]"
-
-
-_CALL_LINE = re.compile(r"^(\w+) = .*\b(?:tanh|cosh|sinh|exp|log|sqrt|cos|sin)\(")
-_TRIG = re.compile(r"\b(cos|sin)\(s_theta(\d+)\)")
-
-
-def reused(unpack: list[str], rows: dict[str, int]) -> tuple[list[str], list[str], int]:
-    """The state unpacking's function calls (tanh, cosh of the speeds' coordinates) are made once per
-    evaluation: (the head's unpacking, storing each such value in a scratch row after ``rows``'; the
-    tail's, loading them; the rows used in all).  Same calls on the same values: the same numbers."""
-    head, tail, top = [], [], rows["size"]
-    for line in unpack:
-        m = _CALL_LINE.match(line)
-        head.append(line)
-        if m is None:
-            tail.append(line)
-            continue
-        where = f"wb[{top * BATCH_LANES} + b]"
-        head.append(f"{where} = {m.group(1)}")
-        tail.append(f"{m.group(1)} = {where}")
-        top += 1
-    return head, tail, top
-
-
-def trig_loads(line: str, rows: dict[str, int]) -> str:
-    """A tail line with cos/sin of a state angle read from the head's rows (computed there once)."""
-    return _TRIG.sub(lambda m: f"wb[{(rows[m.group(1)] + int(m.group(2))) * BATCH_LANES} + b]", line)
 
 
 def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str, Block], offs: dict[str, int],
@@ -94,9 +59,9 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
     lanes_loop = "for b in range(nl):"  # a runtime count (always BATCH_LANES): a constant one is unrolled
     # before the loop vectoriser runs, and the SLP vectoriser cannot check the arrays apart
     by_name = {k.name: k for k in kernels}
-    unpack_head, unpack_tail, top = reused([lanes(line) for line in state_unpack(shape, coord_blocks)], rows)
+    unpack = [lanes(line) for line in state_unpack(shape, coord_blocks)]
     accurate = "speeds" in coord_blocks
-    out = ["", "", f"_BATCH_SCRATCH{suffix} = {top}  # rows of wb in _rhs_batch{suffix}", "", JIT,
+    out = ["", "", JIT,
            f"def _rhs_batch{suffix}(xb, pb, gb, wb, db, ob):",
            f'    """_rhs{suffix} of each of the BATCH_LANES runs (lane b: row r at r * BATCH_LANES + b of each array).',
            "",
@@ -105,7 +70,7 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
            "    nl = ob.shape[0] // 6",
            f"    {lanes_loop}"]
     pad = "        "
-    out += [pad + line for line in unpack_head]
+    out += [pad + line for line in unpack]
     out += [pad + lanes(line) for line in blocks["poses"].lines]
     for i in range(nb):
         out += [f"{pad}wb[{(rows['cos'] + i) * BATCH_LANES} + b] = cos(s_theta{i})",
@@ -156,13 +121,10 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
         inner = " " * 16
         lines = [f"        for {var} in range({count}):"]
         load = [f"{nm} = pb[({offs[field]} + 4 * {var} + {c}) * {L} + b]" for c, nm in enumerate(names)]
-        if crossing:  # the exact crossing test: flags z_k for the lane loop below
-            # which lanes' boxes may meet, branch-free (vectorised); then the exact test in those lanes
+        if crossing:  # the exact crossing test, lane by lane: flags z_k for the lane loop below
             lines += [f"            {lanes_loop}", *(inner + line for line in pose + load)]
             lines += [f"{inner}{_row(rows, f'z{k}')} = 0.0" for k in range(4)]
-            lines += [f"{inner}{_row(rows, 'meet')} = 1.0 if _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2) else 0.0"]
-            lines += [f"            {lanes_loop}", f"{inner}if {_row(rows, 'meet')} > 0.0:",
-                      *(inner + "    " + line for line in pose + load)]
+            lines += [f"{inner}if _may_meet(X, Y, c, s, A, B, a1, b1, a2, b2):"]
             for k in range(4):
                 lines += [f"{inner}    if _side_meets_segment(X, Y, c, s, A, B, {k}.0, a1, b1, a2, b2):",
                           f"{inner}        {_row(rows, f'z{k}')} = 1.0"]
@@ -200,17 +162,18 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
             f"            wb[({5 * nb} + i) * {L} + b] = {_row(rows, 'gT')}"]
     # the unrolled O(n) rest of _evaluate and _rhs, lane by lane
     out += [f"    {lanes_loop}"]
-    out += [pad + line for line in unpack_tail]
+    out += [pad + line for line in unpack]
     out += [f"{pad}P = {_row(rows, 'P')}", f"{pad}minb = {_row(rows, 'minb')}",
             f"{pad}argmin = int({_row(rows, 'argmin')})"]
-    tail = list(blocks["chain"].lines) + ["dP_v = 0.0", "dP_omega = 0.0"]
+    out += [pad + lanes(line) for line in blocks["chain"].lines]
+    out += [f"{pad}dP_v = 0.0", f"{pad}dP_omega = 0.0"]
     s_lines = list(coord_blocks["s_terms"].lines)
-    tail += [line for k, line in enumerate(s_lines)
-             if line != "if store:" and not (k and s_lines[k - 1] == "if store:")]
-    tail += list(coord_blocks["assemble"].lines)
+    kept = [line for k, line in enumerate(s_lines)
+            if line != "if store:" and not (k and s_lines[k - 1] == "if store:")]
+    out += [pad + lanes(line) for line in kept]
+    out += [pad + lanes(line) for line in coord_blocks["assemble"].lines]
     trig = lambda f, i: f"wb[{(rows[f] + i) * BATCH_LANES} + b]"  # noqa: E731
-    out += [pad + trig_loads(lanes(line), rows) for line in tail]
-    out += [pad + trig_loads(lanes(angle_differences(line, trig)), rows) for line in coord_blocks["kinematics"].lines]
+    out += [pad + lanes(angle_differences(line, trig)) for line in coord_blocks["kinematics"].lines]
     if accurate:
         out += [f"{pad}db[{(nx - 2) * L} + b] = sigma1 / dv_du", f"{pad}db[{(nx - 1) * L} + b] = sigma2 / dw_dr"]
     else:
@@ -282,7 +245,7 @@ def integrate_batch{suffix}(xb, pb, tab_a, tab_b, dt, t_final, dt_min, record_dt
     xn = np.empty({nx} * nl)
     knew = np.empty({nx} * nl)
     gb = np.empty({nx} * nl)
-    wb = np.empty(_BATCH_SCRATCH{suffix} * nl)
+    wb = np.empty({rows} * nl)
     cur = np.empty(6 * nl)
     obs = np.empty(6 * nl)
     hh = np.zeros(nl)
@@ -439,5 +402,5 @@ def batch_loop(shape: Shape, suffix: str) -> list[str]:
     """``integrate_batch{suffix}``: the guarded RK loop of ``loop.rk_loop`` over BATCH_LANES runs."""
     nx, L = shape.state_size, BATCH_LANES
     text = _BATCH_LOOP.format(suffix=suffix, nx=nx, lanes=L, l2=2 * L, l3=3 * L, l4=4 * L, l5=5 * L,
-                              vrow=(nx - 2) * L, wrow=(nx - 1) * L)
+                              rows=scratch_rows(shape)["size"], vrow=(nx - 2) * L, wrow=(nx - 1) * L)
     return text.splitlines()
