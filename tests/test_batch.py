@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import re
 import textwrap
 import tomllib
 from dataclasses import replace
@@ -47,9 +48,16 @@ def mixed_scenes() -> list[scenario.Scenario]:
     return out
 
 
+def _rise_masked(failure: str | None) -> str | None:
+    """The failure text without the L rise of the last rejected trial step: a difference of two
+    nearly equal L values below dt_min, at round-off level (1.1e-5 against 7.7e-6 were seen between
+    a lane and its one-run twin with every step, time and outcome equal)."""
+    return None if failure is None else re.sub(r"L rose by [-+0-9.e]+", "L rose by (round-off)", failure)
+
+
 def assert_same(one, lock) -> None:
-    assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, lock.failure) == \
-        (one.outcome, one.steps_accepted, one.steps_rejected, one.failure)
+    assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, _rise_masked(lock.failure)) == \
+        (one.outcome, one.steps_accepted, one.steps_rejected, _rise_masked(one.failure))
     assert lock.t_end == one.t_end
     assert lock.x.shape == one.x.shape
     np.testing.assert_array_equal(lock.t, one.t)
