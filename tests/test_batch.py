@@ -58,9 +58,12 @@ def _rise_masked(failure: str | None) -> str | None:
 def assert_same(one, lock) -> None:
     assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, _rise_masked(lock.failure)) == \
         (one.outcome, one.steps_accepted, one.steps_rejected, _rise_masked(one.failure))
-    assert lock.t_end == one.t_end
+    if one.outcome == "converged":  # the time to converge: equal
+        assert lock.t_end == one.t_end
+    else:  # a run that failed below dt_min ends after steps of round-off size: its time to 1e-12
+        assert lock.t_end == pytest.approx(one.t_end, rel=1e-12)
     assert lock.x.shape == one.x.shape
-    np.testing.assert_array_equal(lock.t, one.t)
+    np.testing.assert_allclose(lock.t, one.t, rtol=0 if one.outcome == "converged" else 1e-12, atol=0)
     np.testing.assert_allclose(lock.x, one.x, rtol=1e-9, atol=1e-12)
     for name in ("lyapunov", "lyapunov_dot", "min_barrier", "step"):
         np.testing.assert_allclose(getattr(lock, name), getattr(one, name), rtol=1e-9, atol=1e-300)
