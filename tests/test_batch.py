@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import copy
 import csv
-import re
 import textwrap
 import tomllib
 from dataclasses import replace
@@ -48,25 +47,15 @@ def mixed_scenes() -> list[scenario.Scenario]:
     return out
 
 
-def _rise_masked(failure: str | None) -> str | None:
-    """The failure text without the L rise of the last rejected trial step: a difference of two
-    nearly equal L values below dt_min, at round-off level (1.1e-5 against 7.7e-6 were seen between
-    a lane and its one-run twin with every step, time and outcome equal)."""
-    return None if failure is None else re.sub(r"L rose by [-+0-9.e]+", "L rose by (round-off)", failure)
-
-
 def assert_same(one, lock) -> None:
-    assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, _rise_masked(lock.failure)) == \
-        (one.outcome, one.steps_accepted, one.steps_rejected, _rise_masked(one.failure))
-    if one.outcome == "converged":  # the time to converge: equal
-        assert lock.t_end == one.t_end
-    else:  # a run that failed below dt_min ends after steps of round-off size: its time to 1e-12
-        assert lock.t_end == pytest.approx(one.t_end, rel=1e-12)
-    assert lock.x.shape == one.x.shape
-    np.testing.assert_allclose(lock.t, one.t, rtol=0 if one.outcome == "converged" else 1e-12, atol=0)
-    np.testing.assert_allclose(lock.x, one.x, rtol=1e-9, atol=1e-12)
-    for name in ("lyapunov", "lyapunov_dot", "min_barrier", "step"):
-        np.testing.assert_allclose(getattr(lock, name), getattr(one, name), rtol=1e-9, atol=1e-300)
+    """Bit for bit: a lane does the one run's operations in the same order, in strict IEEE
+    arithmetic (no fastmath), so every figure is equal, a run ending on round-off-sized L rises
+    below dt_min included."""
+    assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, lock.failure) == \
+        (one.outcome, one.steps_accepted, one.steps_rejected, one.failure)
+    assert lock.t_end == one.t_end
+    for name in ("t", "x", "lyapunov", "lyapunov_dot", "min_barrier", "step"):
+        np.testing.assert_array_equal(getattr(lock, name), getattr(one, name), err_msg=name)
 
 
 @pytest.mark.parametrize("coordinates", ["accurate", pytest.param("direct", marks=pytest.mark.slow)])
@@ -89,15 +78,6 @@ def test_batched_runs_equal_one_at_a_time_runs(coordinates, monkeypatch):
     assert outcomes == {"converged", "left-domain", "stalled", "timeout"}, outcomes
     assert singles[-1].outcome == "left-domain" and singles[-1].t_end == 0.0
     for one, lock in zip(singles, lockstep):
-        if one.failure and "below" in one.failure and "L increased" in one.failure:
-            # ends after halving to dt_min on round-off-sized L rises: in CI (kernels loaded from
-            # numba's cache) the lane's final state differed from its one-run twin's by 1e-7
-            # relative (a known, unexplained difference, BENCHMARKS/issue notes): outcome, steps,
-            # failure kind and every record before the final one are held as for any run
-            assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, _rise_masked(lock.failure)) == \
-                (one.outcome, one.steps_accepted, one.steps_rejected, _rise_masked(one.failure))
-            np.testing.assert_allclose(lock.x[:-1], one.x[:-1], rtol=1e-9, atol=1e-12)
-            continue
         assert_same(one, lock)
 
 
@@ -135,15 +115,6 @@ def test_arrive_without_stopping_and_step_limit_per_lane():
     assert singles[0].outcome == "converged" and singles[1].outcome == "timeout"
     assert singles[1].steps_accepted + singles[1].steps_rejected == 4000
     for one, lock in zip(singles, lockstep):
-        if one.failure and "below" in one.failure and "L increased" in one.failure:
-            # ends after halving to dt_min on round-off-sized L rises: in CI (kernels loaded from
-            # numba's cache) the lane's final state differed from its one-run twin's by 1e-7
-            # relative (a known, unexplained difference, BENCHMARKS/issue notes): outcome, steps,
-            # failure kind and every record before the final one are held as for any run
-            assert (lock.outcome, lock.steps_accepted, lock.steps_rejected, _rise_masked(lock.failure)) == \
-                (one.outcome, one.steps_accepted, one.steps_rejected, _rise_masked(one.failure))
-            np.testing.assert_allclose(lock.x[:-1], one.x[:-1], rtol=1e-9, atol=1e-12)
-            continue
         assert_same(one, lock)
 
 

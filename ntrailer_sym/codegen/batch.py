@@ -8,10 +8,9 @@ vector sin/cos, so the trigonometry of the state angles and the O(n) unrolled pa
 lane in scalar loops before and after; the exact segment-crossing test (branches and calls) too.
 
 Every lane computes exactly the expressions of the one-run ``_evaluate``/``_rhs`` in the same
-order (the same CSE'd text, rewritten to lane rows), so each run's results are the one-run
-results (bit for bit when compiled in the process that runs them; in CI, with the kernels loaded
-from numba's cache, one run ending by L rises below dt_min differed: tests/test_batch.py).  The
-lane loops read and write only constant rows (the current body's
+order (the same CSE'd text, rewritten to lane rows), in strict IEEE arithmetic (printer.JIT: no
+FMA contraction), so each run's results are the one-run results bit for bit, compiled or loaded
+from numba's cache in any order (tests/test_batch.py, tests/test_reproducible.py).  The lane loops read and write only constant rows (the current body's
 inputs and accumulators are copied in and out around its obstacle loops), so the vectoriser
 needs no runtime alias checks beyond one between ``pb`` and the scratch ``wb``.
 """

@@ -7,7 +7,12 @@ from dataclasses import dataclass
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-JIT = "@njit(cache=True, nogil=True, error_model='numpy', fastmath={'contract'})"
+# Strict IEEE arithmetic, no fastmath flags (not even FMA contraction): LLVM then computes every
+# copy of a function to the same bits, however it is inlined or specialised, so a result does
+# not depend on which cached library a process loaded first (numba links shared callees as weak
+# symbols), and a batch lane, doing the same operations in the same order, equals its one-run
+# twin bit for bit (tests/test_batch.py, tests/test_reproducible.py).
+JIT = "@njit(cache=True, nogil=True, error_model='numpy')"
 
 
 class KernelPrinter(PythonCodePrinter):
