@@ -10,9 +10,10 @@ lane in scalar loops before and after; the exact segment-crossing test (branches
 Every lane computes exactly the expressions of the one-run ``_evaluate``/``_rhs`` in the same
 order (the same CSE'd text, rewritten to lane rows), in strict IEEE arithmetic (printer.JIT: no
 FMA contraction), so each run's results are the one-run results bit for bit, compiled or loaded
-from numba's cache in any order (tests/test_batch.py, tests/test_reproducible.py).  The lane loops read and write only constant rows (the current body's
-inputs and accumulators are copied in and out around its obstacle loops), so the vectoriser
-needs no runtime alias checks beyond one between ``pb`` and the scratch ``wb``.
+from numba's cache in any order (tests/test_batch.py, tests/test_reproducible.py).  The lane
+loops read and write only constant rows (the current body's inputs and accumulators are copied
+in and out around its obstacle loops), so the vectoriser needs no runtime alias checks beyond
+one between ``pb`` and the scratch ``wb``.
 """
 
 from __future__ import annotations
