@@ -11,7 +11,8 @@ from sympy.printing.pycode import PythonCodePrinter
 # copy of a function to the same bits, however it is inlined or specialised, so a result does
 # not depend on which cached library a process loaded first (numba links shared callees as weak
 # symbols), and a batch lane, doing the same operations in the same order, equals its one-run
-# twin bit for bit (tests/test_batch.py, tests/test_reproducible.py).
+# twin bit for bit (tests/test_batch.py, tests/test_reproducible.py).  Fused multiply-adds are
+# written out instead (``_fma``, one rounding, templates.HELPERS): the same in every copy.
 JIT = "@njit(cache=True, nogil=True, error_model='numpy')"
 
 
@@ -50,6 +51,32 @@ class KernelPrinter(PythonCodePrinter):
 
     def _print_Symbol(self, expr: sp.Symbol) -> str:
         return expr.name
+
+    def _print_Add(self, expr: sp.Add, order: str | None = None) -> str:
+        """A sum with a product among its terms as ``_fma(head, last, rest)``: the last such term
+        (printing order) fused with the sum of the others, which is printed the same way."""
+        terms = list(self._as_ordered_terms(expr, order=order))
+        for k in range(len(terms) - 1, -1, -1):
+            split = _product(terms[k])
+            if split is not None:
+                rest = sp.Add(*(terms[:k] + terms[k + 1:]))
+                return f"_fma({self._print(split[0])}, {self._print(split[1])}, {self._print(rest)})"
+        return super()._print_Add(expr, order)
+
+
+def _product(term: sp.Expr) -> tuple[sp.Expr, sp.Expr] | None:
+    """(head, last) with head * last == term, for a term that is a product of two or more
+    factors without a division (x**2 included); None for anything else (a plain negation too)."""
+    if isinstance(term, sp.Pow) and term.exp == 2:
+        return term.base, term.base
+    if not isinstance(term, sp.Mul):
+        return None
+    coeff, factors = term.as_coeff_mul()
+    if any(isinstance(f, sp.Pow) and f.exp.is_negative for f in factors):
+        return None
+    if len(factors) == 1:
+        return None if abs(coeff) == 1 else (coeff, factors[0])
+    return sp.Mul(coeff, *factors[:-1]), factors[-1]
 
 
 _PRINTER = KernelPrinter({"fully_qualified_modules": False, "standard": "python3"})

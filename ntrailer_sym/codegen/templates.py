@@ -23,6 +23,17 @@ def _at_or_below(a, b):
     return 1.0 if a <= b else 0.0
 
 
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c with one rounding (llvm.fma): the printer writes it where a product meets a sum,
+    the same in every copy of a kernel, which FMA contraction left to LLVM is not."""
+    sig = nbtypes.float64(nbtypes.float64, nbtypes.float64, nbtypes.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+    return sig, codegen
+
+
 @njit(cache=True, nogil=True, error_model='numpy', inline='always')
 def _gdiv(num, den):
     # den vanishes only when a side and a segment are parallel; the clamp that follows
