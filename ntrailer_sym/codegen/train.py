@@ -145,7 +145,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             lines += [f"{pad}inv{j} = 1.0 / v{k}", f"{pad}cw{j} = {weight(k)} * inv{j}", f"{pad}kk{j} = cw{j} * inv{j}"]
         lines.append(f"{pad}P += (cw0 + cw1) + (cw2 + cw3)")
         for total, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt")):
-            lines.append(f"{pad}{total} -= (kk0 * {f}{a} + kk1 * {f}{b}) + (kk2 * {f}{c} + kk3 * {f}{e})")
+            lines.append(f"{pad}{total} -= {shares_sum(tuple(f'{f}{k}' for k in group))}")
         return lines
 
     def unpack(kernel: str, count: int, call_args: str, pad: str) -> list[str]:
@@ -187,8 +187,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         lines += [f"{pad}mn01 = {nanmin('v0', 'v1')}", f"{pad}mn23 = {nanmin('v2', 'v3')}"]
         sums = {"m": nanmin("mn01", "mn23"), "P": "(cw0 + cw1) + (cw2 + cw3)"}
         for name, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"), *((("Pt", "dw"),) if timed else ())):
-            sums[name] = (f"(kk0 * {d(f, 0)} + kk1 * {d(f, 1)}) + (kk2 * {d(f, 2)} + kk3 * {d(f, 3)})"
-                          if d(f, 0) is not None else "np.nan")
+            sums[name] = shares_sum(tuple(d(f, k) for k in range(4))) if d(f, 0) is not None else "np.nan"
         return lines + [f"{pad}{d(name)} = {value}" for name, value in sums.items()]
 
     def weight_copies() -> list[str]:
@@ -364,6 +363,13 @@ def speed_names(coord_blocks: dict[str, Block]) -> list[str]:
     names = [line.split(" = ", 1)[0] for line in coord_blocks["speeds"].lines] if "speeds" in coord_blocks else []
     assert len(names) <= SPEEDS, names
     return names
+
+
+def shares_sum(derivs: tuple[str, str, str, str]) -> str:
+    """Four barriers' shares kk_j * d_j of one gradient component, summed pairwise with fused
+    multiply-adds: the one text of every obstacle pass and of the batch lanes (the same bits)."""
+    d0, d1, d2, d3 = derivs
+    return f"(_fma(kk1, {d1}, kk0 * {d0}) + _fma(kk3, {d3}, kk2 * {d2}))"
 
 
 def angle_differences(line: str, trig: Callable[[str, int], str]) -> str:
