@@ -42,6 +42,13 @@ def _no_ir_inlining(text: str) -> str:
     return text
 
 
+def _with_ssa(text: str) -> str:
+    """The module's njit without its PIPELINE: numba's default pipeline, SSA reconstruction included."""
+    fixed = text.replace("return numba_njit(pipeline_class=PIPELINE, **options)", "return numba_njit(**options)")
+    assert fixed != text, "the module's njit wrapper changed: update this lever"
+    return fixed
+
+
 # the commit this work started from: its modules' compile is the "before" row, measured in the same run
 BASELINE_REV = "74ce7ab"
 
@@ -54,7 +61,9 @@ LEVERS = {
     "notypecache": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
                     "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
                     "obstacle loops split into a branch-free (vectorised) pass and an ordered one, _evaluate's body "
-                    "written into _rhs; numba's typing as it is", "current", lambda t: t, OFF),
+                    "written into _rhs, numba's pipeline without SSA reconstruction (the module's PIPELINE); "
+                    "numba's typing as it is", "current", lambda t: t, OFF),
+    "ssa": ("current, with numba's own pipeline (SSA reconstruction)", "current", _with_ssa, {}),
     "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
                 "compiles (ntrailer_sym.typecache)", "current", lambda t: t, {}),
     "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
@@ -194,8 +203,10 @@ def section(out: dict, command: str) -> str:
              "compiled a shape-mismatch error helper of its own; numba's type inference resolves every operator "
              "call site anew in each round of its fixed point (about 7,000 resolutions of a few dozen distinct "
              "signatures here), which the typing memo (ntrailer_sym.typecache) answers from the first resolution. "
-             "What remains is mostly lowering and type inference of the one large `_evaluate`, the SSA "
-             "reconstruction of its reassigned names, and numba's fixed cost per compiled function.", "",
+             "numba's SSA reconstruction renames every reassigned name of the generated code, for nothing here "
+             "(a name holds one kind of value), so the modules compile with a pipeline without it (the ssa row: "
+             "numba's own pipeline). What remains is mostly lowering and type inference of the one large "
+             "`_evaluate` and numba's fixed cost per compiled function.", "",
              "| lever | what it changes | compile CPU | vs before | compile wall | LLVM (wall) | overloads compiled "
              "| guarded step (CPU) | vs before | run (vs before) |",
              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]

@@ -69,7 +69,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         ops["state:compensation"] = comp.ops
         src = _header(variant, ops, inputs + ", moving obstacles (time and the motion vector are kernel inputs)", [])
         src += ['"""LbCS kernels for the standard n-trailer robot among moving obstacles, one shape (see header)."""',
-                "", "import numpy as np", "from math import cos, sin, sqrt", "from numba import njit",
+                "", "import numpy as np", "from math import cos, sin, sqrt", "from numba import njit as numba_njit",
                 "from numba.core import types as nbtypes", "from numba.extending import intrinsic", "",
                 f"N_TRAILERS = {n}", f"N_ELLIPSES = {q}", f"N_LINES = {m}", f"MDT = {mdt!r}", "MOVING = True",
                 f"STATE = {names!r}", f"PARAM_SIZE = {layout.param_size(shape)}",
@@ -93,7 +93,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         "",
         "import numpy as np",
         "from math import cos, cosh, sin, sqrt, tanh",
-        "from numba import njit", "from numba.core import types as nbtypes",
+        "from numba import njit as numba_njit", "from numba.core import types as nbtypes",
         "from numba.extending import intrinsic",
         "",
         f"N_TRAILERS = {n}",
@@ -158,7 +158,7 @@ def _several(variant: Variant) -> tuple[list[str], dict[str, int]]:
         "",
         "import numpy as np",
         "from math import cos, sin, sqrt",
-        "from numba import njit", "from numba.core import types as nbtypes",
+        "from numba import njit as numba_njit", "from numba.core import types as nbtypes",
         "from numba.extending import intrinsic",
         "",
         f"TRAINS = {ns!r}",

@@ -8,6 +8,26 @@ function as an argument reliably, and a module-level call is inlined by LLVM.
 
 HELPERS = '''
 
+try:  # numba's documented custom-pipeline API (without it: numba's own pipeline)
+    from numba.core.compiler import CompilerBase, DefaultPassBuilder
+except ImportError:
+    PIPELINE = None
+else:
+    class PIPELINE(CompilerBase):
+        """numba's nopython pipeline without SSA reconstruction (numba then gives a name one type
+        for all its assignments; the generated code never mixes kinds in one name): about a
+        sixth of a cold compile saved (bench/compile_bench.py), the same bits computed."""
+
+        def define_pipelines(self):
+            self.state.flags.enable_ssa = False
+            return [DefaultPassBuilder.define_nopython_pipeline(self.state)]
+
+
+def njit(**options):
+    """numba.njit with this module's pipeline."""
+    return numba_njit(pipeline_class=PIPELINE, **options)
+
+
 @njit(cache=True, nogil=True, error_model='numpy', inline='always')
 def _clamp(t, lo, hi):
     return lo if t < lo else (hi if t > hi else t)
