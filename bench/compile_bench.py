@@ -52,7 +52,8 @@ def _with_ssa(text: str) -> str:
 # the commit this work started from: its modules' compile is the "before" row, measured in the same run
 BASELINE_REV = "74ce7ab"
 
-OFF = {"NTRAILER_BENCH_TYPECACHE": "0"}  # this bench's child compiles without ntrailer_sym.typecache
+# this bench's child compiles without ntrailer_sym.typecache / at numba's own LLVM level (-O3)
+OFF = {"NTRAILER_BENCH_TYPECACHE": "0", "NTRAILER_BENCH_LLVMOPT": "0"}
 
 LEVERS = {
     # name: (what it changes, which module text, transform, environment)
@@ -62,11 +63,12 @@ LEVERS = {
                     "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
                     "obstacle loops split into a branch-free (vectorised) pass and an ordered one, _evaluate's body "
                     "written into _rhs, numba's pipeline without SSA reconstruction (the module's PIPELINE); "
-                    "numba's typing as it is", "current", lambda t: t, OFF),
+                    "numba's typing and LLVM level as they are", "current", lambda t: t, OFF),
     "ssa": ("current, with numba's own pipeline (SSA reconstruction)", "current", _with_ssa, {}),
     "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
-                "compiles (ntrailer_sym.typecache)", "current", lambda t: t, {}),
-    "opt2": ("current, LLVM -O2 (NUMBA_OPT=2)", "current", lambda t: t, {"NUMBA_OPT": "2"}),
+                "compiles (ntrailer_sym.typecache), LLVM at -O2 (ntrailer_sym.llvmopt)", "current", lambda t: t, {}),
+    "o3": ("current, at numba's own LLVM level -O3 (a run compiles at -O2: ntrailer_sym.llvmopt)", "current",
+           lambda t: t, {"NTRAILER_BENCH_LLVMOPT": "0"}),
     "opt0": ("current, LLVM -O0 (NUMBA_OPT=0)", "current", lambda t: t, {"NUMBA_OPT": "0"}),
     "noinline": ("before, with _ellipse/_line/_walls called, not inlined at numba-IR level (LLVM still may)",
                  "before", _no_ir_inlining, OFF),
@@ -79,9 +81,11 @@ from pathlib import Path
 import numpy as np
 import numba
 from numba.core import event
-from ntrailer_sym import integrate, kernels, scenario, typecache
+from ntrailer_sym import integrate, kernels, llvmopt, scenario, typecache
 if os.environ.get("NTRAILER_BENCH_TYPECACHE") == "0":
     typecache.memoised = contextlib.nullcontext
+if os.environ.get("NTRAILER_BENCH_LLVMOPT") == "0":
+    llvmopt.level = lambda opt: contextlib.nullcontext()
 sc = scenario.load(Path(SCENARIO))
 mod = kernels.import_module_file(Path(MODULE))
 x0, p = sc.initial_state(), sc.params()

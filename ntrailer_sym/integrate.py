@@ -30,7 +30,7 @@ from types import ModuleType
 
 import numpy as np
 
-from . import layout, typecache
+from . import layout, llvmopt, typecache
 from .trajectory import Event, Trajectory
 from .variant import Variant
 
@@ -362,7 +362,7 @@ def first_call(module: ModuleType, entry_name: str, variant: Variant, call: Call
     if _cached_on_disk(getattr(module, entry_name)) is False:
         print(_compile_notice(variant, entry_name), file=sys.stderr, flush=True)
     start = time.perf_counter()
-    with typecache.memoised():
+    with typecache.memoised(), llvmopt.level(2):
         call()
     seconds = time.perf_counter() - start
     _WARM.add(key)
