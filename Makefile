@@ -88,7 +88,7 @@ bench: $(TEST_READY)  ## benchmarks -> BENCHMARKS.md (long: each section says ho
 	$(PYTHON) bench/tune_bench.py
 	$(PYTHON) bench/maps_bench.py --write
 	$(PYTHON) bench/compile_bench.py
-	$(PYTHON) bench/compile_bench.py --shape 12,6,5 --only before,notypecache,ssa,current
+	$(PYTHON) bench/compile_bench.py --shape 12,6,5 --only before,notypecache,pipeline,current
 	$(PYTHON) bench/batch_bench.py
 	$(PYTHON) bench/escape_bench.py
 

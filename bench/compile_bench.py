@@ -42,8 +42,8 @@ def _no_ir_inlining(text: str) -> str:
     return text
 
 
-def _with_ssa(text: str) -> str:
-    """The module's njit without its PIPELINE: numba's default pipeline, SSA reconstruction included."""
+def _with_numba_pipeline(text: str) -> str:
+    """The module's njit without its PIPELINE: numba's default pipeline."""
     fixed = text.replace("return numba_njit(pipeline_class=PIPELINE, **options)", "return numba_njit(**options)")
     assert fixed != text, "the module's njit wrapper changed: update this lever"
     return fixed
@@ -62,9 +62,10 @@ LEVERS = {
     "notypecache": ("the committed module: barrier kernels written in place of their calls (codegen.inline), one "
                     "overload per callee (no integer-literal arguments), no slice assignments in the loop, the "
                     "obstacle loops split into a branch-free (vectorised) pass and an ordered one, _evaluate's body "
-                    "written into _rhs, numba's pipeline without SSA reconstruction (the module's PIPELINE); "
+                    "written into _rhs, numba's pipeline with only the passes the code needs (the module's PIPELINE); "
                     "numba's typing and LLVM level as they are", "current", lambda t: t, OFF),
-    "ssa": ("current, with numba's own pipeline (SSA reconstruction)", "current", _with_ssa, {}),
+    "pipeline": ("current, with numba's own nopython pipeline (SSA reconstruction and every untyped pass)",
+                 "current", _with_numba_pipeline, {}),
     "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
                 "compiles (ntrailer_sym.typecache), LLVM at -O2 (ntrailer_sym.llvmopt)", "current", lambda t: t, {}),
     "o3": ("current, at numba's own LLVM level -O3 (a run compiles at -O2: ntrailer_sym.llvmopt)", "current",
@@ -208,8 +209,10 @@ def section(out: dict, command: str) -> str:
              "call site anew in each round of its fixed point (about 7,000 resolutions of a few dozen distinct "
              "signatures here), which the typing memo (ntrailer_sym.typecache) answers from the first resolution. "
              "numba's SSA reconstruction renames every reassigned name of the generated code, for nothing here "
-             "(a name holds one kind of value), so the modules compile with a pipeline without it (the ssa row: "
-             "numba's own pipeline). What remains is mostly lowering and type inference of the one large "
+             "(a name holds one kind of value), and its untyped passes look for closures, with-blocks and "
+             "constant branches the code does not have, so the modules compile with a pipeline without them "
+             "(the pipeline row: numba's own). LLVM at -O2 in place of -O3 computes the same bits in the same "
+             "step time (the o3 row). What remains is mostly lowering and type inference of the one large "
              "`_evaluate` and numba's fixed cost per compiled function.", "",
              "| lever | what it changes | compile CPU | vs before | compile wall | LLVM (wall) | overloads compiled "
              "| guarded step (CPU) | vs before | run (vs before) |",

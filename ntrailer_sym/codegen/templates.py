@@ -8,19 +8,32 @@ function as an argument reliably, and a module-level call is inlined by LLVM.
 
 HELPERS = '''
 
-try:  # numba's documented custom-pipeline API (without it: numba's own pipeline)
+try:  # numba's documented compiler-pipeline API (without it: numba's own pipeline)
+    from numba.core import typed_passes, untyped_passes
     from numba.core.compiler import CompilerBase, DefaultPassBuilder
-except ImportError:
+    from numba.core.compiler_machinery import PassManager
+    PASSES = (untyped_passes.TranslateByteCode, untyped_passes.FixupArgs, untyped_passes.IRProcessing,
+              untyped_passes.InlineInlinables, typed_passes.NopythonTypeInference,
+              typed_passes.PreLowerStripPhis, typed_passes.NopythonRewrites)
+except (ImportError, AttributeError):
     PIPELINE = None
 else:
     class PIPELINE(CompilerBase):
-        """numba's nopython pipeline without SSA reconstruction (numba then gives a name one type
-        for all its assignments; the generated code never mixes kinds in one name): about a
-        sixth of a cold compile saved (bench/compile_bench.py), the same bits computed."""
+        """numba's nopython pipeline with only the passes this straight-line code needs: no SSA
+        reconstruction (numba then gives a name one type for all its assignments; the code never
+        mixes kinds in one name), no closure, with-block, literal-unroll or dead-branch passes and
+        no untyped rewrites (the code has none of their constructs). About a quarter of a cold
+        compile saved (bench/compile_bench.py, the pipeline row), the same bits computed."""
 
         def define_pipelines(self):
-            self.state.flags.enable_ssa = False
-            return [DefaultPassBuilder.define_nopython_pipeline(self.state)]
+            self.state.flags.enable_ssa = False  # also for the IR of inlined callees
+            pm = PassManager("ntrailer_nopython")
+            for p in PASSES:
+                pm.add_pass(p, p.__name__)
+            for p, what in DefaultPassBuilder.define_nopython_lowering_pipeline(self.state).passes:
+                pm.add_pass(p, what)
+            pm.finalize()
+            return [pm]
 
 
 def njit(**options):
