@@ -64,7 +64,7 @@ LEVERS = {
                     "obstacle loops split into a branch-free (vectorised) pass and an ordered one, _evaluate's body "
                     "written into _rhs, numba's pipeline with only the passes the code needs (the module's PIPELINE); "
                     "numba's typing and LLVM level as they are", "current", lambda t: t, OFF),
-    "pipeline": ("current, with numba's own nopython pipeline (SSA reconstruction and every untyped pass)",
+    "pipeline": ("current, with numba's own nopython pipeline (SSA reconstruction, every rewrite and untyped pass)",
                  "current", _with_numba_pipeline, {}),
     "current": ("notypecache, compiled as a run compiles it: built-in operator signatures memoised while it "
                 "compiles (ntrailer_sym.typecache), LLVM at -O2 (ntrailer_sym.llvmopt)", "current", lambda t: t, {}),
@@ -209,8 +209,9 @@ def section(out: dict, command: str) -> str:
              "call site anew in each round of its fixed point (about 7,000 resolutions of a few dozen distinct "
              "signatures here), which the typing memo (ntrailer_sym.typecache) answers from the first resolution. "
              "numba's SSA reconstruction renames every reassigned name of the generated code, for nothing here "
-             "(a name holds one kind of value), and its untyped passes look for closures, with-blocks and "
-             "constant branches the code does not have, so the modules compile with a pipeline without them "
+             "(a name holds one kind of value), and its other passes look for closures, with-blocks, constant "
+             "branches and array expressions the code does not have, so the modules compile with a pipeline "
+             "without them "
              "(the pipeline row: numba's own). LLVM at -O2 in place of -O3 computes the same bits in the same "
              "step time (the o3 row). What remains is mostly lowering and type inference of the one large "
              "`_evaluate` and numba's fixed cost per compiled function.", "",

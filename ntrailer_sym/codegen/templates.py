@@ -14,7 +14,7 @@ try:  # numba's documented compiler-pipeline API (without it: numba's own pipeli
     from numba.core.compiler_machinery import PassManager
     PASSES = (untyped_passes.TranslateByteCode, untyped_passes.FixupArgs, untyped_passes.IRProcessing,
               untyped_passes.InlineInlinables, typed_passes.NopythonTypeInference,
-              typed_passes.PreLowerStripPhis, typed_passes.NopythonRewrites)
+              typed_passes.PreLowerStripPhis)
 except (ImportError, AttributeError):
     PIPELINE = None
 else:
@@ -22,8 +22,9 @@ else:
         """numba's nopython pipeline with only the passes this straight-line code needs: no SSA
         reconstruction (numba then gives a name one type for all its assignments; the code never
         mixes kinds in one name), no closure, with-block, literal-unroll or dead-branch passes and
-        no untyped rewrites (the code has none of their constructs). About a quarter of a cold
-        compile saved (bench/compile_bench.py, the pipeline row), the same bits computed."""
+        no rewrites (the code has none of their constructs: no array expressions, constant
+        raises or closures). About a quarter of a cold compile saved (bench/compile_bench.py,
+        the pipeline row), the same bits computed in the same step time."""
 
         def define_pipelines(self):
             self.state.flags.enable_ssa = False  # also for the IR of inlined callees
