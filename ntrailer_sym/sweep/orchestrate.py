@@ -187,7 +187,7 @@ def run_sweep(spec_path: str | Path, out_dir: str | Path, *, workers: int | None
                 with guard.interruptible():  # generate and compile before the bar: its rate is the runs'
                     if progress:
                         print(f"sweep: {total - initial} of {total} runs to do; loading the kernels first (a shape "
-                              "with no cached module compiles for about 20-60 s) ...", file=sys.stderr, flush=True)
+                              "with no cached module compiles for about 10-30 s) ...", file=sys.stderr, flush=True)
                     prepare_kernels(spec, quiet=not progress, batched=batched)
                 bar = Progress(total, initial, progress)
                 todo = (run for run in spec.runs() if run.run_id not in table.done)

@@ -377,7 +377,7 @@ def run_tune(spec_path: str | Path, out_dir: str | Path, *, trials: int | None =
     if done0 < n_target:
         if progress:
             print(f"tune {spec.name}: {done0} of {n_target} trials done; loading the kernels of "
-                  f"{len(spec.scenes)} scene(s) first (a shape with no cached module compiles for about 20-60 s) ...",
+                  f"{len(spec.scenes)} scene(s) first (a shape with no cached module compiles for about 10-30 s) ...",
                   file=sys.stderr, flush=True)
         try:
             prepare_kernels(spec, contexts, spec.scenes, quiet=not progress)
