@@ -1,10 +1,10 @@
 """LLVM's optimisation level while a generated module's run path compiles.
 
-numba optimises every library at -O3 (``NUMBA_OPT``, read once per process). For the generated
-kernels -O2 computes the same bits (strict IEEE arithmetic: no level may change a result) in the
-same step time, and saves about half a second of a cold compile (bench/compile_bench.py, the o3
-row). ``level(2)`` lowers it only inside the block and only from numba's default; a level the
-user chose with NUMBA_OPT (0, 1, 2 or max) is kept.
+numba optimises every library at ``config.OPT`` (-O3 unless NUMBA_OPT says otherwise). For the
+generated kernels -O2 computes the same bits (strict IEEE arithmetic: no level may change a
+result) in the same step time, and saves about half a second of a cold compile
+(bench/compile_bench.py, the o3 row). ``level(2)`` lowers it only inside the block and only from
+numba's default; a level the user chose with NUMBA_OPT (0, 1, 2 or max) is kept.
 """
 
 from __future__ import annotations

@@ -109,7 +109,8 @@ def test_the_readmes_commands_run_as_written(tmp_path):
 
 def test_the_readmes_python_block_runs(tmp_path):
     (block,) = blocks("python")
-    proc = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=ROOT, timeout=900)
+    (tmp_path / "scenarios").symlink_to(ROOT / "scenarios")  # its relative paths; s1.npz lands in tmp_path
+    proc = subprocess.run([sys.executable, "-c", block], capture_output=True, text=True, cwd=tmp_path, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.startswith("converged 172.1")
     assert "start.position" in proc.stdout and "ellipses[2]" in proc.stdout

@@ -25,7 +25,7 @@ from ..layout import Shape
 from .barriers import TermKernel, written_in
 from .printer import JIT, Block
 from .state import state_unpack
-from .train import angle_differences, shares_sum
+from .train import P_SHARES, angle_differences, shares_sum
 
 BATCH_LANES = 8  # runs per batch: a multiple of the vector width times LLVM's interleave (4 x 2)
 _ROW = re.compile(r"(?<![\w.])(x|p|work|grad|dx)\[(\d+)\]")
@@ -112,7 +112,7 @@ def emit_rhs_batch(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[st
 
     def shares(a: int) -> list[str]:
         """P and the pose gradient after barriers a..a+3 (``train.emit_evaluate``'s order)."""
-        return ["P += (cw0 + cw1) + (cw2 + cw3)"] + [
+        return [f"P += {P_SHARES}"] + [
             f"{g} -= {shares_sum(tuple(f'{f}{a + k}' for k in range(4)))}"
             for g, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"))]
 

@@ -51,6 +51,12 @@ def _header(variant: Variant, ops: dict[str, int], inputs: str, extra: list[str]
             *(f"#   {key}: {val}" for key, val in ops.items()), *extra]
 
 
+def _imports(math_names: str) -> list[str]:
+    """A module's imports (templates.HELPERS wraps numba_njit in the module's own njit)."""
+    return ["import numpy as np", f"from math import {math_names}", "from numba import njit as numba_njit",
+            "from numba.core import types as nbtypes", "from numba.extending import intrinsic"]
+
+
 def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
     shape = variant.shapes[0]
     n, q, m, mdt, nb = shape.n, shape.q, shape.m, variant.mdt, shape.bodies
@@ -69,8 +75,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
         ops["state:compensation"] = comp.ops
         src = _header(variant, ops, inputs + ", moving obstacles (time and the motion vector are kernel inputs)", [])
         src += ['"""LbCS kernels for the standard n-trailer robot among moving obstacles, one shape (see header)."""',
-                "", "import numpy as np", "from math import cos, sin, sqrt", "from numba import njit as numba_njit",
-                "from numba.core import types as nbtypes", "from numba.extending import intrinsic", "",
+                "", *_imports("cos, sin, sqrt"), "",
                 f"N_TRAILERS = {n}", f"N_ELLIPSES = {q}", f"N_LINES = {m}", f"MDT = {mdt!r}", "MOVING = True",
                 f"STATE = {names!r}", f"PARAM_SIZE = {layout.param_size(shape)}",
                 f"N_BARRIERS = {layout.barrier_count(shape)}", f"GENERATOR_HASH = {generator_hash()!r}",
@@ -91,10 +96,7 @@ def _single(variant: Variant) -> tuple[list[str], dict[str, int]]:
     src += [
         '"""LbCS kernels for the standard n-trailer robot, one shape (see header)."""',
         "",
-        "import numpy as np",
-        "from math import cos, cosh, sin, sqrt, tanh",
-        "from numba import njit as numba_njit", "from numba.core import types as nbtypes",
-        "from numba.extending import intrinsic",
+        *_imports("cos, cosh, sin, sqrt, tanh"),
         "",
         f"N_TRAILERS = {n}",
         f"N_ELLIPSES = {q}",
@@ -156,10 +158,7 @@ def _several(variant: Variant) -> tuple[list[str], dict[str, int]]:
         '"""LbCS kernels for several standard n-trailer robots in one workspace'
         + (' among moving obstacles (see header)."""' if timed else ' (see header)."""'),
         "",
-        "import numpy as np",
-        "from math import cos, sin, sqrt",
-        "from numba import njit as numba_njit", "from numba.core import types as nbtypes",
-        "from numba.extending import intrinsic",
+        *_imports("cos, sin, sqrt"),
         "",
         f"TRAINS = {ns!r}",
         f"N_ELLIPSES = {q}",

@@ -143,7 +143,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
         for k in group:
             j = k % 4
             lines += [f"{pad}inv{j} = 1.0 / v{k}", f"{pad}cw{j} = {weight(k)} * inv{j}", f"{pad}kk{j} = cw{j} * inv{j}"]
-        lines.append(f"{pad}P += (cw0 + cw1) + (cw2 + cw3)")
+        lines.append(f"{pad}P += {P_SHARES}")
         for total, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt")):
             lines.append(f"{pad}{total} -= {shares_sum(tuple(f'{f}{k}' for k in group))}")
         return lines
@@ -185,7 +185,7 @@ def emit_evaluate(shape: Shape, blocks: dict[str, Block], coord_blocks: dict[str
             lines += [f"{pad}inv{k} = 1.0 / v{k}", f"{pad}cw{k} = {wt(k)} * inv{k}"]
             lines += [f"{pad}kk{k} = cw{k} * inv{k}"] if d("dx", 0) is not None else []
         lines += [f"{pad}mn01 = {nanmin('v0', 'v1')}", f"{pad}mn23 = {nanmin('v2', 'v3')}"]
-        sums = {"m": nanmin("mn01", "mn23"), "P": "(cw0 + cw1) + (cw2 + cw3)"}
+        sums = {"m": nanmin("mn01", "mn23"), "P": P_SHARES}
         for name, f in (("gX", "dx"), ("gY", "dy"), ("gT", "dt"), *((("Pt", "dw"),) if timed else ())):
             sums[name] = shares_sum(tuple(d(f, k) for k in range(4))) if d(f, 0) is not None else "np.nan"
         return lines + [f"{pad}{d(name)} = {value}" for name, value in sums.items()]
@@ -363,6 +363,9 @@ def speed_names(coord_blocks: dict[str, Block]) -> list[str]:
     names = [line.split(" = ", 1)[0] for line in coord_blocks["speeds"].lines] if "speeds" in coord_blocks else []
     assert len(names) <= SPEEDS, names
     return names
+
+
+P_SHARES = "(cw0 + cw1) + (cw2 + cw3)"  # four barriers' shares of P, summed pairwise (one text everywhere)
 
 
 def shares_sum(derivs: tuple[str, str, str, str]) -> str:
